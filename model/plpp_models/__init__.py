@@ -1,0 +1,1 @@
+"""Stereo networks for plpp (PSMNet, SDN) written to export cleanly to ONNX."""

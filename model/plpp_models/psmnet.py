@@ -1,0 +1,250 @@
+"""PSMNet (stacked hourglass), after JiaRenChang/PSMNet models/stackhourglass.py.
+
+Parameter names match the official code exactly so that the official
+checkpoints load with ``strict=True``. Changes made for export (the maths is
+unchanged):
+
+* the cost volume is built without a Python loop over disparities
+  (one Gather with a shift index, then a mask for x < d);
+* no ``.cuda()``; every upsampling uses ``align_corners=True`` (the official
+  code used ``F.upsample`` of PyTorch 0.4, whose behaviour that is; with
+  ``align_corners=False`` the KITTI weights give a ~1.5 px disparity bias);
+* :class:`StereoDepth` wraps the network with the plpp contract: uint8 RGB in,
+  ImageNet normalisation in the graph, ``depth = fb / max(disp, eps)`` out.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def convbn(in_planes, out_planes, kernel_size, stride, pad, dilation):
+    return nn.Sequential(
+        nn.Conv2d(in_planes, out_planes, kernel_size=kernel_size, stride=stride,
+                  padding=dilation if dilation > 1 else pad, dilation=dilation, bias=False),
+        nn.BatchNorm2d(out_planes))
+
+
+def convbn_3d(in_planes, out_planes, kernel_size, stride, pad):
+    return nn.Sequential(
+        nn.Conv3d(in_planes, out_planes, kernel_size=kernel_size, padding=pad, stride=stride, bias=False),
+        nn.BatchNorm3d(out_planes))
+
+
+class BasicBlock(nn.Module):
+    expansion = 1
+
+    def __init__(self, inplanes, planes, stride, downsample, pad, dilation):
+        super().__init__()
+        self.conv1 = nn.Sequential(convbn(inplanes, planes, 3, stride, pad, dilation), nn.ReLU(inplace=True))
+        self.conv2 = convbn(planes, planes, 3, 1, pad, dilation)
+        self.downsample = downsample
+        self.stride = stride
+
+    def forward(self, x):
+        out = self.conv2(self.conv1(x))
+        if self.downsample is not None:
+            x = self.downsample(x)
+        return out + x
+
+
+def _up2d(x, like):
+    return F.interpolate(x, size=(like.shape[2], like.shape[3]), mode="bilinear", align_corners=True)
+
+
+class FeatureExtraction(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.inplanes = 32
+        self.firstconv = nn.Sequential(
+            convbn(3, 32, 3, 2, 1, 1), nn.ReLU(inplace=True),
+            convbn(32, 32, 3, 1, 1, 1), nn.ReLU(inplace=True),
+            convbn(32, 32, 3, 1, 1, 1), nn.ReLU(inplace=True))
+        self.layer1 = self._make_layer(BasicBlock, 32, 3, 1, 1, 1)
+        self.layer2 = self._make_layer(BasicBlock, 64, 16, 2, 1, 1)
+        self.layer3 = self._make_layer(BasicBlock, 128, 3, 1, 1, 1)
+        self.layer4 = self._make_layer(BasicBlock, 128, 3, 1, 1, 2)
+        self.branch1 = nn.Sequential(nn.AvgPool2d((64, 64), stride=(64, 64)), convbn(128, 32, 1, 1, 0, 1), nn.ReLU(inplace=True))
+        self.branch2 = nn.Sequential(nn.AvgPool2d((32, 32), stride=(32, 32)), convbn(128, 32, 1, 1, 0, 1), nn.ReLU(inplace=True))
+        self.branch3 = nn.Sequential(nn.AvgPool2d((16, 16), stride=(16, 16)), convbn(128, 32, 1, 1, 0, 1), nn.ReLU(inplace=True))
+        self.branch4 = nn.Sequential(nn.AvgPool2d((8, 8), stride=(8, 8)), convbn(128, 32, 1, 1, 0, 1), nn.ReLU(inplace=True))
+        self.lastconv = nn.Sequential(
+            convbn(320, 128, 3, 1, 1, 1), nn.ReLU(inplace=True),
+            nn.Conv2d(128, 32, kernel_size=1, padding=0, stride=1, bias=False))
+
+    def _make_layer(self, block, planes, blocks, stride, pad, dilation):
+        downsample = None
+        if stride != 1 or self.inplanes != planes * block.expansion:
+            downsample = nn.Sequential(
+                nn.Conv2d(self.inplanes, planes * block.expansion, kernel_size=1, stride=stride, bias=False),
+                nn.BatchNorm2d(planes * block.expansion))
+        layers = [block(self.inplanes, planes, stride, downsample, pad, dilation)]
+        self.inplanes = planes * block.expansion
+        for _ in range(1, blocks):
+            layers.append(block(self.inplanes, planes, 1, None, pad, dilation))
+        return nn.Sequential(*layers)
+
+    def forward(self, x):
+        output = self.firstconv(x)
+        output = self.layer1(output)
+        output_raw = self.layer2(output)
+        output = self.layer3(output_raw)
+        output_skip = self.layer4(output)
+        b1 = _up2d(self.branch1(output_skip), output_skip)
+        b2 = _up2d(self.branch2(output_skip), output_skip)
+        b3 = _up2d(self.branch3(output_skip), output_skip)
+        b4 = _up2d(self.branch4(output_skip), output_skip)
+        feat = torch.cat((output_raw, output_skip, b4, b3, b2, b1), 1)
+        return self.lastconv(feat)
+
+
+class Hourglass(nn.Module):
+    def __init__(self, inplanes):
+        super().__init__()
+        self.conv1 = nn.Sequential(convbn_3d(inplanes, inplanes * 2, 3, 2, 1), nn.ReLU(inplace=True))
+        self.conv2 = convbn_3d(inplanes * 2, inplanes * 2, 3, 1, 1)
+        self.conv3 = nn.Sequential(convbn_3d(inplanes * 2, inplanes * 2, 3, 2, 1), nn.ReLU(inplace=True))
+        self.conv4 = nn.Sequential(convbn_3d(inplanes * 2, inplanes * 2, 3, 1, 1), nn.ReLU(inplace=True))
+        self.conv5 = nn.Sequential(
+            nn.ConvTranspose3d(inplanes * 2, inplanes * 2, kernel_size=3, padding=1, output_padding=1, stride=2, bias=False),
+            nn.BatchNorm3d(inplanes * 2))
+        self.conv6 = nn.Sequential(
+            nn.ConvTranspose3d(inplanes * 2, inplanes, kernel_size=3, padding=1, output_padding=1, stride=2, bias=False),
+            nn.BatchNorm3d(inplanes))
+
+    def forward(self, x, presqu, postsqu):
+        out = self.conv1(x)
+        pre = self.conv2(out)
+        pre = F.relu(pre + postsqu) if postsqu is not None else F.relu(pre)
+        out = self.conv3(pre)
+        out = self.conv4(out)
+        post = F.relu(self.conv5(out) + presqu) if presqu is not None else F.relu(self.conv5(out) + pre)
+        out = self.conv6(post)
+        return out, pre, post
+
+
+def build_cost_volume(ref, tgt, ndisp: int):
+    """Concatenation cost volume [N, 2C, D, H, W] of the official code.
+
+    cost[:, :C, d, :, x] = ref[..., x] and cost[:, C:, d, :, x] = tgt[..., x-d]
+    for x >= d, zero for x < d. Built with one gather, no Python loop.
+    """
+    n, c, h, w = ref.shape
+    xs = torch.arange(w, device=ref.device)
+    ds = torch.arange(ndisp, device=ref.device)
+    src = xs.unsqueeze(0) - ds.unsqueeze(1)              # [D, W]
+    valid = (src >= 0).to(ref.dtype)                      # [D, W]
+    idx = src.clamp(min=0).reshape(-1)                    # [D*W]
+    t = torch.index_select(tgt, 3, idx).reshape(n, c, h, ndisp, w)
+    r = ref.unsqueeze(3)                                  # [N, C, H, 1, W]
+    vol = torch.cat((r * valid, t * valid), 1)            # [N, 2C, H, D, W]
+    return vol.permute(0, 1, 3, 2, 4)                     # [N, 2C, D, H, W]
+
+
+class PSMNet(nn.Module):
+    """Stacked-hourglass PSMNet. ``forward`` returns disparity [N, H, W] in
+    input pixels (eval: the third output; training: the three outputs).
+
+    tail="full": official tail (trilinear upsampling of the cost to
+    [maxdisp, H, W], softmax, soft-argmin at full resolution).
+    tail="quarter": softmax and soft-argmin at 1/4 resolution over maxdisp/4
+    planes, disparity x4 then bilinear x4 upsampling (cheaper, approximate).
+    """
+
+    def __init__(self, maxdisp: int = 192, tail: str = "full"):
+        super().__init__()
+        self.maxdisp = maxdisp
+        self.tail = tail
+        self.feature_extraction = FeatureExtraction()
+        self.dres0 = nn.Sequential(convbn_3d(64, 32, 3, 1, 1), nn.ReLU(inplace=True),
+                                   convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True))
+        self.dres1 = nn.Sequential(convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True),
+                                   convbn_3d(32, 32, 3, 1, 1))
+        self.dres2 = Hourglass(32)
+        self.dres3 = Hourglass(32)
+        self.dres4 = Hourglass(32)
+        self.classif1 = nn.Sequential(convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True),
+                                      nn.Conv3d(32, 1, kernel_size=3, padding=1, stride=1, bias=False))
+        self.classif2 = nn.Sequential(convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True),
+                                      nn.Conv3d(32, 1, kernel_size=3, padding=1, stride=1, bias=False))
+        self.classif3 = nn.Sequential(convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True),
+                                      nn.Conv3d(32, 1, kernel_size=3, padding=1, stride=1, bias=False))
+
+    def cost_outputs(self, left, right):
+        """The three cost volumes [N, 1, D/4, H/4, W/4] (before upsampling)."""
+        ref = self.feature_extraction(left)
+        tgt = self.feature_extraction(right)
+        cost = build_cost_volume(ref, tgt, self.maxdisp // 4)
+        cost0 = self.dres0(cost)
+        cost0 = self.dres1(cost0) + cost0
+        out1, pre1, post1 = self.dres2(cost0, None, None)
+        out1 = out1 + cost0
+        out2, pre2, post2 = self.dres3(out1, pre1, post1)
+        out2 = out2 + cost0
+        out3, pre3, post3 = self.dres4(out2, pre1, post2)
+        out3 = out3 + cost0
+        cost1 = self.classif1(out1)
+        cost2 = self.classif2(out2) + cost1
+        cost3 = self.classif3(out3) + cost2
+        return cost1, cost2, cost3
+
+    def regress(self, cost, h, w):
+        if self.tail == "quarter":
+            c = cost.squeeze(1)                                      # [N, D/4, H/4, W/4]
+            p = F.softmax(c, dim=1)
+            d = torch.arange(c.shape[1], dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+            disp = (p * d).sum(1, keepdim=True) * 4.0
+            disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=True)
+            return disp.squeeze(1)
+        c = F.interpolate(cost, size=(self.maxdisp, h, w), mode="trilinear", align_corners=True).squeeze(1)
+        p = F.softmax(c, dim=1)
+        d = torch.arange(self.maxdisp, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+        return (p * d).sum(1)
+
+    def forward(self, left, right):
+        h, w = left.shape[2], left.shape[3]
+        cost1, cost2, cost3 = self.cost_outputs(left, right)
+        if self.training:
+            return self.regress(cost1, h, w), self.regress(cost2, h, w), self.regress(cost3, h, w)
+        return self.regress(cost3, h, w)
+
+
+class Normalize(nn.Module):
+    """uint8 RGB [N,3,H,W] -> ImageNet-normalised float32 (RGB/255 - mean) / std."""
+
+    def __init__(self):
+        super().__init__()
+        mean = torch.tensor(IMAGENET_MEAN).reshape(1, 3, 1, 1)
+        std = torch.tensor(IMAGENET_STD).reshape(1, 3, 1, 1)
+        self.register_buffer("mean", mean, persistent=False)
+        self.register_buffer("std", std, persistent=False)
+
+    def forward(self, x):
+        return (x.to(torch.float32) / 255.0 - self.mean) / self.std
+
+
+class StereoDepth(nn.Module):
+    """plpp model contract around a disparity network.
+
+    inputs  left, right: uint8 [N,3,H,W] RGB; fb: float32 [N] (focal x baseline, px*m)
+    outputs depth: float32 [N,H,W] = clamp(fb / max(disp, eps), depth_min, depth_max),
+            disparity: float32 [N,H,W] (pixels at the input resolution)
+    """
+
+    def __init__(self, net: nn.Module, depth_min: float, depth_max: float, eps: float = 1e-3):
+        super().__init__()
+        self.norm = Normalize()
+        self.net = net
+        self.depth_min = float(depth_min)
+        self.depth_max = float(depth_max)
+        self.eps = float(eps)
+
+    def forward(self, left, right, fb):
+        disp = self.net(self.norm(left), self.norm(right))
+        depth = fb.reshape(-1, 1, 1) / torch.clamp(disp, min=self.eps)
+        depth = torch.clamp(depth, self.depth_min, self.depth_max)
+        return depth, disp
