@@ -214,17 +214,32 @@ class PSMNet(nn.Module):
 
 
 class Normalize(nn.Module):
-    """uint8 RGB [N,3,H,W] -> ImageNet-normalised float32 (RGB/255 - mean) / std."""
+    """uint8 RGB [N,3,H,W] -> ImageNet-normalised float32 (RGB/255 - mean) / std.
 
-    def __init__(self):
+    Pixels whose colour is exactly ``pad_rgb`` are padding: they become exactly
+    0 (PSMNet's KITTI script pads the normalised image with zeros). The pad
+    colour is the ImageNet mean rounded, so a real pixel of that colour changes
+    by less than one grey level (0.006 in normalised units).
+    """
+
+    def __init__(self, pad_rgb=(124, 116, 104)):
         super().__init__()
         mean = torch.tensor(IMAGENET_MEAN).reshape(1, 3, 1, 1)
         std = torch.tensor(IMAGENET_STD).reshape(1, 3, 1, 1)
         self.register_buffer("mean", mean, persistent=False)
         self.register_buffer("std", std, persistent=False)
+        self.pad_rgb = pad_rgb
+        if pad_rgb is not None:
+            self.register_buffer("pad", torch.tensor(pad_rgb, dtype=torch.float32).reshape(1, 3, 1, 1),
+                                 persistent=False)
 
     def forward(self, x):
-        return (x.to(torch.float32) / 255.0 - self.mean) / self.std
+        xf = x.to(torch.float32)
+        out = (xf / 255.0 - self.mean) / self.std
+        if self.pad_rgb is not None:
+            valid = (torch.abs(xf - self.pad).sum(1, keepdim=True) > 0).to(torch.float32)
+            out = out * valid
+        return out
 
 
 class StereoDepth(nn.Module):
@@ -235,9 +250,10 @@ class StereoDepth(nn.Module):
             disparity: float32 [N,H,W] (pixels at the input resolution)
     """
 
-    def __init__(self, net: nn.Module, depth_min: float, depth_max: float, eps: float = 1e-3):
+    def __init__(self, net: nn.Module, depth_min: float, depth_max: float, eps: float = 1e-3,
+                 pad_rgb=(124, 116, 104)):
         super().__init__()
-        self.norm = Normalize()
+        self.norm = Normalize(pad_rgb)
         self.net = net
         self.depth_min = float(depth_min)
         self.depth_max = float(depth_max)
