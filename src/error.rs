@@ -1,0 +1,50 @@
+//! The library's one error type. Every variant says which input was wrong and
+//! why, so the service can map it to a status code in exactly one place.
+
+use std::path::PathBuf;
+
+/// Errors of the plpp library.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An input value is malformed or out of range. `field` names the input
+    /// (a request field, or `file: key` for calibration files).
+    #[error("invalid {field}: {reason}")]
+    Invalid { field: String, reason: String },
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    /// The queue in front of the model is full.
+    #[error("overloaded: {0}")]
+    Overloaded(String),
+    /// The request's deadline passed before its work started.
+    #[error("deadline exceeded: {0}")]
+    DeadlineExceeded(String),
+    /// The stereo model failed to load or run.
+    #[error("model: {0}")]
+    Model(String),
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Invalid {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Wraps an I/O error with the path it concerns.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}
+
+/// Result with the library's [`Error`].
+pub type Result<T> = std::result::Result<T, Error>;

@@ -1,0 +1,17 @@
+//! plpp: Pseudo-LiDAR++ as a library and a service.
+//!
+//! Stereo depth (SDN or PSMNet as ONNX models), pseudo-LiDAR point clouds,
+//! graph-based depth correction (GDC) with a sparse LiDAR, and per-range
+//! error statistics. The numerics (camera, kitti, lidar, depth, cloud, gdc,
+//! stats) know nothing of the service and serve the CLI and tests alike.
+
+pub mod camera;
+pub mod cloud;
+pub mod depth;
+pub mod error;
+pub mod kitti;
+pub mod lidar;
+pub mod rgb;
+pub mod stats;
+
+pub use error::{Error, Result};

@@ -1,0 +1,256 @@
+//! Per-range depth error statistics: the figure this product reports
+//! everywhere. Errors are binned by the reference (LiDAR) depth.
+
+use std::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+
+/// The default bin edges, 0 to 80 m in 10 m steps.
+pub const DEFAULT_EDGES: [f64; 9] = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0];
+
+/// Error figures of one range bin. Metrics are `None` when the bin is empty.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BinStats {
+    pub lo: f64,
+    pub hi: f64,
+    pub count: usize,
+    /// Mean absolute error (m).
+    pub mae: Option<f64>,
+    /// Median absolute error (m).
+    pub median: Option<f64>,
+    /// Root mean square error (m).
+    pub rmse: Option<f64>,
+    /// Mean signed error, predicted minus reference (m).
+    pub bias: Option<f64>,
+    /// Mean of |error| / reference depth.
+    pub rel: Option<f64>,
+}
+
+/// Statistics per range bin, plus one row over all bins.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RangeStats {
+    pub bins: Vec<BinStats>,
+    pub all: BinStats,
+}
+
+/// Collects errors, possibly over many frames, and summarises them.
+#[derive(Clone, Debug)]
+pub struct StatsAccumulator {
+    edges: Vec<f64>,
+    /// Per bin: (signed error, reference depth) pairs.
+    samples: Vec<Vec<(f64, f64)>>,
+}
+
+impl StatsAccumulator {
+    /// Bins with the given increasing edges (at least two).
+    pub fn new(edges: &[f64]) -> Result<Self> {
+        if edges.len() < 2
+            || edges.windows(2).any(|w| !(w[0] < w[1]))
+            || edges.iter().any(|e| !e.is_finite())
+        {
+            return Err(Error::invalid(
+                "bin_edges",
+                "need at least two finite, strictly increasing edges",
+            ));
+        }
+        Ok(StatsAccumulator {
+            edges: edges.to_vec(),
+            samples: vec![Vec::new(); edges.len() - 1],
+        })
+    }
+
+    /// Bins 0..80 m by 10 m.
+    pub fn with_default_edges() -> Self {
+        Self::new(&DEFAULT_EDGES).expect("default edges are valid")
+    }
+
+    fn bin_of(&self, r: f64) -> Option<usize> {
+        if r < self.edges[0] || r >= *self.edges.last()? {
+            return None;
+        }
+        Some(self.edges.partition_point(|&e| e <= r) - 1)
+    }
+
+    /// Adds one (predicted, reference) pair; ignored unless both are valid
+    /// depths and the reference falls in a bin.
+    #[inline]
+    pub fn add_pair(&mut self, predicted: f32, reference: f32) {
+        if !DepthMap::valid(predicted) || !DepthMap::valid(reference) {
+            return;
+        }
+        let r = reference as f64;
+        if let Some(b) = self.bin_of(r) {
+            self.samples[b].push((predicted as f64 - r, r));
+        }
+    }
+
+    /// Adds every pixel where both maps have a depth and `mask` (if given)
+    /// is true.
+    pub fn add_maps(
+        &mut self,
+        predicted: &DepthMap,
+        reference: &DepthMap,
+        mask: Option<&[bool]>,
+    ) -> Result<()> {
+        if (predicted.width, predicted.height) != (reference.width, reference.height) {
+            return Err(Error::invalid(
+                "reference",
+                format!(
+                    "reference depth is {}x{} but predicted is {}x{}",
+                    reference.width, reference.height, predicted.width, predicted.height
+                ),
+            ));
+        }
+        if let Some(m) = mask {
+            if m.len() != predicted.data.len() {
+                return Err(Error::invalid("mask", "mask size differs from the depth map"));
+            }
+        }
+        for (i, (&p, &r)) in predicted.data.iter().zip(&reference.data).enumerate() {
+            if mask.is_none_or(|m| m[i]) {
+                self.add_pair(p, r);
+            }
+        }
+        Ok(())
+    }
+
+    /// The summary.
+    pub fn finish(&self) -> RangeStats {
+        let bins = self
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(b, s)| summarise(self.edges[b], self.edges[b + 1], s.clone()))
+            .collect();
+        let all: Vec<(f64, f64)> = self.samples.iter().flatten().copied().collect();
+        RangeStats {
+            bins,
+            all: summarise(self.edges[0], *self.edges.last().unwrap_or(&0.0), all),
+        }
+    }
+}
+
+fn summarise(lo: f64, hi: f64, mut s: Vec<(f64, f64)>) -> BinStats {
+    let n = s.len();
+    if n == 0 {
+        return BinStats {
+            lo,
+            hi,
+            count: 0,
+            mae: None,
+            median: None,
+            rmse: None,
+            bias: None,
+            rel: None,
+        };
+    }
+    let nf = n as f64;
+    let mae = s.iter().map(|(e, _)| e.abs()).sum::<f64>() / nf;
+    let rmse = (s.iter().map(|(e, _)| e * e).sum::<f64>() / nf).sqrt();
+    let bias = s.iter().map(|(e, _)| e).sum::<f64>() / nf;
+    let rel = s.iter().map(|(e, r)| e.abs() / r).sum::<f64>() / nf;
+    let mut abs: Vec<f64> = s.drain(..).map(|(e, _)| e.abs()).collect();
+    let mid = n / 2;
+    let (_, &mut upper, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
+    let median = if n % 2 == 1 {
+        upper
+    } else {
+        let lower = abs[..mid].iter().copied().fold(f64::MIN, f64::max);
+        0.5 * (lower + upper)
+    };
+    BinStats {
+        lo,
+        hi,
+        count: n,
+        mae: Some(mae),
+        median: Some(median),
+        rmse: Some(rmse),
+        bias: Some(bias),
+        rel: Some(rel),
+    }
+}
+
+/// Statistics of one predicted map against one reference map.
+pub fn range_stats(
+    predicted: &DepthMap,
+    reference: &DepthMap,
+    mask: Option<&[bool]>,
+    edges: &[f64],
+) -> Result<RangeStats> {
+    let mut acc = StatsAccumulator::new(edges)?;
+    acc.add_maps(predicted, reference, mask)?;
+    Ok(acc.finish())
+}
+
+impl fmt::Display for RangeStats {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "{:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "range(m)", "count", "median", "mean", "rmse", "bias", "rel"
+        )?;
+        for b in self.bins.iter().chain(std::iter::once(&self.all)) {
+            let label = if std::ptr::eq(b, &self.all) {
+                "all".to_string()
+            } else {
+                format!("{}-{}", b.lo, b.hi)
+            };
+            let g = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+            writeln!(
+                f,
+                "{:>9} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                label,
+                b.count,
+                g(b.median),
+                g(b.mae),
+                g(b.rmse),
+                g(b.bias),
+                g(b.rel)
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn figures_match_hand_computation() {
+        let pred = DepthMap::from_vec(3, 2, vec![5.5, 4.0, 15.0, 30.0, 0.0, 12.0]).unwrap();
+        let refd = DepthMap::from_vec(3, 2, vec![5.0, 5.0, 14.0, 85.0, 3.0, 11.0]).unwrap();
+        let s = range_stats(&pred, &refd, None, &DEFAULT_EDGES).unwrap();
+        let b0 = &s.bins[0];
+        assert_eq!(b0.count, 2);
+        assert_eq!(b0.median, Some(0.75));
+        assert_eq!(b0.mae, Some(0.75));
+        assert_eq!(b0.bias, Some(-0.25));
+        assert!((b0.rmse.unwrap() - ((0.25 + 1.0) / 2.0f64).sqrt()).abs() < 1e-12);
+        assert!((b0.rel.unwrap() - (0.1 + 0.2) / 2.0).abs() < 1e-12);
+        assert_eq!(s.bins[1].count, 2);
+        assert_eq!(s.bins[1].median, Some(1.0));
+        assert_eq!(s.all.count, 4);
+        assert_eq!(s.bins[7].count, 0);
+        assert_eq!(s.bins[7].median, None);
+        let mask = [true, false, true, true, true, true];
+        let s = range_stats(&pred, &refd, Some(&mask), &DEFAULT_EDGES).unwrap();
+        assert_eq!(s.bins[0].count, 1);
+        let table = s.to_string();
+        assert!(table.contains("0-10") && table.contains("all"));
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"median\":null"));
+    }
+
+    #[test]
+    fn rejects_bad_edges_and_sizes() {
+        assert!(StatsAccumulator::new(&[0.0]).is_err());
+        assert!(StatsAccumulator::new(&[0.0, 10.0, 5.0]).is_err());
+        let a = DepthMap::zeros(2, 2);
+        let b = DepthMap::zeros(3, 2);
+        assert!(range_stats(&a, &b, None, &DEFAULT_EDGES).is_err());
+    }
+}
