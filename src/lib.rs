@@ -13,5 +13,6 @@ pub mod kitti;
 pub mod lidar;
 pub mod rgb;
 pub mod stats;
+pub mod stereo;
 
 pub use error::{Error, Result};

@@ -1,0 +1,61 @@
+//! `plpp estimate`: one stereo pair -> a depth map file.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::{resolve_model_path, OptLevel, SessionConfig, StereoModel, StereoPair};
+use crate::error::Result;
+use crate::rgb::RgbImage;
+
+/// Estimate depth from a rectified stereo pair with the stereo model.
+#[derive(Args, Debug)]
+pub struct EstimateArgs {
+    /// Left (camera 2) image, PNG or JPEG.
+    #[arg(long)]
+    pub left: PathBuf,
+    /// Right (camera 3) image, same size as the left.
+    #[arg(long)]
+    pub right: PathBuf,
+    /// KITTI object-format calibration file (P2 and P3 give focal length and baseline).
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Output depth map: `.png` (KITTI 16-bit, depth*256) or `.npy` (float32 metres).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// ONNX model with the plpp contract [default: models/psmnet_kitti2015.onnx of this checkout].
+    #[arg(long, env = "PLPP_MODEL")]
+    pub model: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads (0 = one per core).
+    #[arg(long, env = "PLPP_INTRA_OP_THREADS", default_value_t = 0)]
+    pub intra_op_threads: usize,
+}
+
+impl EstimateArgs {
+    pub fn run(&self) -> Result<()> {
+        let calib = crate::kitti::read_object_calib(&self.calib)?;
+        let left = RgbImage::read(&self.left)?;
+        let right = RgbImage::read(&self.right)?;
+        let config = SessionConfig {
+            intra_op_threads: self.intra_op_threads,
+            optimization: OptLevel::All,
+            ..SessionConfig::default()
+        };
+        let mut model = StereoModel::load(&resolve_model_path(self.model.clone()), &config)?;
+        let t0 = std::time::Instant::now();
+        let pair = StereoPair {
+            left: &left,
+            right: &right,
+            fb: calib.fb() as f32,
+        };
+        let depth = model.infer(&[pair])?.remove(0);
+        tracing::info!(
+            seconds = t0.elapsed().as_secs_f64(),
+            model = %model.info().name,
+            "estimated {}x{}",
+            depth.width,
+            depth.height
+        );
+        depth.write(&self.out)
+    }
+}

@@ -1,0 +1,32 @@
+//! Stereo depth: an ONNX stereo model (PSMNet or SDN) run through ONNX Runtime.
+//!
+//! * [`contract`]: the model contract (ONNX metadata), checked at load;
+//! * [`runtime`]: finding the ONNX Runtime library and the one environment per process;
+//! * [`pad`]: pre-processing (pad a batch to the model size) and post-processing (crop);
+//! * [`session`]: the session wrapper that runs a batch.
+
+pub mod cli;
+pub mod contract;
+pub mod pad;
+pub mod runtime;
+pub mod session;
+
+use std::path::PathBuf;
+
+pub use contract::{ModelInfo, PadConvention};
+pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
+pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
+pub use session::StereoModel;
+
+/// The built-in default model, relative to the crate root.
+pub const DEFAULT_MODEL: &str = "models/psmnet_kitti2015.onnx";
+
+/// The model to load: `explicit` (a `--model` flag), else `PLPP_MODEL`, else
+/// the built-in default in this crate's `models/` folder. The crate root is
+/// resolved at compile time, so the default works from any working directory
+/// of a binary built from this checkout.
+pub fn resolve_model_path(explicit: Option<PathBuf>) -> PathBuf {
+    explicit
+        .or_else(|| std::env::var_os("PLPP_MODEL").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL))
+}
