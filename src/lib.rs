@@ -5,6 +5,7 @@
 //! error statistics. The numerics (camera, kitti, lidar, depth, cloud, gdc,
 //! stats) know nothing of the service and serve the CLI and tests alike.
 
+pub mod api;
 pub mod camera;
 pub mod cloud;
 pub mod depth;
@@ -12,6 +13,7 @@ pub mod error;
 pub mod kitti;
 pub mod lidar;
 pub mod rgb;
+pub mod service;
 pub mod stats;
 pub mod stereo;
 

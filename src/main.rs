@@ -16,6 +16,8 @@ struct Cli {
 enum Command {
     /// Stereo pair -> depth map (.png or .npy).
     Estimate(plpp::stereo::cli::EstimateArgs),
+    /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
+    Serve(plpp::service::Config),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -23,6 +25,7 @@ fn main() -> anyhow::Result<()> {
     init_logging(cli.log_json);
     match cli.command {
         Command::Estimate(a) => a.run()?,
+        Command::Serve(c) => tokio::runtime::Runtime::new()?.block_on(plpp::service::serve(c))?,
     }
     Ok(())
 }

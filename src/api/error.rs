@@ -1,0 +1,122 @@
+//! The one mapping from library errors to gRPC statuses and to HTTP
+//! responses: `Invalid` -> INVALID_ARGUMENT / 400, `Overloaded` ->
+//! RESOURCE_EXHAUSTED / 429 (with Retry-After), `DeadlineExceeded` ->
+//! DEADLINE_EXCEEDED / 504, anything else INTERNAL / 500. HTTP bodies are
+//! `{"error": {"code", "field", "message"}}`.
+
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+
+use crate::error::Error;
+
+/// Seconds a refused client should wait: about one model run on this
+/// hardware class; clients back off further themselves.
+pub const RETRY_AFTER_S: u32 = 1;
+
+/// The error as the API shows it.
+#[derive(Clone, Debug, Serialize, PartialEq, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// INVALID_ARGUMENT, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED or INTERNAL.
+    pub code: &'static str,
+    /// The request field at fault (INVALID_ARGUMENT), else empty.
+    pub field: String,
+    pub message: String,
+}
+
+impl ErrorBody {
+    pub fn from_error(e: &Error) -> Self {
+        let (code, field) = match e {
+            Error::Invalid { field, .. } => ("INVALID_ARGUMENT", field.clone()),
+            Error::Overloaded(_) => ("RESOURCE_EXHAUSTED", String::new()),
+            Error::DeadlineExceeded(_) => ("DEADLINE_EXCEEDED", String::new()),
+            Error::Io { .. } | Error::Model(_) => ("INTERNAL", String::new()),
+        };
+        ErrorBody {
+            code,
+            field,
+            message: e.to_string(),
+        }
+    }
+}
+
+/// The gRPC status for an error (the message starts with the field).
+pub fn grpc_status(e: &Error) -> tonic::Status {
+    use tonic::Code;
+    let msg = e.to_string();
+    match e {
+        Error::Invalid { .. } => tonic::Status::new(Code::InvalidArgument, msg),
+        Error::Overloaded(_) => {
+            let mut s = tonic::Status::new(Code::ResourceExhausted, msg);
+            s.metadata_mut().insert("retry-after", RETRY_AFTER_S.into());
+            s
+        }
+        Error::DeadlineExceeded(_) => tonic::Status::new(Code::DeadlineExceeded, msg),
+        Error::Io { .. } | Error::Model(_) => tonic::Status::new(Code::Internal, msg),
+    }
+}
+
+/// The status label used in metrics.
+pub fn status_label(e: &Error) -> &'static str {
+    ErrorBody::from_error(e).code
+}
+
+/// A library error as an HTTP response.
+#[derive(Debug)]
+pub struct ApiError(pub Error);
+
+impl From<Error> for ApiError {
+    fn from(e: Error) -> Self {
+        ApiError(e)
+    }
+}
+
+#[derive(Serialize)]
+struct Envelope {
+    error: ErrorBody,
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let status = match &self.0 {
+            Error::Invalid { .. } => StatusCode::BAD_REQUEST,
+            Error::Overloaded(_) => StatusCode::TOO_MANY_REQUESTS,
+            Error::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
+            Error::Io { .. } | Error::Model(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        };
+        let body = Envelope {
+            error: ErrorBody::from_error(&self.0),
+        };
+        let mut resp = (status, axum::Json(body)).into_response();
+        if status == StatusCode::TOO_MANY_REQUESTS {
+            resp.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
+        }
+        resp
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_error_maps_to_its_code() {
+        let cases = [
+            (Error::invalid("left", "bad"), tonic::Code::InvalidArgument, 400, "left"),
+            (Error::Overloaded("full".into()), tonic::Code::ResourceExhausted, 429, ""),
+            (Error::DeadlineExceeded("late".into()), tonic::Code::DeadlineExceeded, 504, ""),
+            (Error::Model("boom".into()), tonic::Code::Internal, 500, ""),
+        ];
+        for (e, code, http, field) in cases {
+            let s = grpc_status(&e);
+            assert_eq!(s.code(), code);
+            assert_eq!(ErrorBody::from_error(&e).field, field);
+            let r = ApiError(e).into_response();
+            assert_eq!(r.status().as_u16(), http);
+            assert_eq!(r.headers().contains_key(header::RETRY_AFTER), http == 429);
+        }
+        let s = grpc_status(&Error::Overloaded("x".into()));
+        assert_eq!(s.metadata().get("retry-after").unwrap(), "1");
+    }
+}

@@ -1,0 +1,102 @@
+//! The server's configuration: flags, each with a `PLPP_*` environment
+//! variable and a working default.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser};
+
+use crate::stereo::{ExecutionProvider, OptLevel, SessionConfig};
+
+#[derive(Args, Clone, Debug)]
+pub struct Config {
+    /// ONNX stereo model with the plpp contract [default: models/psmnet_kitti2015.onnx of this checkout].
+    #[arg(long, env = "PLPP_MODEL")]
+    pub model: Option<PathBuf>,
+    /// gRPC listen address.
+    #[arg(long, env = "PLPP_GRPC_ADDR", default_value = "127.0.0.1:50051")]
+    pub grpc_addr: SocketAddr,
+    /// REST listen address.
+    #[arg(long, env = "PLPP_HTTP_ADDR", default_value = "127.0.0.1:8080")]
+    pub http_addr: SocketAddr,
+    /// Most requests in one model run.
+    #[arg(long, env = "PLPP_MAX_BATCH_SIZE", default_value_t = 4)]
+    pub max_batch_size: usize,
+    /// Longest wait for more requests after the first of a batch (ms).
+    #[arg(long, env = "PLPP_MAX_QUEUE_DELAY_MS", default_value_t = 10)]
+    pub max_queue_delay_ms: u64,
+    /// Requests that may wait for the model; beyond it: 429 / RESOURCE_EXHAUSTED.
+    #[arg(long, env = "PLPP_QUEUE_CAPACITY", default_value_t = 32)]
+    pub queue_capacity: usize,
+    /// GDC worker threads (0 = one per core).
+    #[arg(long, env = "PLPP_GDC_WORKERS", default_value_t = 0)]
+    pub gdc_workers: usize,
+    /// ONNX Runtime intra-op threads (0 = one per core).
+    #[arg(long, env = "PLPP_INTRA_OP_THREADS", default_value_t = 0)]
+    pub intra_op_threads: usize,
+    /// ONNX Runtime graph optimisation level.
+    #[arg(long, env = "PLPP_GRAPH_OPTIMIZATION", value_enum, default_value_t = OptLevel::All)]
+    pub graph_optimization: OptLevel,
+    /// Execution provider (cuda needs a build with `--features cuda`).
+    #[arg(long, env = "PLPP_EXECUTION_PROVIDER", value_enum, default_value_t = ExecutionProvider::Cpu)]
+    pub execution_provider: ExecutionProvider,
+    /// Largest request and response, each way, gRPC and REST (MiB). A
+    /// full-resolution float32 depth map is ~1.9 MB, a cloud ~7 MB, a
+    /// request with two PNGs and two scans ~6 MB: tonic's 4 MiB default is
+    /// too small.
+    #[arg(long, env = "PLPP_MAX_MESSAGE_MB", default_value_t = 64)]
+    pub max_message_mb: usize,
+    /// Requests of one EstimateStream in flight at once (0 = max batch size).
+    #[arg(long, env = "PLPP_STREAM_WINDOW", default_value_t = 0)]
+    pub stream_window: usize,
+    /// On SIGTERM/SIGINT, how long in-flight requests may take to finish (s).
+    #[arg(long, env = "PLPP_SHUTDOWN_GRACE_S", default_value_t = 30)]
+    pub shutdown_grace_s: u64,
+    /// Skip the warm-up run at start (readiness then means "loaded").
+    #[arg(long, env = "PLPP_NO_WARMUP")]
+    pub no_warmup: bool,
+}
+
+#[derive(Parser)]
+struct Defaults {
+    #[command(flatten)]
+    config: Config,
+}
+
+impl Config {
+    /// The defaults (and `PLPP_*` variables), as `plpp serve` with no flags.
+    pub fn from_env() -> Self {
+        Defaults::parse_from(["plpp"]).config
+    }
+
+    pub fn max_queue_delay(&self) -> Duration {
+        Duration::from_millis(self.max_queue_delay_ms)
+    }
+
+    pub fn max_message_bytes(&self) -> usize {
+        self.max_message_mb.saturating_mul(1 << 20)
+    }
+
+    pub fn gdc_workers(&self) -> usize {
+        match self.gdc_workers {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
+    }
+
+    pub fn stream_window(&self) -> usize {
+        match self.stream_window {
+            0 => self.max_batch_size.max(1),
+            n => n,
+        }
+    }
+
+    pub fn session(&self) -> SessionConfig {
+        SessionConfig {
+            intra_op_threads: self.intra_op_threads,
+            optimization: self.graph_optimization,
+            provider: self.execution_provider,
+        }
+    }
+}

@@ -1,0 +1,169 @@
+//! Prometheus metrics of one server. Each server owns its own recorder (not
+//! the process-global one), so several servers in one process — the tests —
+//! do not see each other's counts.
+
+use std::sync::Mutex;
+
+use metrics::{Counter, Gauge, Histogram, Key, Label, Level, Metadata, Recorder};
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusRecorder};
+
+use crate::stats::RangeStats;
+
+const META: Metadata<'static> = Metadata::new("plpp", Level::INFO, Some("plpp::service"));
+
+/// Weight of a new request in the bias moving averages: about the last 20
+/// requests count, enough to smooth one bad frame, short enough to see drift.
+const BIAS_EWMA_ALPHA: f64 = 0.05;
+
+pub struct Metrics {
+    recorder: PrometheusRecorder,
+    bias_ewma: Mutex<Vec<Option<f64>>>,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Metrics {
+    pub fn new() -> Self {
+        let latency = [
+            0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 20.0,
+            40.0, 80.0,
+        ];
+        let recorder = PrometheusBuilder::new()
+            .set_buckets_for_metric(Matcher::Suffix("_seconds".into()), &latency)
+            .and_then(|b| {
+                b.set_buckets_for_metric(
+                    Matcher::Full("plpp_batch_size".into()),
+                    &[1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0],
+                )
+            })
+            // Both calls only fail on empty bucket lists, which these are not.
+            .expect("non-empty bucket lists")
+            .build_recorder();
+        Metrics {
+            recorder,
+            bias_ewma: Mutex::new(Vec::new()),
+        }
+    }
+
+    fn key(name: &'static str, labels: &[(&'static str, String)]) -> Key {
+        Key::from_parts(
+            name,
+            labels
+                .iter()
+                .map(|(k, v)| Label::new(*k, v.clone()))
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    fn counter(&self, name: &'static str, labels: &[(&'static str, String)]) -> Counter {
+        self.recorder.register_counter(&Self::key(name, labels), &META)
+    }
+
+    fn gauge(&self, name: &'static str, labels: &[(&'static str, String)]) -> Gauge {
+        self.recorder.register_gauge(&Self::key(name, labels), &META)
+    }
+
+    fn histogram(&self, name: &'static str, labels: &[(&'static str, String)]) -> Histogram {
+        self.recorder.register_histogram(&Self::key(name, labels), &META)
+    }
+
+    /// A finished request: `plpp_requests_total{method,status}` and
+    /// `plpp_request_seconds{method}`.
+    pub fn request(&self, method: &str, status: &str, seconds: f64) {
+        self.counter(
+            "plpp_requests_total",
+            &[("method", method.to_string()), ("status", status.to_string())],
+        )
+        .increment(1);
+        self.histogram("plpp_request_seconds", &[("method", method.to_string())])
+            .record(seconds);
+    }
+
+    /// `plpp_stage_seconds{stage}`: decode, queue, model, gdc, encode.
+    pub fn stage(&self, stage: &'static str, seconds: f64) {
+        self.histogram("plpp_stage_seconds", &[("stage", stage.to_string())])
+            .record(seconds);
+    }
+
+    /// `plpp_queue_depth`: requests waiting for the model.
+    pub fn queue_depth(&self, n: usize) {
+        self.gauge("plpp_queue_depth", &[]).set(n as f64);
+    }
+
+    /// `plpp_batch_size`: requests per model run.
+    pub fn batch_size(&self, n: usize) {
+        self.histogram("plpp_batch_size", &[]).record(n as f64);
+    }
+
+    /// `plpp_gdc_busy_workers`.
+    pub fn gdc_busy(&self, n: usize) {
+        self.gauge("plpp_gdc_busy_workers", &[]).set(n as f64);
+    }
+
+    /// `plpp_dropped_total{reason}`: queued work never run (`deadline`,
+    /// `cancelled`) or refused (`queue_full`).
+    pub fn dropped(&self, reason: &'static str) {
+        self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
+            .increment(1);
+    }
+
+    /// Per-range stereo-vs-LiDAR bias (stereo minus LiDAR, metres):
+    /// `plpp_stereo_lidar_bias_metres{range}` (last request) and
+    /// `plpp_stereo_lidar_bias_ewma_metres{range}` (moving average). A rig
+    /// whose calibration drifts shows a growing bias, mostly at range.
+    pub fn range_bias(&self, stats: &RangeStats) {
+        let mut ewma = self.bias_ewma.lock().unwrap_or_else(|p| p.into_inner());
+        if ewma.len() != stats.bins.len() {
+            *ewma = vec![None; stats.bins.len()];
+        }
+        for (bin, avg) in stats.bins.iter().zip(ewma.iter_mut()) {
+            let Some(b) = bin.bias else { continue };
+            let range = format!("{}-{}", bin.lo, bin.hi);
+            self.gauge("plpp_stereo_lidar_bias_metres", &[("range", range.clone())])
+                .set(b);
+            let next = match *avg {
+                None => b,
+                Some(a) => a + BIAS_EWMA_ALPHA * (b - a),
+            };
+            *avg = Some(next);
+            self.gauge("plpp_stereo_lidar_bias_ewma_metres", &[("range", range)])
+                .set(next);
+        }
+    }
+
+    /// Prometheus text exposition.
+    pub fn render(&self) -> String {
+        self.recorder.handle().render()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn renders_counts_histograms_and_bias() {
+        let m = Metrics::new();
+        m.request("Estimate", "ok", 0.2);
+        m.request("Estimate", "ok", 0.3);
+        m.batch_size(3);
+        let stats = crate::stats::range_stats(
+            &crate::depth::DepthMap::from_vec(2, 1, vec![11.0, 25.0]).unwrap(),
+            &crate::depth::DepthMap::from_vec(2, 1, vec![10.0, 24.0]).unwrap(),
+            None,
+            &crate::stats::DEFAULT_EDGES,
+        )
+        .unwrap();
+        m.range_bias(&stats);
+        let text = m.render();
+        assert!(text.contains(r#"plpp_requests_total{method="Estimate",status="ok"} 2"#), "{text}");
+        assert!(text.contains(r#"plpp_batch_size_bucket{le="2"} 0"#), "{text}");
+        assert!(text.contains(r#"plpp_batch_size_bucket{le="3"} 1"#), "{text}");
+        assert!(text.contains(r#"plpp_stereo_lidar_bias_metres{range="10-20"} 1"#), "{text}");
+        assert!(!text.contains(r#"range="0-10""#), "empty bins have no gauge: {text}");
+    }
+}
