@@ -81,9 +81,7 @@ impl Calibration {
         if !(baseline > 0.0) {
             return Err(Error::invalid(
                 format!("{source}: P3"),
-                format!(
-                    "stereo baseline (P3[0,3] - P2[0,3]) / -fu must be > 0, got {baseline}"
-                ),
+                format!("stereo baseline (P3[0,3] - P2[0,3]) / -fu must be > 0, got {baseline}"),
             ));
         }
         let mut r0 = identity();
@@ -126,7 +124,10 @@ impl Calibration {
         if s.velo_to_rect.len() != 16 {
             return Err(Error::invalid(
                 "calibration.velo_to_rect",
-                format!("expected 16 numbers (4x4 row-major), got {}", s.velo_to_rect.len()),
+                format!(
+                    "expected 16 numbers (4x4 row-major), got {}",
+                    s.velo_to_rect.len()
+                ),
             ));
         }
         let mut m = identity();
@@ -180,7 +181,10 @@ impl Calibration {
         if !(self.fu > 0.0) || !(self.fv > 0.0) {
             return Err(Error::invalid(
                 format!("{source}: fu"),
-                format!("focal lengths must be > 0, got fu={} fv={}", self.fu, self.fv),
+                format!(
+                    "focal lengths must be > 0, got fu={} fv={}",
+                    self.fu, self.fv
+                ),
             ));
         }
         if !(self.baseline > 0.0) {
@@ -326,20 +330,57 @@ pub(crate) mod tests {
     /// The KITTI object demo frame's calibration (000000.txt).
     pub fn object_calib() -> Calibration {
         let p2 = [
-            721.5377, 0.0, 609.5593, 44.85728, 0.0, 721.5377, 172.854, 0.2163791, 0.0, 0.0, 1.0,
+            721.5377,
+            0.0,
+            609.5593,
+            44.85728,
+            0.0,
+            721.5377,
+            172.854,
+            0.2163791,
+            0.0,
+            0.0,
+            1.0,
             0.002745884,
         ];
         let p3 = [
-            721.5377, 0.0, 609.5593, -339.5242, 0.0, 721.5377, 172.854, 2.199936, 0.0, 0.0, 1.0,
+            721.5377,
+            0.0,
+            609.5593,
+            -339.5242,
+            0.0,
+            721.5377,
+            172.854,
+            2.199936,
+            0.0,
+            0.0,
+            1.0,
             0.002729905,
         ];
         let r0 = [
-            0.9999239, 0.00983776, -0.007445048, -0.009869795, 0.9999421, -0.004278459,
-            0.007402527, 0.004351614, 0.9999631,
+            0.9999239,
+            0.00983776,
+            -0.007445048,
+            -0.009869795,
+            0.9999421,
+            -0.004278459,
+            0.007402527,
+            0.004351614,
+            0.9999631,
         ];
         let tr = [
-            0.007533745, -0.9999714, -0.000616602, -0.004069766, 0.01480249, 0.0007280733,
-            -0.9998902, -0.07631618, 0.9998621, 0.00752379, 0.01480755, -0.2717806,
+            0.007533745,
+            -0.9999714,
+            -0.000616602,
+            -0.004069766,
+            0.01480249,
+            0.0007280733,
+            -0.9998902,
+            -0.07631618,
+            0.9998621,
+            0.00752379,
+            0.01480755,
+            -0.2717806,
         ];
         Calibration::from_matrices("test", &p2, &p3, &r0, &tr).expect("valid calibration")
     }

@@ -159,7 +159,11 @@ mod tests {
         let c = object_calib();
         let mut d = DepthMap::zeros(40, 30);
         for (i, v) in d.data.iter_mut().enumerate() {
-            *v = if i % 7 == 0 { 0.0 } else { 2.0 + (i % 13) as f32 * 3.7 };
+            *v = if i % 7 == 0 {
+                0.0
+            } else {
+                2.0 + (i % 13) as f32 * 3.7
+            };
         }
         d.data[5] = 100.0; // beyond max depth
         for frame in [Frame::Camera, Frame::Lidar] {

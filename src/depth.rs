@@ -30,10 +30,7 @@ impl DepthMap {
         if data.len() != width * height {
             return Err(Error::invalid(
                 "depth",
-                format!(
-                    "{} values do not fill a {width}x{height} map",
-                    data.len()
-                ),
+                format!("{} values do not fill a {width}x{height} map", data.len()),
             ));
         }
         Ok(DepthMap {
@@ -102,7 +99,11 @@ impl DepthMap {
             }
         };
         let (w, h) = img.dimensions();
-        let data = img.into_raw().into_iter().map(|p| p as f32 / 256.0).collect();
+        let data = img
+            .into_raw()
+            .into_iter()
+            .map(|p| p as f32 / 256.0)
+            .collect();
         DepthMap::from_vec(w as usize, h as usize, data)
     }
 
@@ -135,8 +136,8 @@ impl DepthMap {
         match ndarray::Array2::<f32>::read_npy(cursor) {
             Ok(a) => Self::from_array(field, a),
             Err(_) => {
-                let a = ndarray::Array2::<f64>::read_npy(std::io::Cursor::new(bytes))
-                    .map_err(|e| {
+                let a =
+                    ndarray::Array2::<f64>::read_npy(std::io::Cursor::new(bytes)).map_err(|e| {
                         Error::invalid(field, format!("not a 2-D float32/float64 .npy: {e}"))
                     })?;
                 Self::from_array(field, a.mapv(|v| v as f32))
@@ -225,9 +226,13 @@ mod tests {
 
     #[test]
     fn bad_inputs_are_named_errors() {
-        let e = DepthMap::from_npy("depth", b"garbage").unwrap_err().to_string();
+        let e = DepthMap::from_npy("depth", b"garbage")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("depth") && e.contains(".npy"), "{e}");
-        let e = DepthMap::from_png16("depth", b"garbage").unwrap_err().to_string();
+        let e = DepthMap::from_png16("depth", b"garbage")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("depth") && e.contains("PNG"), "{e}");
         let e = DepthMap::from_vec(2, 2, vec![1.0]).unwrap_err().to_string();
         assert!(e.contains("2x2"), "{e}");

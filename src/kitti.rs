@@ -123,9 +123,7 @@ pub fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
     let mut points = Vec::with_capacity(bytes.len() / 16);
     let mut dropped = 0;
     for chunk in bytes.chunks_exact(16) {
-        let f = |i: usize| {
-            f32::from_le_bytes([chunk[i], chunk[i + 1], chunk[i + 2], chunk[i + 3]])
-        };
+        let f = |i: usize| f32::from_le_bytes([chunk[i], chunk[i + 1], chunk[i + 2], chunk[i + 3]]);
         let p = [f(0), f(4), f(8), f(12)];
         if p.iter().all(|v| v.is_finite()) {
             points.push(p);
@@ -259,20 +257,32 @@ Tr_imu_to_velo: 1 0 0 0 0 1 0 0 0 0 1 0
             .map(|l| format!("{l}\n"))
             .collect();
         let e = err(&text);
-        assert!(e.contains("f.txt") && e.contains("Tr_velo_to_cam") && e.contains("missing"), "{e}");
+        assert!(
+            e.contains("f.txt") && e.contains("Tr_velo_to_cam") && e.contains("missing"),
+            "{e}"
+        );
     }
 
     #[test]
     fn object_calib_wrong_count() {
         let e = err(&OBJECT.replace("R0_rect: 9.999239e-01 ", "R0_rect: "));
-        assert!(e.contains("R0_rect") && e.contains("expected 9 numbers, got 8"), "{e}");
+        assert!(
+            e.contains("R0_rect") && e.contains("expected 9 numbers, got 8"),
+            "{e}"
+        );
     }
 
     #[test]
     fn object_calib_non_finite() {
-        let e = err(&OBJECT.replace("P2: 7.215377e+02 0 6.095593e+02 4.485728e+01", "P2: 7.215377e+02 0 nan 4.485728e+01"));
+        let e = err(&OBJECT.replace(
+            "P2: 7.215377e+02 0 6.095593e+02 4.485728e+01",
+            "P2: 7.215377e+02 0 nan 4.485728e+01",
+        ));
         assert!(e.contains("P2") && e.contains("non-finite"), "{e}");
-        let e = err(&OBJECT.replace("P2: 7.215377e+02 0 6.095593e+02 4.485728e+01", "P2: 7.215377e+02 0 abc 4.485728e+01"));
+        let e = err(&OBJECT.replace(
+            "P2: 7.215377e+02 0 6.095593e+02 4.485728e+01",
+            "P2: 7.215377e+02 0 abc 4.485728e+01",
+        ));
         assert!(e.contains("P2") && e.contains("not a number"), "{e}");
     }
 
@@ -298,8 +308,13 @@ T: -4.069766e-03 -7.631618e-02 -2.717806e-01
         let raw = parse_raw_calib(cam, velo).unwrap();
         let obj = parse_object_calib("f.txt", OBJECT).unwrap();
         assert_eq!(raw, obj);
-        let e = parse_raw_calib(cam, "R: 1 0 0 0 1 0 0 0 1\n").unwrap_err().to_string();
-        assert!(e.contains("calib_velo_to_cam.txt") && e.contains("T") && e.contains("missing"), "{e}");
+        let e = parse_raw_calib(cam, "R: 1 0 0 0 1 0 0 0 1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("calib_velo_to_cam.txt") && e.contains("T") && e.contains("missing"),
+            "{e}"
+        );
     }
 
     #[test]

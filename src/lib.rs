@@ -9,6 +9,7 @@ pub mod camera;
 pub mod cloud;
 pub mod depth;
 pub mod error;
+pub mod gdc;
 pub mod kitti;
 pub mod lidar;
 pub mod rgb;

@@ -104,8 +104,11 @@ mod tests {
         assert_eq!(a.pixel(3, 2), [3, 2, 7]);
         let img = image::RgbImage::from_pixel(8, 8, image::Rgb([100, 150, 200]));
         let mut jpg = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut jpg), image::ImageFormat::Jpeg)
-            .unwrap();
+        img.write_to(
+            &mut std::io::Cursor::new(&mut jpg),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
         let b = RgbImage::decode("left", &jpg).unwrap();
         assert_eq!((b.width, b.height), (8, 8));
         assert!((b.pixel(4, 4)[0] as i32 - 100).abs() <= 3);
@@ -113,7 +116,9 @@ mod tests {
 
     #[test]
     fn rejects_corrupt_and_mismatched() {
-        let e = RgbImage::decode("left", b"not an image").unwrap_err().to_string();
+        let e = RgbImage::decode("left", b"not an image")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("left"), "{e}");
         let mut p = png(5, 4);
         p.truncate(p.len() / 2);

@@ -106,7 +106,10 @@ impl StatsAccumulator {
         }
         if let Some(m) = mask {
             if m.len() != predicted.data.len() {
-                return Err(Error::invalid("mask", "mask size differs from the depth map"));
+                return Err(Error::invalid(
+                    "mask",
+                    "mask size differs from the depth map",
+                ));
             }
         }
         for (i, (&p, &r)) in predicted.data.iter().zip(&reference.data).enumerate() {

@@ -130,13 +130,20 @@ mod tests {
             (0.45, false),
             (-2.41, false),
         ] {
-            assert_eq!(f.keeps(elevation_deg(&point_at(theta))), kept, "theta {theta}");
+            assert_eq!(
+                f.keeps(elevation_deg(&point_at(theta))),
+                kept,
+                "theta {theta}"
+            );
         }
     }
 
     #[test]
     fn parses_presets_and_intervals() {
-        assert_eq!("4beam".parse::<BeamFilter>().unwrap(), BeamFilter::four_beam());
+        assert_eq!(
+            "4beam".parse::<BeamFilter>().unwrap(),
+            BeamFilter::four_beam()
+        );
         assert_eq!("2".parse::<BeamFilter>().unwrap(), BeamFilter::two_beam());
         let f: BeamFilter = "-1:0, 1:2".parse().unwrap();
         assert_eq!(f.intervals, vec![(-1.0, 0.0), (1.0, 2.0)]);

@@ -1,0 +1,90 @@
+//! The command line: each subcommand is a thin call into the library.
+
+mod correct;
+mod eval_gdc;
+mod project;
+mod sparsify;
+mod stats;
+
+use clap::{Parser, Subcommand};
+
+/// Pseudo-LiDAR++: stereo depth, sparse-LiDAR depth correction (GDC) and
+/// per-range error statistics.
+#[derive(Parser, Debug)]
+#[command(name = "plpp", version, about)]
+pub struct Cli {
+    /// Log as JSON lines instead of text.
+    #[arg(long, global = true, env = "PLPP_LOG_JSON")]
+    pub log_json: bool,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Keep the points of a 64-beam scan in a few beams' elevation bands.
+    Sparsify(sparsify::Args),
+    /// Project a LiDAR scan into the left image as a 16-bit depth PNG.
+    Project(project::Args),
+    /// Per-range error table of a depth map against a LiDAR scan.
+    Stats(stats::Args),
+    /// Correct a depth map with sparse LiDAR (GDC).
+    Correct(correct::Args),
+    /// The GDC evaluation protocol over a KITTI folder and depth maps.
+    EvalGdc(eval_gdc::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Sparsify(a) => sparsify::run(a),
+        Command::Project(a) => project::run(a),
+        Command::Stats(a) => stats::run(a),
+        Command::Correct(a) => correct::run(a),
+        Command::EvalGdc(a) => eval_gdc::run(a),
+    }
+}
+
+/// GDC flags shared by `correct` and `eval-gdc`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct GdcFlags {
+    /// `diffuse` (default, well-posed) or `paper` (eq. 11 with early-stopped CG).
+    #[arg(long, default_value = "diffuse")]
+    pub mode: String,
+    /// JSON object overriding any GDC option, e.g. '{"voxel":0.1,"band":null}'.
+    #[arg(long)]
+    pub gdc_options: Option<String>,
+    /// Worker threads for GDC (results do not depend on it).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl GdcFlags {
+    pub fn options(&self) -> anyhow::Result<plpp::gdc::GdcOptions> {
+        let mode: plpp::gdc::Mode =
+            serde_json::from_value(serde_json::Value::String(self.mode.clone())).map_err(|_| {
+                anyhow::anyhow!("--mode {:?}: expected diffuse or paper", self.mode)
+            })?;
+        let mut base = serde_json::to_value(match mode {
+            plpp::gdc::Mode::Paper => plpp::gdc::GdcOptions::paper(),
+            plpp::gdc::Mode::Diffuse => plpp::gdc::GdcOptions::default(),
+        })?;
+        if let Some(text) = &self.gdc_options {
+            let over: serde_json::Value = serde_json::from_str(text)
+                .map_err(|e| anyhow::anyhow!("--gdc-options is not JSON: {e}"))?;
+            let serde_json::Value::Object(over) = over else {
+                anyhow::bail!("--gdc-options must be a JSON object");
+            };
+            if let serde_json::Value::Object(b) = &mut base {
+                b.extend(over);
+            }
+        }
+        let mut opts: plpp::gdc::GdcOptions =
+            serde_json::from_value(base).map_err(|e| anyhow::anyhow!("--gdc-options: {e}"))?;
+        if self.threads.is_some() {
+            opts.threads = self.threads;
+        }
+        opts.validate()?;
+        Ok(opts)
+    }
+}

@@ -1,0 +1,41 @@
+use std::path::PathBuf;
+
+use plpp::depth::DepthMap;
+use plpp::kitti::{read_object_calib, read_scan};
+use plpp::lidar::{project_to_depth, ProjectionOptions};
+use plpp::stats::{range_stats, DEFAULT_EDGES};
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Predicted depth map (.npy float32 or KITTI 16-bit .png).
+    #[arg(long)]
+    pub depth: PathBuf,
+    /// Reference LiDAR scan (.bin).
+    #[arg(long)]
+    pub lidar: PathBuf,
+    #[arg(long)]
+    pub calib: PathBuf,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let depth = DepthMap::read(&a.depth)?;
+    let calib = read_object_calib(&a.calib)?;
+    let scan = read_scan(&a.lidar)?;
+    let reference = project_to_depth(
+        &scan,
+        &calib,
+        depth.width,
+        depth.height,
+        ProjectionOptions::default(),
+    );
+    let s = range_stats(&depth, &reference, None, &DEFAULT_EDGES)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&s)?);
+    } else {
+        print!("{s}");
+    }
+    Ok(())
+}

@@ -1,0 +1,218 @@
+//! The directed k-NN graph on the pseudo-LiDAR points (stereo depth only),
+//! stored as fixed-width rows, and its connected components.
+
+use std::num::NonZeroUsize;
+
+use kiddo::dist::SquaredEuclidean;
+use kiddo::kd_tree::KdTree;
+use kiddo::leaf_strategy::FlatVec;
+use kiddo::stem_strategy::Eytzinger;
+use rayon::prelude::*;
+
+type Tree = KdTree<f32, u32, Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>;
+
+/// `n` rows of `k` neighbour indices; row `i` never contains `i`. Rows may
+/// be shorter than `k` when there are fewer than `k + 1` points: the unused
+/// slots hold `u32::MAX`.
+#[derive(Clone, Debug)]
+pub struct KnnGraph {
+    pub k: usize,
+    pub neighbours: Vec<u32>,
+}
+
+impl KnnGraph {
+    pub fn len(&self) -> usize {
+        self.neighbours.len() / self.k.max(1)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.neighbours.is_empty()
+    }
+
+    /// The neighbours of node `i`.
+    #[inline]
+    pub fn row(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        self.neighbours[i * self.k..(i + 1) * self.k]
+            .iter()
+            .filter(|&&j| j != u32::MAX)
+            .map(|&j| j as usize)
+    }
+}
+
+/// Exact k nearest neighbours of every point by a k-d tree. Ties are broken
+/// by index so the graph does not depend on the thread count.
+pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
+    let n = xyz.len();
+    let mut neighbours = vec![u32::MAX; n * k];
+    if n < 2 || k == 0 {
+        return KnnGraph { k, neighbours };
+    }
+    let tree: Tree = match KdTree::new_from_slice(xyz) {
+        Ok(t) => t,
+        Err(_) => return brute_force_graph(xyz, k),
+    };
+    // A few extra candidates so that distance ties are broken by index.
+    let want = NonZeroUsize::new((k + 4).min(n)).unwrap_or(NonZeroUsize::MIN);
+    neighbours
+        .par_chunks_mut(k)
+        .enumerate()
+        .with_min_len(256)
+        .for_each(|(i, row)| {
+            let found = tree
+                .query(&xyz[i])
+                .nearest_n::<SquaredEuclidean<f32>>(want)
+                .execute();
+            let mut cand: Vec<(f32, u32)> = found
+                .iter()
+                .map(|nn| (nn.distance, nn.item))
+                .filter(|&(_, j)| j as usize != i)
+                .collect();
+            cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (slot, (_, j)) in row.iter_mut().zip(cand) {
+                *slot = j;
+            }
+        });
+    KnnGraph { k, neighbours }
+}
+
+/// The same graph by exhaustive search, for tests and tiny inputs.
+pub fn brute_force_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
+    let n = xyz.len();
+    let mut neighbours = vec![u32::MAX; n * k];
+    for i in 0..n {
+        let mut cand: Vec<(f32, u32)> = (0..n)
+            .filter(|&j| j != i)
+            .map(|j| (dist2(&xyz[i], &xyz[j]), j as u32))
+            .collect();
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (slot, (_, j)) in neighbours[i * k..(i + 1) * k].iter_mut().zip(cand) {
+            *slot = j;
+        }
+    }
+    KnnGraph { k, neighbours }
+}
+
+#[inline]
+fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
+}
+
+/// Connected components of the graph with edges taken as undirected;
+/// returns a component label per node (labels are the smallest node index
+/// of the component, so they are deterministic).
+pub fn components(graph: &KnnGraph, n: usize) -> Vec<u32> {
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            let p = parent[x as usize];
+            parent[x as usize] = parent[p as usize];
+            x = p;
+        }
+        x
+    }
+    for i in 0..n {
+        for j in graph.row(i) {
+            let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j as u32));
+            if a != b {
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                parent[hi as usize] = lo;
+            }
+        }
+    }
+    (0..n as u32).map(|i| find(&mut parent, i)).collect()
+}
+
+/// The transpose of the directed graph in compressed rows: for each node,
+/// the (row, slot) positions that point at it, in increasing order.
+#[derive(Clone, Debug)]
+pub struct Incoming {
+    pub offsets: Vec<u32>,
+    /// Flat index `row * k + slot` into the forward graph.
+    pub entries: Vec<u32>,
+}
+
+pub fn incoming(graph: &KnnGraph, n: usize) -> Incoming {
+    let mut counts = vec![0u32; n + 1];
+    for &j in &graph.neighbours {
+        if j != u32::MAX {
+            counts[j as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        counts[i + 1] += counts[i];
+    }
+    let mut fill = counts.clone();
+    let mut entries = vec![0u32; counts[n] as usize];
+    for (flat, &j) in graph.neighbours.iter().enumerate() {
+        if j != u32::MAX {
+            let pos = &mut fill[j as usize];
+            entries[*pos as usize] = flat as u32;
+            *pos += 1;
+        }
+    }
+    Incoming {
+        offsets: counts,
+        entries,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(n: usize) -> Vec<[f32; 3]> {
+        // A deterministic pseudo-random cloud with some exact duplicates.
+        let mut s = 12345u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 33) as f32) / (1u64 << 31) as f32
+        };
+        let mut pts: Vec<[f32; 3]> = (0..n)
+            .map(|_| [next() * 10.0, next(), next() * 30.0])
+            .collect();
+        pts[5] = pts[3];
+        pts
+    }
+
+    #[test]
+    fn tree_graph_matches_brute_force() {
+        let pts = cloud(800);
+        let a = knn_graph(&pts, 10);
+        let b = brute_force_graph(&pts, 10);
+        // Same neighbour sets (distance ties could permute equal entries).
+        for i in 0..pts.len() {
+            let x: Vec<usize> = a.row(i).collect();
+            let y: Vec<usize> = b.row(i).collect();
+            assert_eq!(x, y, "row {i}");
+            assert!(!x.contains(&i));
+        }
+    }
+
+    #[test]
+    fn components_and_incoming() {
+        let mut pts: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 0.0]).collect();
+        pts.extend((0..5).map(|i| [100.0 + i as f32, 0.0, 0.0]));
+        let g = knn_graph(&pts, 2);
+        let c = components(&g, pts.len());
+        assert_eq!(c[..5], [0; 5]);
+        assert_eq!(c[5..], [5; 5]);
+        let inc = incoming(&g, pts.len());
+        assert_eq!(inc.entries.len(), 20);
+        for j in 0..pts.len() {
+            for e in &inc.entries[inc.offsets[j] as usize..inc.offsets[j + 1] as usize] {
+                assert_eq!(g.neighbours[*e as usize] as usize, j);
+            }
+        }
+    }
+
+    #[test]
+    fn tiny_inputs() {
+        assert!(knn_graph(&[], 10).is_empty());
+        let g = knn_graph(&[[0.0, 0.0, 0.0]], 10);
+        assert_eq!(g.row(0).count(), 0);
+        let g = knn_graph(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], 10);
+        assert_eq!(g.row(0).collect::<Vec<_>>(), vec![1]);
+    }
+}

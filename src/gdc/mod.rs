@@ -1,0 +1,278 @@
+//! GDC, graph-based depth correction (Pseudo-LiDAR++, section 4 and
+//! appendix B): a few exact LiDAR depths de-bias a dense stereo depth map.
+//!
+//! # Common steps
+//! 1. Back-project the depth map; keep points in the region (rectified
+//!    camera frame: `1 < z < 80`, `-40 <= x < 40`, `-1 <= y < 2.5` m) and, by
+//!    default, the elevation band `asin(y/|p|)` in `[-0.1, 3.0)` degrees,
+//!    where a 4-beam sensor looks. Optionally one node per voxel (a pixel
+//!    with LiDAR depth is preferred as the voxel's representative, and every
+//!    pixel of the voxel receives its correction).
+//! 2. Landmarks: nodes with a LiDAR depth `G` where `|Z - G| < gate +
+//!    gate_relative * G` (the published code: 2 m absolute).
+//! 3. Directed k-NN graph (k = 10) on the stereo points; connected
+//!    components with edges taken as undirected. Components without a
+//!    landmark are left unchanged in both modes.
+//!
+//! # `paper` mode (eq. 10 and 11 as written)
+//! Step 1: per node, `min ||w||^2` s.t. `sum_j w_j = 1`, `sum_j w_j Z_j = Z_i`
+//! (see [`weights`]). Step 2: with `A = I - W`, landmarks fixed to `G`,
+//! `min ||A Z'||^2` over the other nodes, i.e. the normal equations
+//! `A_U^T A_U Z'_U = -A_U^T A_L G`, by CG from the stereo depth, stopped at
+//! `||r|| <= paper_tolerance ||b||` (published: 5e-4). This early stop is
+//! part of the method: `A` annihilates every affine function `a Z + b` of
+//! the stereo depth on a component, so the converged minimiser fits one
+//! scale and shift to the landmarks and extrapolates it to the far field.
+//!
+//! # `diffuse` mode (default)
+//! Corrections, not depths, are propagated, as in label propagation (which
+//! the paper cites as its inspiration). With `c_L` the landmark corrections
+//! (`1/G - 1/Z` in the default inverse-depth domain, or `G - Z`), solve
+//!
+//! `min_c  sum_{(i,j) in E} (c_i - c_j)^2 + lambda sum_i d_i c_i^2`,  `c_L` fixed,
+//!
+//! over the undirected k-NN edge multiset `E` with node degrees `d_i`:
+//! `(L_UU + lambda D_UU) c_U = -L_UL c_L`. For `lambda > 0` (and for
+//! `lambda = 0` on every component with a landmark) the matrix is
+//! symmetric positive definite, so the problem is well-posed and the
+//! Jacobi-preconditioned CG converges to the unique minimiser; the result
+//! no longer depends on when the solver stops. The decay term makes a
+//! correction fade with graph distance from the landmarks instead of being
+//! extrapolated, and the maximum principle bounds every correction by the
+//! landmark corrections. The corrected depth is `1 / (1/Z + c)` (or `Z + c`).
+//!
+//! In both modes landmark pixels get exactly `G`, pixels outside the kept
+//! set keep their stereo depth, and the output is bit-identical for any
+//! thread count (exact k-NN with index tie-breaks, reductions in a fixed
+//! order).
+
+pub mod eval;
+pub mod graph;
+pub mod options;
+pub mod problem;
+pub mod select;
+pub mod solve;
+pub mod weights;
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+pub use options::{Domain, GdcOptions, Mode, Region};
+
+use crate::camera::Calibration;
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+use problem::{DiffusionSystem, FreeSet, PaperSystem};
+
+/// What GDC did, for logs, responses and tuning.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Diagnostics {
+    pub mode: String,
+    /// Pixels in the region (and band).
+    pub kept_pixels: usize,
+    /// Nodes of the graph (voxel representatives when sub-sampling).
+    pub points: usize,
+    pub landmarks_used: usize,
+    pub landmarks_gated_out: usize,
+    /// LiDAR pixels outside the kept set, not used.
+    pub lidar_outside: usize,
+    pub components: usize,
+    /// Nodes in components without a landmark (left unchanged).
+    pub points_without_landmark: usize,
+    pub iterations: usize,
+    /// `||b - A x|| / ||b||` of the final solution, recomputed.
+    pub true_relative_residual: f64,
+    pub converged: bool,
+    /// Pixels whose corrected depth was not a positive finite number and
+    /// that kept their stereo depth.
+    pub rejected_outputs: usize,
+    pub ms_select: f64,
+    pub ms_graph: f64,
+    pub ms_weights: f64,
+    pub ms_solve: f64,
+    pub ms_total: f64,
+}
+
+/// The corrected map and what happened.
+#[derive(Clone, Debug)]
+pub struct Corrected {
+    pub depth: DepthMap,
+    pub diagnostics: Diagnostics,
+}
+
+/// Corrects `depth` with the sparse LiDAR depth map `lidar` (same size,
+/// 0 = no LiDAR).
+pub fn correct(
+    depth: &DepthMap,
+    calib: &Calibration,
+    lidar: &DepthMap,
+    opts: &GdcOptions,
+) -> Result<Corrected> {
+    opts.validate()?;
+    if (depth.width, depth.height) != (lidar.width, lidar.height) {
+        return Err(Error::invalid(
+            "lidar",
+            format!(
+                "sparse LiDAR depth is {}x{} but the depth map is {}x{}",
+                lidar.width, lidar.height, depth.width, depth.height
+            ),
+        ));
+    }
+    match opts.threads {
+        None => Ok(correct_in_pool(depth, calib, lidar, opts)),
+        Some(t) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()
+                .map_err(|e| Error::invalid("gdc.threads", e.to_string()))?;
+            Ok(pool.install(|| correct_in_pool(depth, calib, lidar, opts)))
+        }
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn correct_in_pool(
+    depth: &DepthMap,
+    calib: &Calibration,
+    lidar: &DepthMap,
+    opts: &GdcOptions,
+) -> Corrected {
+    let t_total = Instant::now();
+    let mut diag = Diagnostics {
+        mode: format!("{:?}", opts.mode).to_lowercase(),
+        converged: true,
+        ..Default::default()
+    };
+
+    let t = Instant::now();
+    let nodes = select::select_nodes(depth, lidar, calib, opts);
+    let n = nodes.len();
+    diag.ms_select = ms(t);
+    diag.kept_pixels = nodes.members.len();
+    diag.points = n;
+    diag.landmarks_used = nodes.landmark_count();
+    diag.landmarks_gated_out = nodes.gated_out;
+    diag.lidar_outside = nodes.lidar_outside;
+
+    let t = Instant::now();
+    let graph = graph::knn_graph(&nodes.xyz, opts.k);
+    let labels = graph::components(&graph, n);
+    let incoming = graph::incoming(&graph, n);
+    diag.ms_graph = ms(t);
+    let mut has_landmark = vec![false; n];
+    for i in 0..n {
+        if nodes.landmark[i].is_some() {
+            has_landmark[labels[i] as usize] = true;
+        }
+    }
+    diag.components = (0..n).filter(|&i| labels[i] as usize == i).count();
+    diag.points_without_landmark = (0..n)
+        .filter(|&i| !has_landmark[labels[i] as usize])
+        .count();
+    let is_free: Vec<bool> = (0..n)
+        .map(|i| nodes.landmark[i].is_none() && has_landmark[labels[i] as usize])
+        .collect();
+    let free = FreeSet::new(&is_free);
+
+    // Per node: the correction in the mode's domain (depth or inverse depth).
+    let (correction, domain) = match opts.mode {
+        Mode::Paper => {
+            let t = Instant::now();
+            let w = weights::reconstruction_weights(&graph, &nodes.depth, opts.weight_epsilon);
+            diag.ms_weights = ms(t);
+            let t = Instant::now();
+            let fixed: Vec<f64> = (0..n)
+                .map(|i| nodes.landmark[i].unwrap_or(nodes.depth[i]))
+                .collect();
+            let sys = PaperSystem {
+                graph: &graph,
+                incoming: &incoming,
+                weights: &w,
+                free: &free,
+            };
+            let b = sys.rhs(&fixed);
+            let x0: Vec<f64> = free
+                .nodes
+                .iter()
+                .map(|&m| nodes.depth[m as usize])
+                .collect();
+            let out = solve::conjugate_gradient(
+                &|x, y| sys.apply(x, y),
+                &b,
+                x0,
+                None,
+                opts.paper_tolerance,
+                opts.max_iterations,
+            );
+            diag.ms_solve = ms(t);
+            diag.iterations = out.iterations;
+            diag.true_relative_residual = out.true_relative_residual;
+            diag.converged = out.converged;
+            let mut z = fixed;
+            free.scatter(&out.x, &z.clone(), &mut z);
+            let c: Vec<f64> = (0..n).map(|i| z[i] - nodes.depth[i]).collect();
+            (c, Domain::Depth)
+        }
+        Mode::Diffuse => {
+            let t = Instant::now();
+            let fixed: Vec<f64> = (0..n)
+                .map(|i| match nodes.landmark[i] {
+                    Some(g) => match opts.domain {
+                        Domain::Inverse => 1.0 / g - 1.0 / nodes.depth[i],
+                        Domain::Depth => g - nodes.depth[i],
+                    },
+                    None => 0.0,
+                })
+                .collect();
+            let sys = DiffusionSystem::new(&graph, &incoming, &free, opts.lambda);
+            let b = sys.rhs(&fixed);
+            let inv_diag = sys.inverse_diagonal();
+            let out = solve::conjugate_gradient(
+                &|x, y| sys.apply(x, y),
+                &b,
+                vec![0.0; free.nodes.len()],
+                Some(&inv_diag),
+                opts.tolerance,
+                opts.max_iterations,
+            );
+            diag.ms_solve = ms(t);
+            diag.iterations = out.iterations;
+            diag.true_relative_residual = out.true_relative_residual;
+            diag.converged = out.converged;
+            let mut c = vec![0.0; n];
+            free.scatter(&out.x, &fixed, &mut c);
+            (c, opts.domain)
+        }
+    };
+
+    let mut result = depth.clone();
+    for &(pixel, node) in &nodes.members {
+        let p = pixel as usize;
+        let z = depth.data[p] as f64;
+        let c = correction[node as usize];
+        let new = match domain {
+            Domain::Depth => z + c,
+            Domain::Inverse => 1.0 / (1.0 / z + c),
+        };
+        let g = lidar.data[p];
+        if DepthMap::valid(g) && select::passes_gate(z, g as f64, opts) {
+            result.data[p] = g;
+        } else if new.is_finite() && new > 0.0 {
+            result.data[p] = new as f32;
+        } else {
+            diag.rejected_outputs += 1;
+        }
+    }
+    diag.ms_total = ms(t_total);
+    Corrected {
+        depth: result,
+        diagnostics: diag,
+    }
+}
+
+#[cfg(test)]
+mod tests;

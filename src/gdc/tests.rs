@@ -1,0 +1,420 @@
+//! GDC checks against independent computations: dense direct solves in
+//! f64, the paper's toy property, a synthetic scene with known depth, and
+//! determinism across thread counts.
+
+use faer::linalg::solvers::Solve;
+use faer::Mat;
+use proptest::prelude::*;
+
+use super::graph::{incoming, knn_graph};
+use super::problem::{DiffusionSystem, FreeSet, PaperSystem};
+use super::solve::conjugate_gradient;
+use super::weights::reconstruction_weights;
+use super::*;
+use crate::camera::tests::object_calib;
+use crate::camera::Calibration;
+
+/// A small wavy surface with distinct depths and a few landmarks.
+fn small_problem() -> (Vec<[f32; 3]>, Vec<f64>, Vec<Option<f64>>) {
+    let mut pts = Vec::new();
+    let mut landmark = Vec::new();
+    for i in 0..12 {
+        for j in 0..10 {
+            let x = i as f32 * 0.3;
+            let y = j as f32 * 0.2;
+            let z = 8.0 + 0.4 * x + 0.2 * (3.0 * y).sin();
+            pts.push([x, y, z]);
+            landmark.push(if j % 4 == 1 && i % 3 == 0 {
+                Some(z as f64 + 0.3 + 0.05 * i as f64)
+            } else {
+                None
+            });
+        }
+    }
+    let depth = pts.iter().map(|p| p[2] as f64).collect();
+    (pts, depth, landmark)
+}
+
+fn dense_solve(m: &Mat<f64>, b: &[f64]) -> Vec<f64> {
+    let rhs = Mat::from_fn(b.len(), 1, |i, _| b[i]);
+    let x = m.full_piv_lu().solve(&rhs);
+    (0..b.len()).map(|i| x[(i, 0)]).collect()
+}
+
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let num: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let den: f64 = b.iter().map(|y| y * y).sum::<f64>().sqrt();
+    num / den
+}
+
+#[test]
+fn paper_cg_matches_dense_direct_solve() {
+    let (pts, depth, landmark) = small_problem();
+    let n = pts.len();
+    let g = knn_graph(&pts, 10);
+    let inc = incoming(&g, n);
+    let w = reconstruction_weights(&g, &depth, 1e-12);
+    let free = FreeSet::new(&landmark.iter().map(|l| l.is_none()).collect::<Vec<_>>());
+    let fixed: Vec<f64> = (0..n).map(|i| landmark[i].unwrap_or(depth[i])).collect();
+    let sys = PaperSystem {
+        graph: &g,
+        incoming: &inc,
+        weights: &w,
+        free: &free,
+    };
+    let b = sys.rhs(&fixed);
+    let x0: Vec<f64> = free.nodes.iter().map(|&m| depth[m as usize]).collect();
+    let out = conjugate_gradient(&|x, y| sys.apply(x, y), &b, x0, None, 1e-14, 100_000);
+
+    // Independent: assemble A = I - W densely, M = A_U^T A_U, b = -A_U^T A_L g.
+    let mut a = Mat::<f64>::zeros(n, n);
+    for i in 0..n {
+        a[(i, i)] += 1.0;
+        for (slot, j) in g.neighbours[i * 10..(i + 1) * 10].iter().enumerate() {
+            a[(i, *j as usize)] -= w[i * 10 + slot];
+        }
+    }
+    let u: Vec<usize> = free.nodes.iter().map(|&m| m as usize).collect();
+    let m = Mat::from_fn(u.len(), u.len(), |p, q| {
+        (0..n).map(|r| a[(r, u[p])] * a[(r, u[q])]).sum()
+    });
+    let bd: Vec<f64> = u
+        .iter()
+        .map(|&p| {
+            -(0..n)
+                .map(|r| {
+                    let af: f64 = (0..n)
+                        .filter(|c| landmark[*c].is_some())
+                        .map(|c| a[(r, c)] * fixed[c])
+                        .sum();
+                    a[(r, p)] * af
+                })
+                .sum::<f64>()
+        })
+        .collect();
+    let direct = dense_solve(&m, &bd);
+    // The true residual, computed here, not taken from the solver.
+    let mut mx = vec![0.0; u.len()];
+    sys.apply(&out.x, &mut mx);
+    let true_res = rel_diff(&mx, &b);
+    assert!(true_res < 1e-9, "true residual {true_res}");
+    let d = rel_diff(&out.x, &direct);
+    assert!(d <= 1e-8, "CG vs direct: {d}");
+}
+
+#[test]
+fn diffusion_cg_matches_dense_direct_solve() {
+    let (pts, depth, landmark) = small_problem();
+    let n = pts.len();
+    let g = knn_graph(&pts, 10);
+    let inc = incoming(&g, n);
+    let free = FreeSet::new(&landmark.iter().map(|l| l.is_none()).collect::<Vec<_>>());
+    let c_fixed: Vec<f64> = (0..n)
+        .map(|i| landmark[i].map_or(0.0, |l| 1.0 / l - 1.0 / depth[i]))
+        .collect();
+    let lambda = 0.01;
+    let sys = DiffusionSystem::new(&g, &inc, &free, lambda);
+    let b = sys.rhs(&c_fixed);
+    let out = conjugate_gradient(
+        &|x, y| sys.apply(x, y),
+        &b,
+        vec![0.0; b.len()],
+        Some(&sys.inverse_diagonal()),
+        1e-14,
+        100_000,
+    );
+    // Independent: weighted adjacency from the directed edges, both ways.
+    let mut adj = Mat::<f64>::zeros(n, n);
+    for i in 0..n {
+        for j in g.row(i) {
+            adj[(i, j)] += 1.0;
+            adj[(j, i)] += 1.0;
+        }
+    }
+    let deg: Vec<f64> = (0..n).map(|i| (0..n).map(|j| adj[(i, j)]).sum()).collect();
+    let u: Vec<usize> = free.nodes.iter().map(|&m| m as usize).collect();
+    let m = Mat::from_fn(u.len(), u.len(), |p, q| {
+        let (i, j) = (u[p], u[q]);
+        if i == j {
+            deg[i] * (1.0 + lambda) - adj[(i, i)]
+        } else {
+            -adj[(i, j)]
+        }
+    });
+    let bd: Vec<f64> = u
+        .iter()
+        .map(|&i| (0..n).map(|j| adj[(i, j)] * c_fixed[j]).sum())
+        .collect();
+    let direct = dense_solve(&m, &bd);
+    let d = rel_diff(&out.x, &direct);
+    assert!(d <= 1e-8, "CG vs direct: {d}");
+}
+
+/// A synthetic scene: a ground plane and a box seen by the object-frame
+/// camera, with the stereo depth biased by a constant disparity offset.
+fn synthetic_scene(c: &Calibration, w: usize, h: usize) -> (DepthMap, DepthMap, DepthMap) {
+    let mut truth = DepthMap::zeros(w, h);
+    for v in 0..h {
+        for u in 0..w {
+            // Ray direction in the camera frame for depth 1.
+            let p = c.image_to_rect(u as f64, v as f64, 1.0);
+            let camera_height = 1.65;
+            let mut z = if p[1] > 0.01 {
+                camera_height / p[1]
+            } else {
+                0.0
+            };
+            // A box front face at z = 25 m for -3 < x < 3, up to 2 m high.
+            let zb = 25.0;
+            let q = c.image_to_rect(u as f64, v as f64, zb);
+            if q[0] > -3.0
+                && q[0] < 3.0
+                && q[1] > camera_height - 2.0
+                && q[1] < camera_height
+                && (z == 0.0 || zb < z)
+            {
+                z = zb;
+            }
+            if z > 0.0 && z < 90.0 {
+                truth.data[v * w + u] = z as f32;
+            }
+        }
+    }
+    let fb = c.fb();
+    let stereo = DepthMap {
+        data: truth
+            .data
+            .iter()
+            .map(|&z| {
+                if z > 0.0 {
+                    (fb / (fb / z as f64 - 0.4)).clamp(0.0, 200.0) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+        ..truth.clone()
+    };
+    // Landmarks: every 7th row, every 2nd column, like LiDAR beams.
+    let mut lidar = DepthMap::zeros(w, h);
+    for v in (0..h).step_by(7) {
+        for u in (0..w).step_by(2) {
+            lidar.data[v * w + u] = truth.data[v * w + u];
+        }
+    }
+    (truth, stereo, lidar)
+}
+
+fn mean_abs_error(a: &DepthMap, truth: &DepthMap, skip: &DepthMap) -> f64 {
+    let mut s = 0.0;
+    let mut n = 0;
+    for i in 0..a.data.len() {
+        if truth.data[i] > 0.0 && skip.data[i] == 0.0 && a.data[i] > 0.0 {
+            s += (a.data[i] - truth.data[i]).abs() as f64;
+            n += 1;
+        }
+    }
+    s / n as f64
+}
+
+#[test]
+fn both_modes_correct_a_disparity_bias() {
+    let c = object_calib();
+    let (truth, stereo, lidar) = synthetic_scene(&c, 1242, 375);
+    let opts_for = |mode| GdcOptions {
+        mode,
+        band: None,
+        gate: 10.0,
+        ..GdcOptions::default()
+    };
+    let before = mean_abs_error(&stereo, &truth, &lidar);
+    for mode in [Mode::Diffuse, Mode::Paper] {
+        let out = correct(&stereo, &c, &lidar, &opts_for(mode)).unwrap();
+        let after = mean_abs_error(&out.depth, &truth, &lidar);
+        let d = &out.diagnostics;
+        assert!(d.landmarks_used > 1000, "{d:?}");
+        match mode {
+            Mode::Diffuse => assert!(after < 0.05 * before, "diffuse: {before} -> {after}"),
+            Mode::Paper => assert!(after < 0.7 * before, "paper: {before} -> {after}"),
+        }
+    }
+}
+
+#[test]
+fn landmark_pixels_take_lidar_depth_and_outside_pixels_keep_stereo() {
+    let c = object_calib().scaled(300.0 / 1242.0);
+    let (_, stereo, lidar) = synthetic_scene(&c, 300, 90);
+    let opts = GdcOptions {
+        band: None,
+        gate: 10.0,
+        ..GdcOptions::default()
+    };
+    let out = correct(&stereo, &c, &lidar, &opts).unwrap();
+    let mut landmarks_checked = 0;
+    for i in 0..stereo.data.len() {
+        let z = stereo.data[i];
+        let kept = z > 1.0 && z < 80.0;
+        if lidar.data[i] > 0.0 && kept && (z - lidar.data[i]).abs() < 10.0 {
+            let (u, v) = ((i % 300) as f64, (i / 300) as f64);
+            let p = c.image_to_rect(u, v, z as f64);
+            if p[1] >= -1.0 && p[1] < 2.5 && p[0] >= -40.0 && p[0] < 40.0 {
+                assert_eq!(out.depth.data[i], lidar.data[i]);
+                landmarks_checked += 1;
+            }
+        }
+        if z >= 80.0 || z == 0.0 {
+            assert_eq!(out.depth.data[i].to_bits(), z.to_bits());
+        }
+    }
+    assert!(landmarks_checked > 100);
+}
+
+#[test]
+fn paper_mode_moves_a_component_with_its_single_landmark() {
+    // The paper's toy: a fronto-parallel patch (constant depth) with one
+    // landmark; moving the landmark by delta moves every point by delta.
+    let (w, h) = (40, 30);
+    let c = object_calib();
+    let stereo = DepthMap::from_vec(w, h, vec![10.0; w * h]).unwrap();
+    let mut lidar = DepthMap::zeros(w, h);
+    let opts = GdcOptions {
+        mode: Mode::Paper,
+        band: None,
+        region: Region {
+            z: [1.0, 80.0],
+            x: [-1e3, 1e3],
+            y: [-1e3, 1e3],
+        },
+        paper_tolerance: 1e-12,
+        max_iterations: 100_000,
+        ..GdcOptions::default()
+    };
+    lidar.data[15 * w + 20] = 10.5;
+    let a = correct(&stereo, &c, &lidar, &opts).unwrap();
+    lidar.data[15 * w + 20] = 10.8;
+    let b = correct(&stereo, &c, &lidar, &opts).unwrap();
+    assert_eq!(a.diagnostics.components, 1);
+    for i in 0..w * h {
+        let moved = (b.depth.data[i] - a.depth.data[i]) as f64;
+        assert!((moved - 0.3).abs() < 1e-4, "pixel {i} moved {moved}");
+    }
+}
+
+#[test]
+fn bit_identical_for_any_thread_count_and_voxels_carry_corrections() {
+    let c = object_calib().scaled(0.5);
+    let (truth, stereo, lidar) = synthetic_scene(&c, 621, 188);
+    for voxel in [None, Some(0.1)] {
+        let mut results = Vec::new();
+        for threads in [1, 2, 3] {
+            let opts = GdcOptions {
+                band: None,
+                gate: 10.0,
+                voxel,
+                threads: Some(threads),
+                ..GdcOptions::default()
+            };
+            results.push(correct(&stereo, &c, &lidar, &opts).unwrap());
+        }
+        for r in &results[1..] {
+            assert!(r
+                .depth
+                .data
+                .iter()
+                .zip(&results[0].depth.data)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+        let d = &results[0].diagnostics;
+        if voxel.is_some() {
+            assert!(d.points < d.kept_pixels, "{d:?}");
+        }
+        let before = mean_abs_error(&stereo, &truth, &lidar);
+        let after = mean_abs_error(&results[0].depth, &truth, &lidar);
+        assert!(after < 0.2 * before, "voxel {voxel:?}: {before} -> {after}");
+    }
+}
+
+#[test]
+fn rejects_bad_options_and_sizes() {
+    let d = DepthMap::zeros(10, 10);
+    let c = object_calib();
+    let e = correct(&d, &c, &DepthMap::zeros(9, 10), &GdcOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lidar") && e.contains("9x10"), "{e}");
+    for (opts, field) in [
+        (
+            GdcOptions {
+                k: 0,
+                ..Default::default()
+            },
+            "gdc.k",
+        ),
+        (
+            GdcOptions {
+                band: Some([3.0, 1.0]),
+                ..Default::default()
+            },
+            "gdc.band",
+        ),
+        (
+            GdcOptions {
+                voxel: Some(-1.0),
+                ..Default::default()
+            },
+            "gdc.voxel",
+        ),
+        (
+            GdcOptions {
+                gate: f64::NAN,
+                ..Default::default()
+            },
+            "gdc.gate",
+        ),
+        (
+            GdcOptions {
+                tolerance: 0.0,
+                ..Default::default()
+            },
+            "gdc.tolerance",
+        ),
+    ] {
+        let e = correct(&d, &c, &d, &opts).unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
+    let out = correct(&d, &c, &d, &GdcOptions::default()).unwrap();
+    assert_eq!(out.diagnostics.points, 0);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    #[test]
+    fn any_depth_map_gives_finite_positive_output(
+        cells in proptest::collection::vec(prop_oneof![
+            Just(0.0f32), Just(f32::NAN), Just(f32::INFINITY), Just(-3.0), Just(12.0), 2.0f32..70.0
+        ], 48),
+        lidar_cells in proptest::collection::vec(prop_oneof![Just(0.0f32), 2.0f32..70.0, Just(f32::NAN)], 48),
+        mode in prop_oneof![Just(Mode::Diffuse), Just(Mode::Paper)],
+    ) {
+        // 48 cells upsampled to 96x64 patches: constant patches, holes, junk.
+        let (w, h) = (96, 64);
+        let data: Vec<f32> = (0..w * h).map(|i| cells[((i / w) / 11) * 8 + (i % w) / 12]).collect();
+        let ldata: Vec<f32> = (0..w * h).map(|i| if i % 5 == 0 { lidar_cells[(i * 7) % 48] } else { 0.0 }).collect();
+        let depth = DepthMap::from_vec(w, h, data).unwrap();
+        let lidar = DepthMap::from_vec(w, h, ldata).unwrap();
+        let c = object_calib().scaled(0.1);
+        let opts = GdcOptions { mode, band: None, region: Region { z: [1.0, 80.0], x: [-1e3, 1e3], y: [-1e3, 1e3] }, ..Default::default() };
+        let out = correct(&depth, &c, &lidar, &opts).unwrap();
+        for (a, b) in out.depth.data.iter().zip(&depth.data) {
+            if DepthMap::valid(*b) {
+                prop_assert!(a.is_finite() && *a > 0.0, "{b} -> {a}");
+            }
+        }
+        prop_assert!(out.diagnostics.true_relative_residual.is_finite());
+    }
+}
