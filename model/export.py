@@ -63,6 +63,10 @@ def build(args):
                     license="MIT")
     else:
         raise SystemExit(f"unknown kind {args.kind}")
+    if args.subpixel_deconv:
+        net.eval()
+        psmnet.use_subpixel_deconvs(net)
+        meta["name"] += "-spdc"
     model = psmnet.StereoDepth(net, DEPTH_MIN, DEPTH_MAX).eval()
     if args.kind == "sdn":
         model = net.contract_wrapper(DEPTH_MIN, DEPTH_MAX).eval()
@@ -128,6 +132,8 @@ def main():
     ap.add_argument("--kind", choices=["psmnet", "sdn", "tiny"], default="psmnet")
     ap.add_argument("--out", required=True)
     ap.add_argument("--tail", choices=["full", "quarter"], default="full")
+    ap.add_argument("--subpixel-deconv", action="store_true",
+                    help="rewrite ConvTranspose3d+BN as Conv3d + pixel shuffle (exact; quantisable)")
     ap.add_argument("--checkpoint", help="SDN checkpoint (train_sdn.py)")
     ap.add_argument("--height", type=int, default=384)
     ap.add_argument("--width", type=int, default=1248)

@@ -264,3 +264,57 @@ class StereoDepth(nn.Module):
         depth = fb.reshape(-1, 1, 1) / torch.clamp(disp, min=self.eps)
         depth = torch.clamp(depth, self.depth_min, self.depth_max)
         return depth, disp
+
+
+class SubpixelDeconvBN(nn.Module):
+    """ConvTranspose3d(k=3, s=2, p=1, output_padding=1) + BatchNorm3d (eval) as
+    one Conv3d(k=2) with 8x output channels on the input padded by one voxel at
+    the far end of each axis, followed by a 3D pixel shuffle. Exact in eval mode;
+    exists because ONNX Runtime quantises Conv but not 3D ConvTranspose.
+
+    1D: y[2j] = w[1] x[j], y[2j+1] = w[2] x[j] + w[0] x[j+1].
+    """
+
+    def __init__(self, deconv: nn.ConvTranspose3d, bn: nn.BatchNorm3d):
+        super().__init__()
+        W = deconv.weight.detach()                                   # [Cin, Cout, 3, 3, 3]
+        cin, cout = W.shape[0], W.shape[1]
+        s = (bn.weight / torch.sqrt(bn.running_var + bn.eps)).detach()
+        t = (bn.bias - bn.running_mean * s).detach()
+        taps = {0: (1, None), 1: (2, 0)}                             # phase -> kernel index at offset 0, +1
+        k = torch.zeros(8, cout, cin, 2, 2, 2)
+        for pd in (0, 1):
+            for ph in (0, 1):
+                for pw in (0, 1):
+                    ph_i = (pd * 2 + ph) * 2 + pw
+                    for od in (0, 1):
+                        for oh in (0, 1):
+                            for ow in (0, 1):
+                                kd, kh, kw = taps[pd][od], taps[ph][oh], taps[pw][ow]
+                                if kd is None or kh is None or kw is None:
+                                    continue
+                                k[ph_i, :, :, od, oh, ow] = W[:, :, kd, kh, kw].t()
+        k = k * s.reshape(1, cout, 1, 1, 1, 1)
+        self.cout = cout
+        self.conv = nn.Conv3d(cin, 8 * cout, kernel_size=2, bias=True)
+        with torch.no_grad():
+            self.conv.weight.copy_(k.reshape(8 * cout, cin, 2, 2, 2))
+            self.conv.bias.copy_(t.repeat(8))
+
+    def forward(self, x):
+        n, _, d, h, w = x.shape
+        y = self.conv(F.pad(x, (0, 1, 0, 1, 0, 1)))                  # [N, 8*Cout, D, H, W]
+        y = y.reshape(n, 2, 2, 2, self.cout, d, h, w)
+        y = y.permute(0, 4, 5, 1, 6, 2, 7, 3)                        # [N, Cout, D, 2, H, 2, W, 2]
+        return y.reshape(n, self.cout, 2 * d, 2 * h, 2 * w)
+
+
+def use_subpixel_deconvs(net: nn.Module) -> nn.Module:
+    """Replace every hourglass conv5/conv6 (ConvTranspose3d + BN) in place (eval only)."""
+    for m in net.modules():
+        if isinstance(m, Hourglass):
+            for name in ("conv5", "conv6"):
+                seq = getattr(m, name)
+                if isinstance(seq, nn.Sequential):
+                    setattr(m, name, SubpixelDeconvBN(seq[0], seq[1]))
+    return net
