@@ -1,36 +1,19 @@
-//! The `plpp` command line: thin wrappers over the library.
+use clap::Parser;
 
-use clap::{Parser, Subcommand};
+mod cli;
 
-#[derive(Parser)]
-#[command(name = "plpp", version, about = "Pseudo-LiDAR++ as a service")]
-struct Cli {
-    /// Log as JSON lines instead of text.
-    #[arg(long, global = true, env = "PLPP_LOG_JSON")]
-    log_json: bool,
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// Stereo pair -> depth map (.png or .npy).
-    Estimate(plpp::stereo::cli::EstimateArgs),
-    /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
-    Serve(plpp::service::Config),
-}
-
-fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
-    init_logging(cli.log_json);
-    match cli.command {
-        Command::Estimate(a) => a.run()?,
-        Command::Serve(c) => tokio::runtime::Runtime::new()?.block_on(plpp::service::serve(c))?,
+fn main() -> std::process::ExitCode {
+    let args = cli::Cli::parse();
+    init_logging(args.log_json);
+    match cli::run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
-    Ok(())
 }
 
-/// Logs to stderr; the level comes from `RUST_LOG` (default `info`).
 fn init_logging(json: bool) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
