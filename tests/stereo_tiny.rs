@@ -1,0 +1,89 @@
+//! The stereo session with the tiny committed model: contract check at load,
+//! batches of different image sizes, batching does not change results.
+
+mod common;
+
+use plpp::rgb::RgbImage;
+use plpp::stereo::{SessionConfig, StereoModel, StereoPair};
+
+fn config() -> SessionConfig {
+    SessionConfig {
+        intra_op_threads: 1,
+        ..SessionConfig::default()
+    }
+}
+
+fn textured(w: usize, h: usize, seed: u32) -> RgbImage {
+    let data = (0..w * h * 3)
+        .map(|i| ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 24) as u8)
+        .collect();
+    RgbImage::from_raw("left", w, h, data).unwrap()
+}
+
+#[test]
+fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
+    if !common::ort("refuses_a_model_without_its_contract") {
+        return;
+    }
+    let path = common::root().join("tests/data/tiny_missing_metadata.onnx");
+    let e = StereoModel::load(&path, &config()).err().expect("refused").to_string();
+    assert!(e.contains("padding") && e.contains("license"), "{e}");
+    assert!(!e.contains("depth_max"), "only the missing keys are named: {e}");
+    let e = StereoModel::load(&common::root().join("models/none.onnx"), &config())
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("not found"), "{e}");
+}
+
+#[test]
+fn batch_of_two_sizes_matches_single_runs() {
+    if !common::ort("batch_of_two_sizes_matches_single_runs") {
+        return;
+    }
+    let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
+    assert_eq!(model.info().name, "tiny-random");
+    let (a, b) = (textured(1241, 376, 1), textured(1226, 370, 2));
+    let pa = StereoPair { left: &a, right: &b.clone(), fb: 380.0 };
+    // a pair must be one size: use the same image shifted for the right view
+    let ar = textured(1241, 376, 3);
+    let br = textured(1226, 370, 4);
+    let pa = StereoPair { right: &ar, ..pa };
+    let pb = StereoPair { left: &b, right: &br, fb: 390.0 };
+    let both = model.infer(&[pa, pb]).unwrap();
+    assert_eq!((both[0].width, both[0].height), (1241, 376));
+    assert_eq!((both[1].width, both[1].height), (1226, 370));
+    let alone_a = model.infer(&[pa]).unwrap().remove(0);
+    let alone_b = model.infer(&[pb]).unwrap().remove(0);
+    for (batched, alone) in [(&both[0], &alone_a), (&both[1], &alone_b)] {
+        let worst = batched
+            .data
+            .iter()
+            .zip(&alone.data)
+            .map(|(x, y)| ((x - y) / y).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 1e-5, "batched vs alone: {worst}");
+        assert!(alone.data.iter().all(|d| d.is_finite() && *d >= 1.0 && *d <= 400.0));
+    }
+    // fb enters the depth: the same pair with twice the fb gives twice the depth
+    let doubled = model
+        .infer(&[StereoPair { fb: 760.0, ..pa }])
+        .unwrap()
+        .remove(0);
+    let ratio = doubled.data[1000] / alone_a.data[1000];
+    assert!((ratio - 2.0).abs() < 1e-3, "{ratio}");
+}
+
+#[test]
+fn mismatched_pair_is_refused_naming_right() {
+    if !common::ort("mismatched_pair_is_refused_naming_right") {
+        return;
+    }
+    let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
+    let (a, b) = (textured(640, 300, 1), textured(600, 300, 2));
+    let e = model
+        .infer(&[StereoPair { left: &a, right: &b, fb: 380.0 }])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("right"), "{e}");
+}
