@@ -251,12 +251,19 @@ fn correct_response(r: PipelineResult) -> pb::CorrectResponse {
     }
 }
 
-/// The deadline of a call, from its `grpc-timeout` header.
+/// The deadline of a call, from its `grpc-timeout` header, brought forward
+/// by a small margin: tonic's transport cancels the call itself at the
+/// exact deadline (as CANCELLED), so answering DEADLINE_EXCEEDED a little
+/// earlier is what lets the caller see the true reason.
 fn deadline<T>(req: &Request<T>) -> Option<Instant> {
-    req.metadata()
+    let now = Instant::now();
+    let d = req
+        .metadata()
         .get("grpc-timeout")
         .and_then(|v| v.to_str().ok())
-        .and_then(|v| grpc_deadline(v, Instant::now()))
+        .and_then(|v| grpc_deadline(v, now))?;
+    let margin = ((d - now) / 10).min(std::time::Duration::from_millis(10));
+    Some(d - margin)
 }
 
 /// Runs `work` within the call's deadline: the pipeline refuses stages that

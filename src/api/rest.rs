@@ -376,7 +376,7 @@ where
     }
 }
 
-#[utoipa::path(post, path = "/v1/estimate",
+#[utoipa::path(post, tag = "plpp", path = "/v1/estimate",
     params(("output" = Option<String>, Query, description = "depth_png, points_bin or points_ply: one binary artefact instead of JSON"),
            ("x-request-timeout-ms" = Option<u64>, Header, description = "deadline in ms"),
            ("x-request-id" = Option<String>, Header, description = "request id")),
@@ -402,7 +402,7 @@ async fn estimate(
     .await
 }
 
-#[utoipa::path(post, path = "/v1/correct",
+#[utoipa::path(post, tag = "plpp", path = "/v1/correct",
     params(("output" = Option<String>, Query, description = "depth_png, points_bin or points_ply"),
            ("x-request-timeout-ms" = Option<u64>, Header, description = "deadline in ms")),
     request_body(content = CorrectJson, description = "JSON, or multipart/form-data with parts depth, calib, lidar | lidar_depth, ground_truth, left, options",
@@ -426,7 +426,7 @@ async fn correct(
     .await
 }
 
-#[utoipa::path(get, path = "/v1/model", responses((status = 200, description = "model and batching settings")))]
+#[utoipa::path(get, tag = "plpp", path = "/v1/model", responses((status = 200, description = "model and batching settings")))]
 async fn model(axum::extract::State(state): axum::extract::State<State>) -> Response {
     let i = super::grpc::model_info(&state);
     Json(serde_json::json!({
@@ -442,12 +442,12 @@ async fn model(axum::extract::State(state): axum::extract::State<State>) -> Resp
     .into_response()
 }
 
-#[utoipa::path(get, path = "/healthz", responses((status = 200, description = "alive")))]
+#[utoipa::path(get, tag = "plpp", path = "/healthz", responses((status = 200, description = "alive")))]
 async fn healthz() -> &'static str {
     "ok\n"
 }
 
-#[utoipa::path(get, path = "/readyz", responses((status = 200, description = "model loaded and warmed up"), (status = 503, description = "not yet")))]
+#[utoipa::path(get, tag = "plpp", path = "/readyz", responses((status = 200, description = "model loaded and warmed up"), (status = 503, description = "not yet")))]
 async fn readyz(axum::extract::State(state): axum::extract::State<State>) -> Response {
     if state.pipeline.batcher.is_ready() {
         (StatusCode::OK, "ready\n").into_response()
@@ -456,7 +456,7 @@ async fn readyz(axum::extract::State(state): axum::extract::State<State>) -> Res
     }
 }
 
-#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "Prometheus text")))]
+#[utoipa::path(get, tag = "plpp", path = "/metrics", responses((status = 200, description = "Prometheus text")))]
 async fn metrics(axum::extract::State(state): axum::extract::State<State>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],

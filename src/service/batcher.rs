@@ -94,6 +94,10 @@ impl Batcher {
             pending: batcher.pending.clone(),
             metrics: batcher.metrics.clone(),
         };
+        // Publish the gauges at zero, so that a scrape before the first
+        // request shows them.
+        batcher.metrics.queue_depth(0);
+        batcher.metrics.gdc_busy(0);
         let ready = batcher.ready.clone();
         let handle = std::thread::Builder::new()
             .name("plpp-model".into())

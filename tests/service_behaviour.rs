@@ -1,0 +1,190 @@
+//! Queueing behaviour: batching, a full queue refuses, a passed deadline is
+//! dropped, a cancelled call's work is removed, shutdown drains. A long
+//! `max_queue_delay` holds requests in the queue long enough to act on them
+//! with the fast tiny model.
+
+mod common;
+
+use std::time::Duration;
+
+use serde_json::Value;
+
+#[tokio::test]
+async fn concurrent_requests_are_batched() {
+    let Some(k) = common::kitti("concurrent_requests_are_batched") else { return };
+    if !common::ort("concurrent_requests_are_batched") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 4;
+        c.max_queue_delay_ms = 400;
+    })
+    .await;
+    // two frame sizes in one batch: 1241x376 and 1226x370
+    let frames = [common::frame(&k, "000000"), common::frame(&k, "040004")];
+    let http = reqwest::Client::new();
+    let url = format!("http://{}/v1/estimate", s.http_addr);
+    let mut tasks = Vec::new();
+    for i in 0..4 {
+        let form = common::form(&frames[i % 2], false, None);
+        let (http, url) = (http.clone(), url.clone());
+        tasks.push(tokio::spawn(async move {
+            let r = http.post(url).multipart(form).send().await.unwrap();
+            assert_eq!(r.status(), 200);
+            r.json::<Value>().await.unwrap()
+        }));
+    }
+    let mut sizes = Vec::new();
+    for t in tasks {
+        let j = t.await.unwrap();
+        sizes.push(j["timings"]["batch_size"].as_u64().unwrap());
+    }
+    let m = common::metrics(s.http_addr).await;
+    let runs = common::metric(&m, "plpp_batch_size_count");
+    let singles = common::metric(&m, r#"plpp_batch_size_bucket{le="1"}"#);
+    assert!(runs < 4.0 && singles < runs, "batches: {runs} runs, {singles} of size 1; {sizes:?}");
+    assert!(sizes.iter().any(|&b| b > 1), "{sizes:?}");
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn full_queue_refuses_at_once_with_retry_after() {
+    let Some(k) = common::kitti("full_queue_refuses") else { return };
+    if !common::ort("full_queue_refuses") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 8;
+        c.max_queue_delay_ms = 1500;
+        c.queue_capacity = 2;
+    })
+    .await;
+    let f = common::frame(&k, "000000");
+    let http = reqwest::Client::new();
+    let url = format!("http://{}/v1/estimate", s.http_addr);
+    let mut waiting = Vec::new();
+    for _ in 0..2 {
+        let (http, url, form) = (http.clone(), url.clone(), common::form(&f, false, None));
+        waiting.push(tokio::spawn(async move { http.post(url).multipart(form).send().await.unwrap().status() }));
+    }
+    let depth = common::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
+    assert_eq!(depth, 2.0);
+    let t0 = std::time::Instant::now();
+    let r = http.post(&url).multipart(common::form(&f, false, None)).send().await.unwrap();
+    assert_eq!(r.status(), 429);
+    assert_eq!(r.headers()["retry-after"], "1");
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["error"]["code"], "RESOURCE_EXHAUSTED");
+    assert!(t0.elapsed() < Duration::from_millis(1000), "refused at once: {:?}", t0.elapsed());
+    // gRPC says the same
+    let mut client = common::grpc_client(s.grpc_addr).await;
+    let e = client.estimate(common::estimate_request(&f, false)).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted);
+    assert_eq!(e.metadata().get("retry-after").unwrap(), "1");
+    for w in waiting {
+        assert_eq!(w.await.unwrap(), 200);
+    }
+    let m = common::metrics(s.http_addr).await;
+    assert_eq!(common::metric(&m, r#"plpp_dropped_total{reason="queue_full"}"#), 2.0);
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn passed_deadline_is_dropped_before_the_model() {
+    let Some(k) = common::kitti("passed_deadline_is_dropped") else { return };
+    if !common::ort("passed_deadline_is_dropped") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 8;
+        c.max_queue_delay_ms = 600;
+    })
+    .await;
+    let f = common::frame(&k, "000000");
+    let r = reqwest::Client::new()
+        .post(format!("http://{}/v1/estimate", s.http_addr))
+        .header("x-request-timeout-ms", "150")
+        .multipart(common::form(&f, false, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 504);
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["error"]["code"], "DEADLINE_EXCEEDED");
+    // gRPC: the grpc-timeout header as a client sends it (set here by hand,
+    // so that the client does not race the server with its own timer)
+    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut req = tonic::Request::new(common::estimate_request(&f, false));
+    req.metadata_mut().insert("grpc-timeout", "150m".parse().unwrap());
+    let e = client.estimate(req).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
+    // when the batch window closes, both are dropped, not run
+    let dropped = common::wait_metric(s.http_addr, r#"plpp_dropped_total{reason="deadline"}"#, 2.0, Duration::from_secs(3)).await;
+    assert_eq!(dropped, 2.0);
+    let m = common::metrics(s.http_addr).await;
+    // only the warm-up ran the model (it is not a batch)
+    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn cancelled_call_removes_its_queued_work() {
+    let Some(k) = common::kitti("cancelled_call_removes_work") else { return };
+    if !common::ort("cancelled_call_removes_work") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 8;
+        c.max_queue_delay_ms = 600;
+    })
+    .await;
+    let f = common::frame(&k, "000000");
+    let mut client = common::grpc_client(s.grpc_addr).await;
+    // no deadline sent: the client gives up by dropping the call (RST_STREAM)
+    let call = client.estimate(common::estimate_request(&f, false));
+    assert!(tokio::time::timeout(Duration::from_millis(200), call).await.is_err());
+    let n = common::wait_metric(s.http_addr, r#"plpp_dropped_total{reason="cancelled"}"#, 1.0, Duration::from_secs(3)).await;
+    assert_eq!(n, 1.0);
+    let m = common::metrics(s.http_addr).await;
+    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    assert_eq!(common::metric(&m, "plpp_queue_depth"), 0.0);
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn shutdown_drains_in_flight_work_and_stops_accepting() {
+    let Some(k) = common::kitti("shutdown_drains") else { return };
+    if !common::ort("shutdown_drains") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 8;
+        c.max_queue_delay_ms = 500;
+    })
+    .await;
+    let f = common::frame(&k, "000000");
+    let url = format!("http://{}/v1/estimate", s.http_addr);
+    let form = common::form(&f, false, None);
+    let inflight = tokio::spawn(async move {
+        reqwest::Client::new().post(url).multipart(form).send().await.unwrap().status()
+    });
+    let depth = common::wait_metric(s.http_addr, "plpp_queue_depth", 1.0, Duration::from_secs(5)).await;
+    assert_eq!(depth, 1.0);
+    let http_addr = s.http_addr;
+    s.shutdown();
+    let t0 = std::time::Instant::now();
+    tokio::time::timeout(Duration::from_secs(10), s.wait())
+        .await
+        .expect("stops within the grace period")
+        .unwrap();
+    assert_eq!(inflight.await.unwrap(), 200, "the queued request finished");
+    assert!(t0.elapsed() < Duration::from_secs(5));
+    assert!(
+        reqwest::get(format!("http://{http_addr}/healthz")).await.is_err(),
+        "no longer accepting"
+    );
+}
