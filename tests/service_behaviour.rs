@@ -11,7 +11,9 @@ use serde_json::Value;
 
 #[tokio::test]
 async fn concurrent_requests_are_batched() {
-    let Some(k) = common::kitti("concurrent_requests_are_batched") else { return };
+    let Some(k) = common::kitti("concurrent_requests_are_batched") else {
+        return;
+    };
     if !common::ort("concurrent_requests_are_batched") {
         return;
     }
@@ -42,7 +44,10 @@ async fn concurrent_requests_are_batched() {
     let m = common::metrics(s.http_addr).await;
     let runs = common::metric(&m, "plpp_batch_size_count");
     let singles = common::metric(&m, r#"plpp_batch_size_bucket{le="1"}"#);
-    assert!(runs < 4.0 && singles < runs, "batches: {runs} runs, {singles} of size 1; {sizes:?}");
+    assert!(
+        runs < 4.0 && singles < runs,
+        "batches: {runs} runs, {singles} of size 1; {sizes:?}"
+    );
     assert!(sizes.iter().any(|&b| b > 1), "{sizes:?}");
     s.shutdown();
     s.wait().await.unwrap();
@@ -50,7 +55,9 @@ async fn concurrent_requests_are_batched() {
 
 #[tokio::test]
 async fn full_queue_refuses_at_once_with_retry_after() {
-    let Some(k) = common::kitti("full_queue_refuses") else { return };
+    let Some(k) = common::kitti("full_queue_refuses") else {
+        return;
+    };
     if !common::ort("full_queue_refuses") {
         return;
     }
@@ -66,34 +73,59 @@ async fn full_queue_refuses_at_once_with_retry_after() {
     let mut waiting = Vec::new();
     for _ in 0..2 {
         let (http, url, form) = (http.clone(), url.clone(), common::form(&f, false, None));
-        waiting.push(tokio::spawn(async move { http.post(url).multipart(form).send().await.unwrap().status() }));
+        waiting.push(tokio::spawn(async move {
+            http.post(url)
+                .multipart(form)
+                .send()
+                .await
+                .unwrap()
+                .status()
+        }));
     }
-    let depth = common::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
+    let depth =
+        common::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
     assert_eq!(depth, 2.0);
     let t0 = std::time::Instant::now();
-    let r = http.post(&url).multipart(common::form(&f, false, None)).send().await.unwrap();
+    let r = http
+        .post(&url)
+        .multipart(common::form(&f, false, None))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 429);
     assert_eq!(r.headers()["retry-after"], "1");
     let j: Value = r.json().await.unwrap();
     assert_eq!(j["error"]["code"], "RESOURCE_EXHAUSTED");
-    assert!(t0.elapsed() < Duration::from_millis(1000), "refused at once: {:?}", t0.elapsed());
+    assert!(
+        t0.elapsed() < Duration::from_millis(1000),
+        "refused at once: {:?}",
+        t0.elapsed()
+    );
     // gRPC says the same
     let mut client = common::grpc_client(s.grpc_addr).await;
-    let e = client.estimate(common::estimate_request(&f, false)).await.unwrap_err();
+    let e = client
+        .estimate(common::estimate_request(&f, false))
+        .await
+        .unwrap_err();
     assert_eq!(e.code(), tonic::Code::ResourceExhausted);
     assert_eq!(e.metadata().get("retry-after").unwrap(), "1");
     for w in waiting {
         assert_eq!(w.await.unwrap(), 200);
     }
     let m = common::metrics(s.http_addr).await;
-    assert_eq!(common::metric(&m, r#"plpp_dropped_total{reason="queue_full"}"#), 2.0);
+    assert_eq!(
+        common::metric(&m, r#"plpp_dropped_total{reason="queue_full"}"#),
+        2.0
+    );
     s.shutdown();
     s.wait().await.unwrap();
 }
 
 #[tokio::test]
 async fn passed_deadline_is_dropped_before_the_model() {
-    let Some(k) = common::kitti("passed_deadline_is_dropped") else { return };
+    let Some(k) = common::kitti("passed_deadline_is_dropped") else {
+        return;
+    };
     if !common::ort("passed_deadline_is_dropped") {
         return;
     }
@@ -117,11 +149,18 @@ async fn passed_deadline_is_dropped_before_the_model() {
     // so that the client does not race the server with its own timer)
     let mut client = common::grpc_client(s.grpc_addr).await;
     let mut req = tonic::Request::new(common::estimate_request(&f, false));
-    req.metadata_mut().insert("grpc-timeout", "150m".parse().unwrap());
+    req.metadata_mut()
+        .insert("grpc-timeout", "150m".parse().unwrap());
     let e = client.estimate(req).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
     // when the batch window closes, both are dropped, not run
-    let dropped = common::wait_metric(s.http_addr, r#"plpp_dropped_total{reason="deadline"}"#, 2.0, Duration::from_secs(3)).await;
+    let dropped = common::wait_metric(
+        s.http_addr,
+        r#"plpp_dropped_total{reason="deadline"}"#,
+        2.0,
+        Duration::from_secs(3),
+    )
+    .await;
     assert_eq!(dropped, 2.0);
     let m = common::metrics(s.http_addr).await;
     // only the warm-up ran the model (it is not a batch)
@@ -132,7 +171,9 @@ async fn passed_deadline_is_dropped_before_the_model() {
 
 #[tokio::test]
 async fn cancelled_call_removes_its_queued_work() {
-    let Some(k) = common::kitti("cancelled_call_removes_work") else { return };
+    let Some(k) = common::kitti("cancelled_call_removes_work") else {
+        return;
+    };
     if !common::ort("cancelled_call_removes_work") {
         return;
     }
@@ -145,8 +186,16 @@ async fn cancelled_call_removes_its_queued_work() {
     let mut client = common::grpc_client(s.grpc_addr).await;
     // no deadline sent: the client gives up by dropping the call (RST_STREAM)
     let call = client.estimate(common::estimate_request(&f, false));
-    assert!(tokio::time::timeout(Duration::from_millis(200), call).await.is_err());
-    let n = common::wait_metric(s.http_addr, r#"plpp_dropped_total{reason="cancelled"}"#, 1.0, Duration::from_secs(3)).await;
+    assert!(tokio::time::timeout(Duration::from_millis(200), call)
+        .await
+        .is_err());
+    let n = common::wait_metric(
+        s.http_addr,
+        r#"plpp_dropped_total{reason="cancelled"}"#,
+        1.0,
+        Duration::from_secs(3),
+    )
+    .await;
     assert_eq!(n, 1.0);
     let m = common::metrics(s.http_addr).await;
     assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
@@ -157,7 +206,9 @@ async fn cancelled_call_removes_its_queued_work() {
 
 #[tokio::test]
 async fn shutdown_drains_in_flight_work_and_stops_accepting() {
-    let Some(k) = common::kitti("shutdown_drains") else { return };
+    let Some(k) = common::kitti("shutdown_drains") else {
+        return;
+    };
     if !common::ort("shutdown_drains") {
         return;
     }
@@ -170,9 +221,16 @@ async fn shutdown_drains_in_flight_work_and_stops_accepting() {
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let form = common::form(&f, false, None);
     let inflight = tokio::spawn(async move {
-        reqwest::Client::new().post(url).multipart(form).send().await.unwrap().status()
+        reqwest::Client::new()
+            .post(url)
+            .multipart(form)
+            .send()
+            .await
+            .unwrap()
+            .status()
     });
-    let depth = common::wait_metric(s.http_addr, "plpp_queue_depth", 1.0, Duration::from_secs(5)).await;
+    let depth =
+        common::wait_metric(s.http_addr, "plpp_queue_depth", 1.0, Duration::from_secs(5)).await;
     assert_eq!(depth, 1.0);
     let http_addr = s.http_addr;
     s.shutdown();
@@ -184,7 +242,9 @@ async fn shutdown_drains_in_flight_work_and_stops_accepting() {
     assert_eq!(inflight.await.unwrap(), 200, "the queued request finished");
     assert!(t0.elapsed() < Duration::from_secs(5));
     assert!(
-        reqwest::get(format!("http://{http_addr}/healthz")).await.is_err(),
+        reqwest::get(format!("http://{http_addr}/healthz"))
+            .await
+            .is_err(),
         "no longer accepting"
     );
 }

@@ -8,7 +8,9 @@ use plpp::kitti::parse_object_calib;
 
 #[tokio::test]
 async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
-    let Some(k) = common::kitti("estimate_returns_depth_and_cloud") else { return };
+    let Some(k) = common::kitti("estimate_returns_depth_and_cloud") else {
+        return;
+    };
     if !common::ort("estimate_returns_depth_and_cloud") {
         return;
     }
@@ -32,32 +34,63 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
     let d = r.depth.expect("depth");
     assert_eq!((d.width, d.height), (1241, 376));
     assert_eq!(d.data.len(), 1241 * 376 * 4);
-    let depth: Vec<f32> = d.data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let depth: Vec<f32> = d
+        .data
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
     let t = r.timings.expect("timings");
-    assert!(t.model_ms > 0.0 && t.total_ms >= t.model_ms && t.batch_size == 1, "{t:?}");
-    let stats = r.stats.expect("stats").stereo_vs_lidar.expect("stereo vs lidar");
-    assert!(stats.all.unwrap().count > 500, "4-beam LiDAR pixels in the image");
+    assert!(
+        t.model_ms > 0.0 && t.total_ms >= t.model_ms && t.batch_size == 1,
+        "{t:?}"
+    );
+    let stats = r
+        .stats
+        .expect("stats")
+        .stereo_vs_lidar
+        .expect("stereo vs lidar");
+    assert!(
+        stats.all.unwrap().count > 500,
+        "4-beam LiDAR pixels in the image"
+    );
 
     // The cloud is in the LiDAR frame and built from the returned map: the
     // corrected map when GDC ran, else the stereo one. Its points, projected
     // back with the calibration, land on the pixels they came from (row-major
     // order of the pixels with a depth within 80 m) at that pixel's depth.
     let used: Vec<f32> = match &r.corrected_depth {
-        Some(c) => c.data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
+        Some(c) => c
+            .data
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
         None => depth.clone(),
     };
     let cloud = r.points.expect("points");
     assert_eq!(cloud.frame, pb::CloudFrame::Lidar as i32);
     let calib = parse_object_calib("calib", &f.calib).unwrap();
-    let pixels: Vec<usize> = (0..used.len()).filter(|&i| used[i] > 0.0 && used[i] <= 80.0).collect();
+    let pixels: Vec<usize> = (0..used.len())
+        .filter(|&i| used[i] > 0.0 && used[i] <= 80.0)
+        .collect();
     assert_eq!(cloud.count as usize, pixels.len());
-    let xyz: Vec<f32> = cloud.xyz.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let xyz: Vec<f32> = cloud
+        .xyz
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
     for k in (0..pixels.len()).step_by(997) {
-        let p = [xyz[3 * k] as f64, xyz[3 * k + 1] as f64, xyz[3 * k + 2] as f64];
+        let p = [
+            xyz[3 * k] as f64,
+            xyz[3 * k + 1] as f64,
+            xyz[3 * k + 2] as f64,
+        ];
         let rect = calib.velo_to_rect(p);
         let (u, v) = calib.rect_to_image(rect).expect("in front");
         let (pu, pv) = ((pixels[k] % 1241) as f64, (pixels[k] / 1241) as f64);
-        assert!((u - pu).abs() < 0.01 && (v - pv).abs() < 0.01, "point {k}: ({u},{v}) vs ({pu},{pv})");
+        assert!(
+            (u - pu).abs() < 0.01 && (v - pv).abs() < 0.01,
+            "point {k}: ({u},{v}) vs ({pu},{pv})"
+        );
         assert!((rect[2] - used[pixels[k]] as f64).abs() < 1e-3 * rect[2]);
     }
     s.shutdown();
@@ -67,7 +100,9 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
 #[tokio::test]
 async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
     let test = "correct_with_4_beams_beats_stereo_at_20_to_50_m";
-    let (Some(k), Some(refdir)) = (common::kitti(test), common::reference(test)) else { return };
+    let (Some(k), Some(refdir)) = (common::kitti(test), common::reference(test)) else {
+        return;
+    };
     if !common::ort(test) {
         return;
     }
@@ -79,28 +114,48 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
             data: std::fs::read(refdir.join("000000.npy")).unwrap(),
             ..Default::default()
         }),
-        calib: Some(pb::Calibration { kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())) }),
-        lidar: Some(pb::Lidar { kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())) }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+        }),
+        lidar: Some(pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+        }),
         ground_truth_points: f.velodyne.clone(),
-        options: Some(pb::Options { simulate_beams: 4, ..Default::default() }),
+        options: Some(pb::Options {
+            simulate_beams: 4,
+            ..Default::default()
+        }),
         left: None,
     };
     let mut client = common::grpc_client(s.grpc_addr).await;
     let r = client.correct(req).await.expect("correct").into_inner();
     assert!(r.corrected_depth.is_some(), "warnings: {:?}", r.warnings);
     let st = r.stats.unwrap();
-    let (before, after) = (st.stereo_vs_ground_truth.unwrap(), st.corrected_vs_ground_truth.unwrap());
+    let (before, after) = (
+        st.stereo_vs_ground_truth.unwrap(),
+        st.corrected_vs_ground_truth.unwrap(),
+    );
     // mean absolute error over the 20-50 m bins, on the same pixels (ground
     // truth pixels that were not landmarks)
     let mae = |rs: &pb::RangeStats| {
-        let bins: Vec<&pb::Bin> = rs.bins.iter().filter(|b| b.lo >= 20.0 && b.hi <= 50.0).collect();
+        let bins: Vec<&pb::Bin> = rs
+            .bins
+            .iter()
+            .filter(|b| b.lo >= 20.0 && b.hi <= 50.0)
+            .collect();
         let n: u64 = bins.iter().map(|b| b.count).sum();
-        (n, bins.iter().map(|b| b.mae * b.count as f64).sum::<f64>() / n as f64)
+        (
+            n,
+            bins.iter().map(|b| b.mae * b.count as f64).sum::<f64>() / n as f64,
+        )
     };
     let ((nb, b), (na, a)) = (mae(&before), mae(&after));
     assert_eq!(nb, na);
     assert!(nb > 1000, "{nb} pixels at 20-50 m");
-    assert!(a < b * 0.99, "corrected {a:.3} m vs stereo {b:.3} m at 20-50 m");
+    assert!(
+        a < b * 0.99,
+        "corrected {a:.3} m vs stereo {b:.3} m at 20-50 m"
+    );
     let diag: serde_json::Value = serde_json::from_str(&r.gdc_diagnostics_json).unwrap();
     assert!(diag["landmarks_used"].as_u64().unwrap() > 100, "{diag}");
     s.shutdown();
@@ -109,7 +164,9 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
 
 #[tokio::test]
 async fn stream_answers_in_order_with_ids_and_in_band_errors() {
-    let Some(k) = common::kitti("stream_answers_in_order") else { return };
+    let Some(k) = common::kitti("stream_answers_in_order") else {
+        return;
+    };
     if !common::ort("stream_answers_in_order") {
         return;
     }
@@ -120,7 +177,9 @@ async fn stream_answers_in_order_with_ids_and_in_band_errors() {
         let mut r = common::estimate_request(&f, false);
         r.request_id = format!("r{i}");
         if i == 2 {
-            r.left = Some(pb::Image { kind: Some(pb::image::Kind::Encoded(b"garbage".to_vec())) });
+            r.left = Some(pb::Image {
+                kind: Some(pb::image::Kind::Encoded(b"garbage".to_vec())),
+            });
         }
         reqs.push(r);
     }
@@ -162,8 +221,14 @@ async fn model_info_and_health() {
         .await
         .unwrap()
         .into_inner();
-    assert_eq!((i.name.as_str(), i.kind.as_str()), ("tiny-random", "psmnet"));
-    assert_eq!((i.input_width, i.input_height, i.max_batch_size), (1248, 384, 3));
+    assert_eq!(
+        (i.name.as_str(), i.kind.as_str()),
+        ("tiny-random", "psmnet")
+    );
+    assert_eq!(
+        (i.input_width, i.input_height, i.max_batch_size),
+        (1248, 384, 3)
+    );
     assert_eq!(i.max_message_bytes, 64 << 20);
     let channel = tonic::transport::Channel::from_shared(format!("http://{}", s.grpc_addr))
         .unwrap()
@@ -174,7 +239,9 @@ async fn model_info_and_health() {
     let mut status = 0;
     for _ in 0..100 {
         status = health
-            .check(tonic_health::pb::HealthCheckRequest { service: "plpp.v1.Plpp".into() })
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: "plpp.v1.Plpp".into(),
+            })
             .await
             .unwrap()
             .into_inner()
@@ -184,14 +251,19 @@ async fn model_info_and_health() {
         }
         tokio::time::sleep(std::time::Duration::from_millis(20)).await;
     }
-    assert_eq!(status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    assert_eq!(
+        status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
     s.shutdown();
     s.wait().await.unwrap();
 }
 
 #[tokio::test]
 async fn bad_input_gets_invalid_argument_naming_the_field() {
-    let Some(k) = common::kitti("bad_input_grpc") else { return };
+    let Some(k) = common::kitti("bad_input_grpc") else {
+        return;
+    };
     if !common::ort("bad_input_grpc") {
         return;
     }
@@ -199,26 +271,61 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
     let f = common::frame(&k, "000000");
     let f2 = common::frame(&k, "040004"); // 1226x370
     let mut client = common::grpc_client(s.grpc_addr).await;
-    let enc = |b: Vec<u8>| Some(pb::Image { kind: Some(pb::image::Kind::Encoded(b)) });
+    let enc = |b: Vec<u8>| {
+        Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(b)),
+        })
+    };
     let mut truncated = f.left.clone();
     truncated.truncate(f.left.len() / 3);
-    let cases: Vec<(&str, Box<dyn Fn(&mut pb::EstimateRequest)>)> = vec![
+    type Edit = Box<dyn Fn(&mut pb::EstimateRequest)>;
+    let cases: Vec<(&str, Edit)> = vec![
         ("left", Box::new(|r| r.left = enc(b"not an image".to_vec()))),
         ("left", Box::new(move |r| r.left = enc(truncated.clone()))),
         ("right", Box::new(move |r| r.right = enc(f2.right.clone()))),
-        ("calib", Box::new(|r| {
-            r.calib = Some(pb::Calibration { kind: Some(pb::calibration::Kind::KittiText("P2: 1 2 3".into())) })
-        })),
-        ("lidar", Box::new(|r| r.lidar = Some(pb::Lidar { kind: Some(pb::lidar::Kind::Points(vec![0; 17])) }))),
-        ("options.simulate_beams", Box::new(|r| {
-            r.options = Some(pb::Options { simulate_beams: 3, ..Default::default() })
-        })),
-        ("options.holdout_fraction", Box::new(|r| {
-            r.options = Some(pb::Options { holdout_fraction: 2.0, ..Default::default() })
-        })),
-        ("options.gdc_json", Box::new(|r| {
-            r.options = Some(pb::Options { gdc_json: "{not json".into(), ..Default::default() })
-        })),
+        (
+            "calib",
+            Box::new(|r| {
+                r.calib = Some(pb::Calibration {
+                    kind: Some(pb::calibration::Kind::KittiText("P2: 1 2 3".into())),
+                })
+            }),
+        ),
+        (
+            "lidar",
+            Box::new(|r| {
+                r.lidar = Some(pb::Lidar {
+                    kind: Some(pb::lidar::Kind::Points(vec![0; 17])),
+                })
+            }),
+        ),
+        (
+            "options.simulate_beams",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    simulate_beams: 3,
+                    ..Default::default()
+                })
+            }),
+        ),
+        (
+            "options.holdout_fraction",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    holdout_fraction: 2.0,
+                    ..Default::default()
+                })
+            }),
+        ),
+        (
+            "options.gdc_json",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    gdc_json: "{not json".into(),
+                    ..Default::default()
+                })
+            }),
+        ),
     ];
     for (field, edit) in cases {
         let mut req = common::estimate_request(&f, true);
@@ -230,7 +337,10 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
     let mut req = common::estimate_request(&f, false);
     req.calib = None;
     let e = client.estimate(req).await.unwrap_err();
-    assert!(e.code() == tonic::Code::InvalidArgument && e.message().contains("calib"), "{e:?}");
+    assert!(
+        e.code() == tonic::Code::InvalidArgument && e.message().contains("calib"),
+        "{e:?}"
+    );
     s.shutdown();
     s.wait().await.unwrap();
 }

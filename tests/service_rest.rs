@@ -8,7 +8,9 @@ use serde_json::Value;
 
 #[tokio::test]
 async fn multipart_estimate_returns_statistics_timings_and_payloads() {
-    let Some(k) = common::kitti("multipart_estimate") else { return };
+    let Some(k) = common::kitti("multipart_estimate") else {
+        return;
+    };
     if !common::ort("multipart_estimate") {
         return;
     }
@@ -19,7 +21,11 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
     let r = http
         .post(&url)
         .header("x-request-id", "curl-1")
-        .multipart(common::form(&f, true, Some(r#"{"simulate_beams": 4, "gdc": false}"#)))
+        .multipart(common::form(
+            &f,
+            true,
+            Some(r#"{"simulate_beams": 4, "gdc": false}"#),
+        ))
         .send()
         .await
         .unwrap();
@@ -30,7 +36,12 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
     assert_eq!(j["model_name"], "tiny-random");
     let bins = j["stats"]["stereo_vs_lidar"]["bins"].as_array().unwrap();
     assert_eq!(bins.len(), 8);
-    assert!(j["stats"]["stereo_vs_lidar"]["all"]["count"].as_u64().unwrap() > 500);
+    assert!(
+        j["stats"]["stereo_vs_lidar"]["all"]["count"]
+            .as_u64()
+            .unwrap()
+            > 500
+    );
     assert!(j["timings"]["model_ms"].as_f64().unwrap() > 0.0);
     assert!(j.get("corrected_depth").is_none(), "gdc off");
     // the depth is a base64 16-bit PNG of the image's size
@@ -42,8 +53,14 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
 
     // one binary artefact instead of JSON
     for (output, check) in [
-        ("depth_png", Box::new(|b: &[u8]| b.starts_with(b"\x89PNG")) as Box<dyn Fn(&[u8]) -> bool>),
-        ("points_bin", Box::new(|b: &[u8]| b.len() % 16 == 0 && !b.is_empty())),
+        (
+            "depth_png",
+            Box::new(|b: &[u8]| b.starts_with(b"\x89PNG")) as Box<dyn Fn(&[u8]) -> bool>,
+        ),
+        (
+            "points_bin",
+            Box::new(|b: &[u8]| b.len() % 16 == 0 && !b.is_empty()),
+        ),
         ("points_ply", Box::new(|b: &[u8]| b.starts_with(b"ply\n"))),
     ] {
         let r = http
@@ -62,7 +79,9 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
 
 #[tokio::test]
 async fn json_estimate_with_base64_and_a_point_cloud_cap() {
-    let Some(k) = common::kitti("json_estimate") else { return };
+    let Some(k) = common::kitti("json_estimate") else {
+        return;
+    };
     if !common::ort("json_estimate") {
         return;
     }
@@ -96,7 +115,9 @@ async fn json_estimate_with_base64_and_a_point_cloud_cap() {
 
 #[tokio::test]
 async fn bad_input_gets_400_with_the_field_named() {
-    let Some(k) = common::kitti("bad_input_rest") else { return };
+    let Some(k) = common::kitti("bad_input_rest") else {
+        return;
+    };
     if !common::ort("bad_input_rest") {
         return;
     }
@@ -105,18 +126,39 @@ async fn bad_input_gets_400_with_the_field_named() {
     let other = common::frame(&k, "040004");
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
-    let corrupt = common::Frame { left: b"GIF89a not really".to_vec(), ..common::frame(&k, "000000") };
-    let mismatch = common::Frame { right: other.right.clone(), ..common::frame(&k, "000000") };
-    let bad_calib = common::Frame { calib: "P2: 1 0 0".into(), ..common::frame(&k, "000000") };
-    let bad_lidar = common::Frame { velodyne: vec![1; 30], ..common::frame(&k, "000000") };
+    let corrupt = common::Frame {
+        left: b"GIF89a not really".to_vec(),
+        ..common::frame(&k, "000000")
+    };
+    let mismatch = common::Frame {
+        right: other.right.clone(),
+        ..common::frame(&k, "000000")
+    };
+    let bad_calib = common::Frame {
+        calib: "P2: 1 0 0".into(),
+        ..common::frame(&k, "000000")
+    };
+    let bad_lidar = common::Frame {
+        velodyne: vec![1; 30],
+        ..common::frame(&k, "000000")
+    };
     let cases = [
         (common::form(&corrupt, false, None), "left"),
         (common::form(&mismatch, false, None), "right"),
         (common::form(&bad_calib, false, None), "calib"),
         (common::form(&bad_lidar, true, None), "lidar"),
-        (common::form(&f, true, Some(r#"{"simulate_beams": 5}"#)), "options.simulate_beams"),
-        (common::form(&f, false, Some(r#"{"outputs": {"max_depth": 0}}"#)), "options.outputs.max_depth"),
-        (common::form(&f, false, Some(r#"{"simulate_beem": 4}"#)), "options"),
+        (
+            common::form(&f, true, Some(r#"{"simulate_beams": 5}"#)),
+            "options.simulate_beams",
+        ),
+        (
+            common::form(&f, false, Some(r#"{"outputs": {"max_depth": 0}}"#)),
+            "options.outputs.max_depth",
+        ),
+        (
+            common::form(&f, false, Some(r#"{"simulate_beem": 4}"#)),
+            "options",
+        ),
     ];
     for (form, field) in cases {
         let r = http.post(&url).multipart(form).send().await.unwrap();
@@ -124,8 +166,14 @@ async fn bad_input_gets_400_with_the_field_named() {
         let j: Value = r.json().await.unwrap();
         assert_eq!(j["error"]["code"], "INVALID_ARGUMENT", "{j}");
         // calibration errors name the key too: "calib: P0"
-        assert!(j["error"]["field"].as_str().unwrap().starts_with(field), "{j}");
-        assert!(j["error"]["message"].as_str().unwrap().contains(field), "{j}");
+        assert!(
+            j["error"]["field"].as_str().unwrap().starts_with(field),
+            "{j}"
+        );
+        assert!(
+            j["error"]["message"].as_str().unwrap().contains(field),
+            "{j}"
+        );
     }
     let r = http
         .post(format!("{url}?output=points_xyz"))
@@ -147,17 +195,54 @@ async fn health_ready_metrics_and_openapi() {
     }
     let s = common::start_tiny(|_| {}).await;
     let base = format!("http://{}", s.http_addr);
-    assert_eq!(reqwest::get(format!("{base}/healthz")).await.unwrap().status(), 200);
-    assert_eq!(reqwest::get(format!("{base}/readyz")).await.unwrap().status(), 200);
-    let m = reqwest::get(format!("{base}/metrics")).await.unwrap().text().await.unwrap();
+    assert_eq!(
+        reqwest::get(format!("{base}/healthz"))
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    assert_eq!(
+        reqwest::get(format!("{base}/readyz"))
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    let m = reqwest::get(format!("{base}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(m.contains("plpp_queue_depth"), "{m}");
-    let doc: Value = reqwest::get(format!("{base}/openapi.json")).await.unwrap().json().await.unwrap();
+    let doc: Value = reqwest::get(format!("{base}/openapi.json"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert!(doc["openapi"].as_str().unwrap().starts_with('3'));
-    for p in ["/v1/estimate", "/v1/correct", "/healthz", "/readyz", "/metrics"] {
-        assert!(doc["paths"].get(p).is_some(), "{p} missing in {}", doc["paths"]);
+    for p in [
+        "/v1/estimate",
+        "/v1/correct",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ] {
+        assert!(
+            doc["paths"].get(p).is_some(),
+            "{p} missing in {}",
+            doc["paths"]
+        );
     }
     assert!(doc["components"]["schemas"].get("Options").is_some());
-    let model: Value = reqwest::get(format!("{base}/v1/model")).await.unwrap().json().await.unwrap();
+    let model: Value = reqwest::get(format!("{base}/v1/model"))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(model["name"], "tiny-random");
     s.shutdown();
     s.wait().await.unwrap();

@@ -26,9 +26,15 @@ fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
         return;
     }
     let path = common::root().join("tests/data/tiny_missing_metadata.onnx");
-    let e = StereoModel::load(&path, &config()).err().expect("refused").to_string();
+    let e = StereoModel::load(&path, &config())
+        .err()
+        .expect("refused")
+        .to_string();
     assert!(e.contains("padding") && e.contains("license"), "{e}");
-    assert!(!e.contains("depth_max"), "only the missing keys are named: {e}");
+    assert!(
+        !e.contains("depth_max"),
+        "only the missing keys are named: {e}"
+    );
     let e = StereoModel::load(&common::root().join("models/none.onnx"), &config())
         .err()
         .expect("refused")
@@ -44,12 +50,20 @@ fn batch_of_two_sizes_matches_single_runs() {
     let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
     assert_eq!(model.info().name, "tiny-random");
     let (a, b) = (textured(1241, 376, 1), textured(1226, 370, 2));
-    let pa = StereoPair { left: &a, right: &b.clone(), fb: 380.0 };
+    let pa = StereoPair {
+        left: &a,
+        right: &b.clone(),
+        fb: 380.0,
+    };
     // a pair must be one size: use the same image shifted for the right view
     let ar = textured(1241, 376, 3);
     let br = textured(1226, 370, 4);
     let pa = StereoPair { right: &ar, ..pa };
-    let pb = StereoPair { left: &b, right: &br, fb: 390.0 };
+    let pb = StereoPair {
+        left: &b,
+        right: &br,
+        fb: 390.0,
+    };
     let both = model.infer(&[pa, pb]).unwrap();
     assert_eq!((both[0].width, both[0].height), (1241, 376));
     assert_eq!((both[1].width, both[1].height), (1226, 370));
@@ -63,7 +77,10 @@ fn batch_of_two_sizes_matches_single_runs() {
             .map(|(x, y)| ((x - y) / y).abs())
             .fold(0f32, f32::max);
         assert!(worst < 1e-5, "batched vs alone: {worst}");
-        assert!(alone.data.iter().all(|d| d.is_finite() && *d >= 1.0 && *d <= 400.0));
+        assert!(alone
+            .data
+            .iter()
+            .all(|d| d.is_finite() && *d >= 1.0 && *d <= 400.0));
     }
     // fb enters the depth: the same pair with twice the fb gives twice the depth
     let doubled = model
@@ -82,7 +99,11 @@ fn mismatched_pair_is_refused_naming_right() {
     let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
     let (a, b) = (textured(640, 300, 1), textured(600, 300, 2));
     let e = model
-        .infer(&[StereoPair { left: &a, right: &b, fb: 380.0 }])
+        .infer(&[StereoPair {
+            left: &a,
+            right: &b,
+            fb: 380.0,
+        }])
         .unwrap_err()
         .to_string();
     assert!(e.contains("right"), "{e}");

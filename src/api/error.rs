@@ -103,9 +103,24 @@ mod tests {
     #[test]
     fn each_error_maps_to_its_code() {
         let cases = [
-            (Error::invalid("left", "bad"), tonic::Code::InvalidArgument, 400, "left"),
-            (Error::Overloaded("full".into()), tonic::Code::ResourceExhausted, 429, ""),
-            (Error::DeadlineExceeded("late".into()), tonic::Code::DeadlineExceeded, 504, ""),
+            (
+                Error::invalid("left", "bad"),
+                tonic::Code::InvalidArgument,
+                400,
+                "left",
+            ),
+            (
+                Error::Overloaded("full".into()),
+                tonic::Code::ResourceExhausted,
+                429,
+                "",
+            ),
+            (
+                Error::DeadlineExceeded("late".into()),
+                tonic::Code::DeadlineExceeded,
+                504,
+                "",
+            ),
             (Error::Model("boom".into()), tonic::Code::Internal, 500, ""),
         ];
         for (e, code, http, field) in cases {

@@ -39,16 +39,18 @@ fn image(field: &str, img: Option<pb::Image>) -> Result<ImageInput> {
 fn calib(c: Option<pb::Calibration>) -> Result<CalibInput> {
     match c.and_then(|c| c.kind) {
         Some(pb::calibration::Kind::KittiText(t)) => Ok(CalibInput::KittiText(t)),
-        Some(pb::calibration::Kind::Structured(s)) => Ok(CalibInput::Structured(StructuredCalibration {
-            fu: s.fu,
-            fv: s.fv,
-            cu: s.cu,
-            cv: s.cv,
-            bx: s.bx,
-            by: s.by,
-            baseline: s.baseline,
-            velo_to_rect: s.velo_to_rect,
-        })),
+        Some(pb::calibration::Kind::Structured(s)) => {
+            Ok(CalibInput::Structured(StructuredCalibration {
+                fu: s.fu,
+                fv: s.fv,
+                cu: s.cu,
+                cv: s.cv,
+                bx: s.bx,
+                by: s.by,
+                baseline: s.baseline,
+                velo_to_rect: s.velo_to_rect,
+            }))
+        }
         None => Err(missing("calib")),
     }
 }
@@ -75,13 +77,17 @@ fn depth_input(field: &str, d: pb::DepthMap) -> Result<DepthInput> {
 fn lidar(l: Option<pb::Lidar>) -> Result<Option<LidarInput>> {
     Ok(match l.and_then(|l| l.kind) {
         Some(pb::lidar::Kind::Points(b)) => Some(LidarInput::Points(b)),
-        Some(pb::lidar::Kind::SparseDepth(d)) => Some(LidarInput::SparseDepth(depth_input("lidar", d)?)),
+        Some(pb::lidar::Kind::SparseDepth(d)) => {
+            Some(LidarInput::SparseDepth(depth_input("lidar", d)?))
+        }
         None => None,
     })
 }
 
 fn options(o: Option<pb::Options>) -> Result<Options> {
-    let Some(o) = o else { return Ok(Options::default()) };
+    let Some(o) = o else {
+        return Ok(Options::default());
+    };
     let mut out = Options {
         gdc: o.gdc.unwrap_or(true),
         simulate_beams: (o.simulate_beams != 0).then_some(o.simulate_beams),
@@ -219,7 +225,10 @@ fn pb_timings(r: &PipelineResult) -> pb::Timings {
 }
 
 fn diag_json(r: &PipelineResult) -> String {
-    r.gdc_diagnostics.as_ref().map(|v| v.to_string()).unwrap_or_default()
+    r.gdc_diagnostics
+        .as_ref()
+        .map(|v| v.to_string())
+        .unwrap_or_default()
 }
 
 /// A pipeline result as a protobuf response.
@@ -275,7 +284,11 @@ async fn within<T>(
     match deadline {
         Some(d) => tokio::time::timeout_at(d.into(), work)
             .await
-            .unwrap_or_else(|_| Err(Error::DeadlineExceeded("deadline passed during the request".into()))),
+            .unwrap_or_else(|_| {
+                Err(Error::DeadlineExceeded(
+                    "deadline passed during the request".into(),
+                ))
+            }),
         None => work.await,
     }
 }
@@ -294,7 +307,10 @@ impl PlppService {
     ) -> Result<pb::EstimateResponse> {
         let t0 = Instant::now();
         let req = estimate_request(r);
-        let id = req.as_ref().map(|r| r.request_id.clone()).unwrap_or_else(|_| request_id(""));
+        let id = req
+            .as_ref()
+            .map(|r| r.request_id.clone())
+            .unwrap_or_else(|_| request_id(""));
         let span = info_span!("request", id = %id, method);
         let pipeline = self.state.pipeline.clone();
         let res = async move {
@@ -320,7 +336,8 @@ impl PlppService {
     }
 }
 
-type ResponseStream = Pin<Box<dyn Stream<Item = std::result::Result<pb::EstimateResponse, Status>> + Send>>;
+type ResponseStream =
+    Pin<Box<dyn Stream<Item = std::result::Result<pb::EstimateResponse, Status>> + Send>>;
 
 #[tonic::async_trait]
 impl pb::plpp_server::Plpp for PlppService {
@@ -386,7 +403,10 @@ impl pb::plpp_server::Plpp for PlppService {
         let deadline = deadline(&request);
         let t0 = Instant::now();
         let req = correct_request(request.into_inner());
-        let id = req.as_ref().map(|r| r.request_id.clone()).unwrap_or_else(|_| request_id(""));
+        let id = req
+            .as_ref()
+            .map(|r| r.request_id.clone())
+            .unwrap_or_else(|_| request_id(""));
         let span = info_span!("request", id = %id, method = "Correct");
         let pipeline = self.state.pipeline.clone();
         let res = async move {
@@ -445,9 +465,11 @@ pub fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<impl std::future::Future<Output = Result<()>>> {
     let limit = state.config.max_message_bytes();
-    let svc = pb::plpp_server::PlppServer::new(PlppService { state: state.clone() })
-        .max_decoding_message_size(limit)
-        .max_encoding_message_size(limit);
+    let svc = pb::plpp_server::PlppServer::new(PlppService {
+        state: state.clone(),
+    })
+    .max_decoding_message_size(limit)
+    .max_encoding_message_size(limit);
     let (reporter, health) = tonic_health::server::health_reporter();
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)

@@ -69,7 +69,10 @@ mod tests {
     #[test]
     fn parses_grpc_timeouts() {
         let now = Instant::now();
-        assert_eq!(grpc_deadline("250m", now), Some(now + Duration::from_millis(250)));
+        assert_eq!(
+            grpc_deadline("250m", now),
+            Some(now + Duration::from_millis(250))
+        );
         assert_eq!(grpc_deadline("3S", now), Some(now + Duration::from_secs(3)));
         assert_eq!(grpc_deadline("", now), None);
         assert_eq!(grpc_deadline("5x", now), None);

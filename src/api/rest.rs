@@ -41,7 +41,11 @@ pub struct OutputQuery {
 #[serde(untagged)]
 pub enum ImageJson {
     Encoded(String),
-    Raw { width: usize, height: usize, rgb: String },
+    Raw {
+        width: usize,
+        height: usize,
+        rgb: String,
+    },
 }
 
 /// `POST /v1/estimate` as JSON.
@@ -112,14 +116,25 @@ fn calib_json(v: serde_json::Value) -> Result<CalibInput> {
 }
 
 fn sniffed_depth(data: Vec<u8>) -> DepthInput {
-    DepthInput { format: None, width: 0, height: 0, data }
+    DepthInput {
+        format: None,
+        width: 0,
+        height: 0,
+        data,
+    }
 }
 
 fn lidar_json(points: Option<String>, depth: Option<String>) -> Result<Option<LidarInput>> {
     match (points, depth) {
-        (Some(_), Some(_)) => Err(Error::invalid("lidar", "give lidar or lidar_depth, not both")),
+        (Some(_), Some(_)) => Err(Error::invalid(
+            "lidar",
+            "give lidar or lidar_depth, not both",
+        )),
         (Some(p), None) => Ok(Some(LidarInput::Points(b64("lidar", &p)?))),
-        (None, Some(d)) => Ok(Some(LidarInput::SparseDepth(sniffed_depth(b64("lidar_depth", &d)?)))),
+        (None, Some(d)) => Ok(Some(LidarInput::SparseDepth(sniffed_depth(b64(
+            "lidar_depth",
+            &d,
+        )?)))),
         (None, None) => Ok(None),
     }
 }
@@ -191,7 +206,10 @@ fn calib_text(text: String) -> CalibInput {
 
 fn parts_lidar(p: &mut Parts) -> Result<Option<LidarInput>> {
     match (p.lidar.take(), p.lidar_depth.take()) {
-        (Some(_), Some(_)) => Err(Error::invalid("lidar", "give lidar or lidar_depth, not both")),
+        (Some(_), Some(_)) => Err(Error::invalid(
+            "lidar",
+            "give lidar or lidar_depth, not both",
+        )),
         (Some(b), None) => Ok(Some(LidarInput::Points(b))),
         (None, Some(d)) => Ok(Some(LidarInput::SparseDepth(sniffed_depth(d)))),
         (None, None) => Ok(None),
@@ -237,7 +255,10 @@ async fn estimate_request(req: Request) -> Result<EstimateRequest> {
             right: image_json("right", j.right)?,
             calib: calib_json(j.calib)?,
             lidar: lidar_json(j.lidar, j.lidar_depth)?,
-            ground_truth: j.ground_truth.map(|g| b64("ground_truth", &g)).transpose()?,
+            ground_truth: j
+                .ground_truth
+                .map(|g| b64("ground_truth", &g))
+                .transpose()?,
             options: j.options,
         })
     }
@@ -267,7 +288,10 @@ async fn correct_request(req: Request) -> Result<CorrectRequest> {
             depth: sniffed_depth(b64("depth", &j.depth)?),
             calib: calib_json(j.calib)?,
             lidar: lidar_json(j.lidar, j.lidar_depth)?.ok_or_else(|| missing("lidar"))?,
-            ground_truth: j.ground_truth.map(|g| b64("ground_truth", &g)).transpose()?,
+            ground_truth: j
+                .ground_truth
+                .map(|g| b64("ground_truth", &g))
+                .transpose()?,
             left: j.left.map(|l| image_json("left", l)).transpose()?,
             options: j.options,
         })
@@ -275,7 +299,9 @@ async fn correct_request(req: Request) -> Result<CorrectRequest> {
 }
 
 fn deadline(headers: &HeaderMap, now: Instant) -> Result<Option<Instant>> {
-    let Some(v) = headers.get(TIMEOUT_HEADER) else { return Ok(None) };
+    let Some(v) = headers.get(TIMEOUT_HEADER) else {
+        return Ok(None);
+    };
     let ms: u64 = v
         .to_str()
         .ok()
@@ -288,7 +314,10 @@ fn artefact(q: &OutputQuery) -> Result<Option<ArtefactKind>> {
     match q.output.as_deref() {
         None | Some("json") => Ok(None),
         Some(s) => ArtefactKind::parse(s).map(Some).ok_or_else(|| {
-            Error::invalid("output", format!("'{s}': use depth_png, points_bin or points_ply"))
+            Error::invalid(
+                "output",
+                format!("'{s}': use depth_png, points_bin or points_ply"),
+            )
         }),
     }
 }
@@ -349,7 +378,9 @@ where
                 Some(d) => tokio::time::timeout_at(d.into(), run(req, deadline, kind))
                     .await
                     .unwrap_or_else(|_| {
-                        Err(Error::DeadlineExceeded("deadline passed during the request".into()))
+                        Err(Error::DeadlineExceeded(
+                            "deadline passed during the request".into(),
+                        ))
                     })?,
                 None => run(req, deadline, kind).await?,
             };
@@ -390,15 +421,22 @@ async fn estimate(
     req: Request,
 ) -> Response {
     let headers = req.headers().clone();
-    let query = Query::<OutputQuery>::try_from_uri(req.uri()).map(|q| q.0).unwrap_or_default();
+    let query = Query::<OutputQuery>::try_from_uri(req.uri())
+        .map(|q| q.0)
+        .unwrap_or_default();
     let pipeline = state.pipeline.clone();
     let parse = async move {
         let r = estimate_request(req).await?;
         Ok((r.request_id.clone(), r))
     };
-    handle(&state, "POST /v1/estimate", &headers, &query, parse, |r, d, k| async move {
-        pipeline.estimate(r, d, k).await
-    })
+    handle(
+        &state,
+        "POST /v1/estimate",
+        &headers,
+        &query,
+        parse,
+        |r, d, k| async move { pipeline.estimate(r, d, k).await },
+    )
     .await
 }
 
@@ -414,15 +452,22 @@ async fn correct(
     req: Request,
 ) -> Response {
     let headers = req.headers().clone();
-    let query = Query::<OutputQuery>::try_from_uri(req.uri()).map(|q| q.0).unwrap_or_default();
+    let query = Query::<OutputQuery>::try_from_uri(req.uri())
+        .map(|q| q.0)
+        .unwrap_or_default();
     let pipeline = state.pipeline.clone();
     let parse = async move {
         let r = correct_request(req).await?;
         Ok((r.request_id.clone(), r))
     };
-    handle(&state, "POST /v1/correct", &headers, &query, parse, |r, d, k| async move {
-        pipeline.correct(r, d, k).await
-    })
+    handle(
+        &state,
+        "POST /v1/correct",
+        &headers,
+        &query,
+        parse,
+        |r, d, k| async move { pipeline.correct(r, d, k).await },
+    )
     .await
 }
 

@@ -140,7 +140,9 @@ impl Batcher {
         let cap = self.settings.capacity;
         let reserved = self
             .pending
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| (n < cap).then_some(n + 1));
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < cap).then_some(n + 1)
+            });
         if reserved.is_err() {
             self.metrics.dropped("queue_full");
             return Err(Error::Overloaded(format!(
@@ -163,7 +165,9 @@ impl Batcher {
             return Err(match e {
                 // Cannot happen while `pending` <= capacity, kept for safety.
                 TrySendError::Full(_) => Error::Overloaded("model queue full".into()),
-                TrySendError::Disconnected(_) => Error::Model("the model thread has stopped".into()),
+                TrySendError::Disconnected(_) => {
+                    Error::Model("the model thread has stopped".into())
+                }
             });
         }
         rx.await
@@ -188,7 +192,11 @@ impl Worker {
                 data: vec![0; info.input_width * info.input_height * 3],
             };
             let t0 = Instant::now();
-            let pair = StereoPair { left: &blank, right: &blank, fb: 380.0 };
+            let pair = StereoPair {
+                left: &blank,
+                right: &blank,
+                fb: 380.0,
+            };
             match self.model.infer(&[pair]) {
                 Ok(_) => tracing::info!(seconds = t0.elapsed().as_secs_f64(), "model warmed up"),
                 Err(e) => warn!(error = %e, "model warm-up failed"),
@@ -208,7 +216,8 @@ impl Worker {
                 }
             }
             self.pending.fetch_sub(batch.len(), Ordering::AcqRel);
-            self.metrics.queue_depth(self.pending.load(Ordering::Acquire));
+            self.metrics
+                .queue_depth(self.pending.load(Ordering::Acquire));
             self.run_batch(batch);
         }
         debug!("model thread: queue closed, exiting");
@@ -227,7 +236,8 @@ impl Worker {
                 ))));
             } else if job.reply.is_closed() {
                 self.metrics.dropped("cancelled");
-                job.span.in_scope(|| debug!("cancelled while queued: not run"));
+                job.span
+                    .in_scope(|| debug!("cancelled while queued: not run"));
             } else {
                 live.push(job);
             }
@@ -241,7 +251,11 @@ impl Worker {
         self.metrics.batch_size(n);
         let pairs: Vec<StereoPair<'_>> = live
             .iter()
-            .map(|j| StereoPair { left: &j.left, right: &j.right, fb: j.fb })
+            .map(|j| StereoPair {
+                left: &j.left,
+                right: &j.right,
+                fb: j.fb,
+            })
             .collect();
         let t0 = Instant::now();
         let result = self.model.infer(&pairs);
@@ -251,7 +265,12 @@ impl Worker {
             Ok(maps) => {
                 for (job, depth) in live.into_iter().zip(maps) {
                     let queue = t0 - job.enqueued;
-                    let _ = job.reply.send(Ok(ModelOutput { depth, queue, model, batch_size: n }));
+                    let _ = job.reply.send(Ok(ModelOutput {
+                        depth,
+                        queue,
+                        model,
+                        batch_size: n,
+                    }));
                 }
             }
             Err(e) => {

@@ -39,7 +39,8 @@ mod tests {
 
     #[test]
     fn split_is_seeded_disjoint_and_near_the_fraction() {
-        let lidar = DepthMap::from_vec(100, 100, (0..10_000).map(|i| (i % 7) as f32).collect()).unwrap();
+        let lidar =
+            DepthMap::from_vec(100, 100, (0..10_000).map(|i| (i % 7) as f32).collect()).unwrap();
         let (keep, held) = split(&lidar, 0.25, 7);
         let (nk, nh) = (keep.count_valid(), held.count_valid());
         assert_eq!(nk + nh, lidar.count_valid());

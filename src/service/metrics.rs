@@ -60,15 +60,18 @@ impl Metrics {
     }
 
     fn counter(&self, name: &'static str, labels: &[(&'static str, String)]) -> Counter {
-        self.recorder.register_counter(&Self::key(name, labels), &META)
+        self.recorder
+            .register_counter(&Self::key(name, labels), &META)
     }
 
     fn gauge(&self, name: &'static str, labels: &[(&'static str, String)]) -> Gauge {
-        self.recorder.register_gauge(&Self::key(name, labels), &META)
+        self.recorder
+            .register_gauge(&Self::key(name, labels), &META)
     }
 
     fn histogram(&self, name: &'static str, labels: &[(&'static str, String)]) -> Histogram {
-        self.recorder.register_histogram(&Self::key(name, labels), &META)
+        self.recorder
+            .register_histogram(&Self::key(name, labels), &META)
     }
 
     /// A finished request: `plpp_requests_total{method,status}` and
@@ -76,7 +79,10 @@ impl Metrics {
     pub fn request(&self, method: &str, status: &str, seconds: f64) {
         self.counter(
             "plpp_requests_total",
-            &[("method", method.to_string()), ("status", status.to_string())],
+            &[
+                ("method", method.to_string()),
+                ("status", status.to_string()),
+            ],
         )
         .increment(1);
         self.histogram("plpp_request_seconds", &[("method", method.to_string())])
@@ -160,10 +166,25 @@ mod tests {
         .unwrap();
         m.range_bias(&stats);
         let text = m.render();
-        assert!(text.contains(r#"plpp_requests_total{method="Estimate",status="ok"} 2"#), "{text}");
-        assert!(text.contains(r#"plpp_batch_size_bucket{le="2"} 0"#), "{text}");
-        assert!(text.contains(r#"plpp_batch_size_bucket{le="3"} 1"#), "{text}");
-        assert!(text.contains(r#"plpp_stereo_lidar_bias_metres{range="10-20"} 1"#), "{text}");
-        assert!(!text.contains(r#"range="0-10""#), "empty bins have no gauge: {text}");
+        assert!(
+            text.contains(r#"plpp_requests_total{method="Estimate",status="ok"} 2"#),
+            "{text}"
+        );
+        assert!(
+            text.contains(r#"plpp_batch_size_bucket{le="2"} 0"#),
+            "{text}"
+        );
+        assert!(
+            text.contains(r#"plpp_batch_size_bucket{le="3"} 1"#),
+            "{text}"
+        );
+        assert!(
+            text.contains(r#"plpp_stereo_lidar_bias_metres{range="10-20"} 1"#),
+            "{text}"
+        );
+        assert!(
+            !text.contains(r#"range="0-10""#),
+            "empty bins have no gauge: {text}"
+        );
     }
 }

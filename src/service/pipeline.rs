@@ -86,7 +86,13 @@ fn decode_lidar(
             if let Some(beams) = options.simulate_beams {
                 scan = BeamFilter::preset(beams)?.apply(&scan);
             }
-            Ok(project_to_depth(&scan, calib, w, h, ProjectionOptions::default()))
+            Ok(project_to_depth(
+                &scan,
+                calib,
+                w,
+                h,
+                ProjectionOptions::default(),
+            ))
         }
         LidarInput::SparseDepth(d) => {
             if options.simulate_beams.is_some() {
@@ -110,9 +116,19 @@ fn decode_lidar(
     }
 }
 
-fn decode_ground_truth(bytes: &[u8], calib: &Calibration, (w, h): (usize, usize)) -> Result<DepthMap> {
+fn decode_ground_truth(
+    bytes: &[u8],
+    calib: &Calibration,
+    (w, h): (usize, usize),
+) -> Result<DepthMap> {
     let scan = decode_scan("ground_truth", bytes)?;
-    Ok(project_to_depth(&scan, calib, w, h, ProjectionOptions::default()))
+    Ok(project_to_depth(
+        &scan,
+        calib,
+        w,
+        h,
+        ProjectionOptions::default(),
+    ))
 }
 
 /// The result of the steps after the model.
@@ -209,7 +225,11 @@ fn encode_depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
     Ok(EncodedDepth {
         width: d.width,
         height: d.height,
-        format: if format == DepthFormat::Float32 { DepthFormat::Float32 } else { DepthFormat::Png16 },
+        format: if format == DepthFormat::Float32 {
+            DepthFormat::Float32
+        } else {
+            DepthFormat::Png16
+        },
         data,
     })
 }
@@ -221,7 +241,9 @@ pub fn build_cloud(depth: &DepthMap, calib: &Calibration, o: &OutputOptions) -> 
         Some(w) => {
             let pts: Vec<[f32; 4]> = lidar.xyz.iter().map(|p| [p[0], p[1], p[2], 1.0]).collect();
             sparsify_64_lines(&pts, w).map_err(|e| match e {
-                Error::Invalid { reason, .. } => Error::invalid("options.outputs.sparsify_width", reason),
+                Error::Invalid { reason, .. } => {
+                    Error::invalid("options.outputs.sparsify_width", reason)
+                }
                 other => other,
             })?
         }
@@ -241,7 +263,12 @@ pub fn build_cloud(depth: &DepthMap, calib: &Calibration, o: &OutputOptions) -> 
 }
 
 fn encode_cloud(cloud: &PointCloud, colour: Option<&RgbImage>) -> EncodedCloud {
-    let xyz = cloud.xyz.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    let xyz = cloud
+        .xyz
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     let rgb = colour.map(|img| {
         cloud
             .pixel
@@ -252,7 +279,12 @@ fn encode_cloud(cloud: &PointCloud, colour: Option<&RgbImage>) -> EncodedCloud {
             })
             .collect()
     });
-    EncodedCloud { frame: cloud.frame, count: cloud.len(), xyz, rgb }
+    EncodedCloud {
+        frame: cloud.frame,
+        count: cloud.len(),
+        xyz,
+        rgb,
+    }
 }
 
 /// Encodes what the caller asked for into `result`.
@@ -278,10 +310,14 @@ fn encode_outputs(
         return Ok(());
     }
     if o.depth {
-        result.depth = stereo.map(|d| encode_depth(d, o.depth_format)).transpose()?;
+        result.depth = stereo
+            .map(|d| encode_depth(d, o.depth_format))
+            .transpose()?;
     }
     if o.corrected_depth {
-        result.corrected_depth = corrected.map(|d| encode_depth(d, o.depth_format)).transpose()?;
+        result.corrected_depth = corrected
+            .map(|d| encode_depth(d, o.depth_format))
+            .transpose()?;
     }
     if o.points {
         if let Some(best) = best {
@@ -326,7 +362,13 @@ impl Pipeline {
             Ok((
                 left.clone(),
                 Arc::new(right),
-                Decoded { calib, left: Some(left), lidar, ground_truth, warnings },
+                Decoded {
+                    calib,
+                    left: Some(left),
+                    lidar,
+                    ground_truth,
+                    warnings,
+                },
             ))
         })
         .await?;
@@ -337,7 +379,11 @@ impl Pipeline {
         let fb = decoded.calib.fb() as f32;
         let out = self.batcher.submit(left, right, fb, deadline).await?;
         self.metrics.stage("queue", out.queue.as_secs_f64());
-        debug!(batch = out.batch_size, model_ms = ms(out.model), "model done");
+        debug!(
+            batch = out.batch_size,
+            model_ms = ms(out.model),
+            "model done"
+        );
 
         check_deadline(deadline, "GDC")?;
         let stereo = Arc::new(out.depth);
@@ -419,7 +465,10 @@ impl Pipeline {
                 if (l.width, l.height) != size {
                     return Err(Error::invalid(
                         "left",
-                        format!("image is {}x{} but the depth map is {}x{}", l.width, l.height, size.0, size.1),
+                        format!(
+                            "image is {}x{} but the depth map is {}x{}",
+                            l.width, l.height, size.0, size.1
+                        ),
                     ));
                 }
             }
@@ -432,7 +481,13 @@ impl Pipeline {
                 .transpose()?;
             Ok((
                 depth,
-                Decoded { calib, left: left.map(Arc::new), lidar: Some(lidar), ground_truth, warnings },
+                Decoded {
+                    calib,
+                    left: left.map(Arc::new),
+                    lidar: Some(lidar),
+                    ground_truth,
+                    warnings,
+                },
             ))
         })
         .await?;

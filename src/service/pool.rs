@@ -56,7 +56,8 @@ impl GdcPool {
             let out = span.in_scope(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
             let n = busy.fetch_sub(1, Ordering::AcqRel) - 1;
             metrics.gdc_busy(n);
-            let _ = tx.send(out.unwrap_or_else(|_| Err(Error::Model("a GDC worker panicked".into()))));
+            let _ =
+                tx.send(out.unwrap_or_else(|_| Err(Error::Model("a GDC worker panicked".into()))));
         });
         rx.await
             .map_err(|_| Error::Model("the GDC pool dropped the work".into()))?

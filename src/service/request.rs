@@ -49,7 +49,9 @@ impl CalibInput {
         match self {
             CalibInput::KittiText(t) => crate::kitti::parse_object_calib("calib", t),
             CalibInput::Structured(s) => Calibration::from_structured(s).map_err(|e| match e {
-                Error::Invalid { field, reason } => Error::invalid(format!("calib.{field}"), reason),
+                Error::Invalid { field, reason } => {
+                    Error::invalid(format!("calib.{field}"), reason)
+                }
                 other => other,
             }),
         }
@@ -81,11 +83,13 @@ pub struct DepthInput {
 
 impl DepthInput {
     pub fn decode(&self, field: &str) -> Result<DepthMap> {
-        let format = self.format.unwrap_or(if self.data.starts_with(b"\x93NUMPY") {
-            DepthFormat::Npy
-        } else {
-            DepthFormat::Png16
-        });
+        let format = self
+            .format
+            .unwrap_or(if self.data.starts_with(b"\x93NUMPY") {
+                DepthFormat::Npy
+            } else {
+                DepthFormat::Png16
+            });
         match format {
             DepthFormat::Png16 => DepthMap::from_png16(field, &self.data),
             DepthFormat::Npy => DepthMap::from_npy(field, &self.data),
@@ -216,7 +220,10 @@ impl Options {
             }
         }
         if o.max_points == Some(0) {
-            return Err(Error::invalid("options.outputs.max_points", "must be at least 1"));
+            return Err(Error::invalid(
+                "options.outputs.max_points",
+                "must be at least 1",
+            ));
         }
         if !(o.max_depth.is_finite() && o.max_depth > 0.0) {
             return Err(Error::invalid(
@@ -290,9 +297,18 @@ mod tests {
         for (json, field) in [
             (r#"{"simulate_beams": 3}"#, "options.simulate_beams"),
             (r#"{"holdout_fraction": 1.5}"#, "options.holdout_fraction"),
-            (r#"{"outputs": {"max_points": 0}}"#, "options.outputs.max_points"),
-            (r#"{"outputs": {"sparsify_width": 0}}"#, "options.outputs.sparsify_width"),
-            (r#"{"outputs": {"max_depth": -1}}"#, "options.outputs.max_depth"),
+            (
+                r#"{"outputs": {"max_points": 0}}"#,
+                "options.outputs.max_points",
+            ),
+            (
+                r#"{"outputs": {"sparsify_width": 0}}"#,
+                "options.outputs.sparsify_width",
+            ),
+            (
+                r#"{"outputs": {"max_depth": -1}}"#,
+                "options.outputs.max_depth",
+            ),
         ] {
             let o: Options = serde_json::from_str(json).unwrap();
             match o.validate() {

@@ -13,7 +13,10 @@ pub fn base64<S: Serializer>(bytes: &[u8], s: S) -> std::result::Result<S::Ok, S
     s.serialize_str(&base64::engine::general_purpose::STANDARD.encode(bytes))
 }
 
-fn base64_opt<S: Serializer>(bytes: &Option<Vec<u8>>, s: S) -> std::result::Result<S::Ok, S::Error> {
+fn base64_opt<S: Serializer>(
+    bytes: &Option<Vec<u8>>,
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
     match bytes {
         Some(b) => base64(b, s),
         None => s.serialize_none(),

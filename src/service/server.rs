@@ -54,7 +54,10 @@ impl RunningServer {
         match tokio::time::timeout(grace, task).await {
             Ok(r) => r.map_err(|e| Error::Model(format!("server task: {e}")))?,
             Err(_) => {
-                warn!(grace_s = grace.as_secs(), "shutdown grace period over: in-flight work abandoned");
+                warn!(
+                    grace_s = grace.as_secs(),
+                    "shutdown grace period over: in-flight work abandoned"
+                );
                 Ok(())
             }
         }
@@ -80,9 +83,14 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
         max_queue_delay: config.max_queue_delay(),
         capacity: config.queue_capacity,
     };
-    let (batcher, model_thread) = Batcher::start(model, settings, !config.no_warmup, metrics.clone());
+    let (batcher, model_thread) =
+        Batcher::start(model, settings, !config.no_warmup, metrics.clone());
     let gdc = GdcPool::new(config.gdc_workers(), metrics.clone())?;
-    let pipeline = Arc::new(Pipeline { batcher, gdc, metrics });
+    let pipeline = Arc::new(Pipeline {
+        batcher,
+        gdc,
+        metrics,
+    });
 
     let grpc_listener = tokio::net::TcpListener::bind(config.grpc_addr)
         .await
@@ -90,8 +98,12 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
     let http_listener = tokio::net::TcpListener::bind(config.http_addr)
         .await
         .map_err(|e| bind_err(config.http_addr, e))?;
-    let grpc_addr = grpc_listener.local_addr().map_err(|e| bind_err(config.grpc_addr, e))?;
-    let http_addr = http_listener.local_addr().map_err(|e| bind_err(config.http_addr, e))?;
+    let grpc_addr = grpc_listener
+        .local_addr()
+        .map_err(|e| bind_err(config.grpc_addr, e))?;
+    let http_addr = http_listener
+        .local_addr()
+        .map_err(|e| bind_err(config.http_addr, e))?;
     let (shutdown, _) = watch::channel(false);
 
     let state = api::State::new(pipeline.clone(), config.clone());
@@ -117,7 +129,9 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
 }
 
 /// A future that completes when `shutdown` is signalled.
-fn stopped(shutdown: &watch::Sender<bool>) -> impl std::future::Future<Output = ()> + Send + 'static {
+fn stopped(
+    shutdown: &watch::Sender<bool>,
+) -> impl std::future::Future<Output = ()> + Send + 'static {
     let mut rx = shutdown.subscribe();
     async move {
         let _ = rx.wait_for(|s| *s).await;
@@ -135,7 +149,10 @@ pub async fn serve(config: Config) -> Result<()> {
 
 async fn wait_for_signal() {
     use tokio::signal::unix::{signal, SignalKind};
-    match (signal(SignalKind::terminate()), signal(SignalKind::interrupt())) {
+    match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
         (Ok(mut term), Ok(mut int)) => {
             tokio::select! {
                 _ = term.recv() => {}

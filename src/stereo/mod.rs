@@ -1,9 +1,9 @@
 //! Stereo depth: an ONNX stereo model (PSMNet or SDN) run through ONNX Runtime.
 //!
-//! * [`contract`]: the model contract (ONNX metadata), checked at load;
-//! * [`runtime`]: finding the ONNX Runtime library and the one environment per process;
-//! * [`pad`]: pre-processing (pad a batch to the model size) and post-processing (crop);
-//! * [`session`]: the session wrapper that runs a batch.
+//! * [`contract`] - the model contract (ONNX metadata), checked at load;
+//! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
+//! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop);
+//! * [`session`] - the session wrapper that runs a batch.
 
 pub mod cli;
 pub mod contract;

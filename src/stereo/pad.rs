@@ -57,8 +57,20 @@ pub fn pad_batch(pairs: &[StereoPair<'_>], info: &ModelInfo) -> Result<PaddedBat
     let mut right = vec![0u8; n * 3 * plane];
     for (i, p) in pairs.iter().enumerate() {
         let range = i * 3 * plane..(i + 1) * 3 * plane;
-        fill_planes(&mut left[range.clone()], p.left, width, height, info.padding.value);
-        fill_planes(&mut right[range], p.right, width, height, info.padding.value);
+        fill_planes(
+            &mut left[range.clone()],
+            p.left,
+            width,
+            height,
+            info.padding.value,
+        );
+        fill_planes(
+            &mut right[range],
+            p.right,
+            width,
+            height,
+            info.padding.value,
+        );
     }
     Ok(PaddedBatch {
         n,
@@ -138,7 +150,15 @@ mod tests {
     #[test]
     fn pads_top_and_right_with_the_pad_colour() {
         let (l, r) = (image(1241, 376, 1), image(1241, 376, 2));
-        let b = pad_batch(&[StereoPair { left: &l, right: &r, fb: 380.0 }], &info()).unwrap();
+        let b = pad_batch(
+            &[StereoPair {
+                left: &l,
+                right: &r,
+                fb: 380.0,
+            }],
+            &info(),
+        )
+        .unwrap();
         assert_eq!((b.n, b.width, b.height), (1, 1248, 384));
         let plane = 1248 * 384;
         let at = |buf: &[u8], c: usize, v: usize, u: usize| buf[c * plane + v * 1248 + u];
@@ -162,8 +182,16 @@ mod tests {
     fn batches_different_sizes_and_crops_each_back() {
         let (a, b) = (image(1241, 376, 3), image(1226, 370, 4));
         let pairs = [
-            StereoPair { left: &a, right: &a, fb: 380.0 },
-            StereoPair { left: &b, right: &b, fb: 390.0 },
+            StereoPair {
+                left: &a,
+                right: &a,
+                fb: 380.0,
+            },
+            StereoPair {
+                left: &b,
+                right: &b,
+                fb: 390.0,
+            },
         ];
         let batch = pad_batch(&pairs, &info()).unwrap();
         assert_eq!((batch.n, batch.width, batch.height), (2, 1248, 384));
@@ -180,16 +208,35 @@ mod tests {
         let maps = crop_batch(&out, w, h, &batch.sizes).unwrap();
         assert_eq!((maps[1].width, maps[1].height), (1226, 370));
         assert_eq!(maps[0].get(0, 0), (8 * 2000) as f32);
-        assert_eq!(maps[1].get(1225, 369), (1_000_000 + 383 * 2000 + 1225) as f32);
+        assert_eq!(
+            maps[1].get(1225, 369),
+            (1_000_000 + 383 * 2000 + 1225) as f32
+        );
         assert!(crop_batch(&out[1..], w, h, &batch.sizes).is_err());
     }
 
     #[test]
     fn refuses_mismatched_pairs_and_bad_fb() {
         let (a, b) = (image(64, 32, 0), image(60, 32, 0));
-        let e = pad_batch(&[StereoPair { left: &a, right: &b, fb: 1.0 }], &info()).unwrap_err();
+        let e = pad_batch(
+            &[StereoPair {
+                left: &a,
+                right: &b,
+                fb: 1.0,
+            }],
+            &info(),
+        )
+        .unwrap_err();
         assert!(matches!(e, Error::Invalid { .. }), "{e}");
-        let e = pad_batch(&[StereoPair { left: &a, right: &a, fb: 0.0 }], &info()).unwrap_err();
+        let e = pad_batch(
+            &[StereoPair {
+                left: &a,
+                right: &a,
+                fb: 0.0,
+            }],
+            &info(),
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("calib"), "{e}");
     }
 }

@@ -132,6 +132,10 @@ mod tests {
         // Only reads the variable's effect through a pure path join; the
         // variable itself is process-wide, so the test does not set it.
         let p = cache_dylib_path();
-        assert!(p.ends_with("ort/libonnxruntime.so.1.32.0"), "{}", p.display());
+        assert!(
+            p.ends_with("ort/libonnxruntime.so.1.32.0"),
+            "{}",
+            p.display()
+        );
     }
 }

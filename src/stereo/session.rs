@@ -61,8 +61,16 @@ impl StereoModel {
                 .map_err(|e| err("cannot read metadata", &e))?;
             ModelInfo::from_metadata(&source, |k| md.custom(k))?
         };
-        let inputs: Vec<String> = session.inputs().iter().map(|o| o.name().to_string()).collect();
-        let outputs: Vec<String> = session.outputs().iter().map(|o| o.name().to_string()).collect();
+        let inputs: Vec<String> = session
+            .inputs()
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect();
+        let outputs: Vec<String> = session
+            .outputs()
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect();
         for want in ["left", "right", "fb"] {
             if !inputs.iter().any(|n| n == want) {
                 return Err(Error::Model(format!(
@@ -122,8 +130,12 @@ impl StereoModel {
             )));
         }
         let maps = crop_batch(data, batch.width, batch.height, &batch.sizes)?;
-        debug!(n = batch.n, pad_ms = t_pad.as_secs_f64() * 1e3, run_ms = t_run.as_secs_f64() * 1e3,
-               "stereo batch");
+        debug!(
+            n = batch.n,
+            pad_ms = t_pad.as_secs_f64() * 1e3,
+            run_ms = t_run.as_secs_f64() * 1e3,
+            "stereo batch"
+        );
         Ok(maps)
     }
 }

@@ -34,7 +34,10 @@ pub fn reference(test: &str) -> Option<PathBuf> {
     if p.join("000000.npy").is_file() {
         Some(p)
     } else {
-        eprintln!("SKIPPED {test}: reference depth maps not found at {}", p.display());
+        eprintln!(
+            "SKIPPED {test}: reference depth maps not found at {}",
+            p.display()
+        );
         None
     }
 }
@@ -118,7 +121,12 @@ pub async fn metrics(http: std::net::SocketAddr) -> String {
 }
 
 /// Polls the metrics until `series` reaches `value` (or `timeout` passes).
-pub async fn wait_metric(http: std::net::SocketAddr, series: &str, value: f64, timeout: Duration) -> f64 {
+pub async fn wait_metric(
+    http: std::net::SocketAddr,
+    series: &str,
+    value: f64,
+    timeout: Duration,
+) -> f64 {
     let t0 = std::time::Instant::now();
     loop {
         let v = metric(&metrics(http).await, series);
@@ -144,10 +152,18 @@ pub fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::Estima
     use plpp::api::proto as pb;
     pb::EstimateRequest {
         request_id: String::new(),
-        left: Some(pb::Image { kind: Some(pb::image::Kind::Encoded(f.left.clone())) }),
-        right: Some(pb::Image { kind: Some(pb::image::Kind::Encoded(f.right.clone())) }),
-        calib: Some(pb::Calibration { kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())) }),
-        lidar: with_lidar.then(|| pb::Lidar { kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())) }),
+        left: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(f.left.clone())),
+        }),
+        right: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(f.right.clone())),
+        }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+        }),
+        lidar: with_lidar.then(|| pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+        }),
         ground_truth_points: Vec::new(),
         options: None,
     }
@@ -165,9 +181,15 @@ pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart
     let mut form = Form::new()
         .part("left", file(&f.left, "000000.png", "image/png"))
         .part("right", file(&f.right, "000000.png", "image/png"))
-        .part("calib", file(f.calib.as_bytes(), "000000.txt", "text/plain"));
+        .part(
+            "calib",
+            file(f.calib.as_bytes(), "000000.txt", "text/plain"),
+        );
     if lidar {
-        form = form.part("lidar", file(&f.velodyne, "000000.bin", "application/octet-stream"));
+        form = form.part(
+            "lidar",
+            file(&f.velodyne, "000000.bin", "application/octet-stream"),
+        );
     }
     if let Some(o) = options {
         // curl -F 'options={...}' sends a plain text part without a file name
