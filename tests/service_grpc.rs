@@ -278,7 +278,7 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
     };
     let mut truncated = f.left.clone();
     truncated.truncate(f.left.len() / 3);
-    type Edit = Box<dyn Fn(&mut pb::EstimateRequest)>;
+    type Edit<'a> = Box<dyn Fn(&mut pb::EstimateRequest) + 'a>;
     let cases: Vec<(&str, Edit)> = vec![
         ("left", Box::new(|r| r.left = enc(b"not an image".to_vec()))),
         ("left", Box::new(move |r| r.left = enc(truncated.clone()))),

@@ -471,10 +471,17 @@ pub fn serve(
     .max_decoding_message_size(limit)
     .max_encoding_message_size(limit);
     let (reporter, health) = tonic_health::server::health_reporter();
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection()
         .build_v1()
+        .map_err(|e| Error::Model(format!("reflection service: {e}")))?;
+    // grpcurl before 1.9 and many other tools speak only v1alpha.
+    let reflection_v1alpha = reflection()
+        .build_v1alpha()
         .map_err(|e| Error::Model(format!("reflection service: {e}")))?;
     let pipeline = state.pipeline.clone();
     let watcher = tokio::spawn(async move {
@@ -494,7 +501,8 @@ pub fn serve(
     Ok(async move {
         let r = tonic::transport::Server::builder()
             .add_service(health)
-            .add_service(reflection)
+            .add_service(reflection_v1)
+            .add_service(reflection_v1alpha)
             .add_service(svc)
             .serve_with_incoming_shutdown(incoming, shutdown)
             .await
