@@ -1,0 +1,42 @@
+# plpp service image (multi-stage). Build from the repository root:
+#
+#   docker build -f docker/Dockerfile -t plpp .
+#   docker run --rm -p 8080:8080 -p 50051:50051 plpp
+#
+# Not built or run by the project's CI: the development machines have no
+# container engine. Keep it in step with README's set-up commands.
+
+# --- build ---------------------------------------------------------------
+FROM rust:1.95-bookworm AS build
+RUN apt-get update && apt-get install -y --no-install-recommends python3 python3-pip \
+    && rm -rf /var/lib/apt/lists/*
+WORKDIR /src
+COPY . .
+# protoc comes from the protoc-bin-vendored crate; nothing else is fetched
+# by build scripts.
+RUN cargo build --release --locked --bin plpp
+# ONNX Runtime shared library (CPU) from the onnxruntime wheel on PyPI.
+RUN PLPP_CACHE=/opt/plpp-cache scripts/setup-ort.sh
+
+# --- run -----------------------------------------------------------------
+FROM debian:bookworm-slim
+RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates curl \
+    && rm -rf /var/lib/apt/lists/* \
+    && useradd --system --uid 10001 plpp
+COPY --from=build /src/target/release/plpp /usr/local/bin/plpp
+COPY --from=build /opt/plpp-cache/ort/libonnxruntime.so.1.32.0 /opt/plpp/lib/libonnxruntime.so.1.32.0
+COPY models/ /opt/plpp/models/
+ENV ORT_DYLIB_PATH=/opt/plpp/lib/libonnxruntime.so.1.32.0 \
+    PLPP_MODEL=/opt/plpp/models/psmnet_kitti2015.onnx \
+    PLPP_GRPC_ADDR=0.0.0.0:50051 \
+    PLPP_HTTP_ADDR=0.0.0.0:8080 \
+    PLPP_LOG_JSON=true
+USER plpp
+EXPOSE 8080 50051
+# /readyz turns 200 after the model is loaded and warmed up (~15 s for
+# PSMNet on 2 cores).
+HEALTHCHECK --interval=10s --timeout=3s --start-period=60s \
+    CMD curl -fsS http://127.0.0.1:8080/readyz || exit 1
+# plpp drains in-flight requests on SIGTERM (PLPP_SHUTDOWN_GRACE_S, 30 s).
+STOPSIGNAL SIGTERM
+ENTRYPOINT ["plpp", "serve"]
