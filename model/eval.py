@@ -66,6 +66,7 @@ def main():
     ap.add_argument("--size-multiple", action="store_true",
                     help="pad to the next multiple of size_multiple instead of input_height x input_width")
     ap.add_argument("--save-dir", help="save predicted depth maps (<id>.npy, float32, metres, image size)")
+    ap.add_argument("--compare-dir", help="also report the relative depth difference to maps saved there (<id>.npy)")
     ap.add_argument("--out", help="also write the table (and the command) to this file")
     args = ap.parse_args()
 
@@ -85,7 +86,7 @@ def main():
         ids = ids[:args.limit]
     if args.save_dir:
         Path(args.save_dir).mkdir(parents=True, exist_ok=True)
-    preds, refs, times = [], [], []
+    preds, refs, times, cmp = [], [], [], []
     for i, fid in enumerate(ids):
         L = kitti.read_rgb(root / "image_2" / f"{fid}.png")
         R = kitti.read_rgb(root / "image_3" / f"{fid}.png")
@@ -106,6 +107,9 @@ def main():
         depth = np.ascontiguousarray(kitti.crop_top_right(depth[0], h, w))
         if args.save_dir:
             np.save(Path(args.save_dir) / f"{fid}.npy", depth.astype(np.float32))
+        if args.compare_dir:
+            other = np.load(Path(args.compare_dir) / f"{fid}.npy")
+            cmp.append(np.abs(depth.astype(np.float64) - other) / np.maximum(other, 1e-6))
         lid = kitti.lidar_depth_map(kitti.read_velodyne(root / "velodyne" / f"{fid}.bin"), cal, h, w)
         m = (lid > 0) & (depth > 0)
         preds.append(depth[m].astype(np.float64))
@@ -116,9 +120,13 @@ def main():
     head = (f"model {args.model} ({meta.get('name')}), {len(ids)} frames of {root}, ORT {ort.__version__}, "
             f"{args.threads} threads\nerrors in metres (bias = pred - LiDAR, mean_rel = mean |err|/LiDAR); "
             f"LiDAR bins by LiDAR depth\nrun time per frame: median {np.median(times):.2f}s; peak RSS {rss:.0f} MiB\n")
+    if cmp:
+        c = np.concatenate([x.reshape(-1) for x in cmp])
+        head += (f"relative depth difference to {args.compare_dir} (all pixels): median {np.median(c):.3g}, "
+                 f"p99 {np.quantile(c, 0.99):.3g}, max {c.max():.3g}\n")
     print(head + t)
     if args.out:
-        cmd = "python " + " ".join(Path(a).name if a == sys.argv[0] else a for a in sys.argv)
+        cmd = "python " + " ".join(sys.argv)
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(f"# command: {cmd}\n" + head + t + "\n")
 
