@@ -58,7 +58,8 @@ def table(pred_all, ref_all) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True)
+    ap.add_argument("--model", help="ONNX model to run (or --pred-dir)")
+    ap.add_argument("--pred-dir", help="evaluate depth maps saved by --save-dir instead of running a model")
     ap.add_argument("--kitti", default=str(SHARED / "kitti" / "odometry"))
     ap.add_argument("--ids", nargs="*", help="frame ids (default: all in image_2)")
     ap.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
@@ -71,11 +72,15 @@ def main():
     args = ap.parse_args()
 
     import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = args.threads
-    so.inter_op_num_threads = 1
-    sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
-    meta = sess.get_modelmeta().custom_metadata_map
+    if args.pred_dir:
+        sess, meta = None, {"input_height": "384", "input_width": "1248", "dynamic_shape": "true",
+                            "name": f"maps from {args.pred_dir}"}
+    else:
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = args.threads
+        so.inter_op_num_threads = 1
+        sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
+        meta = sess.get_modelmeta().custom_metadata_map
     pad = parse_pad(meta)
     H0, W0 = int(meta["input_height"]), int(meta["input_width"])
     mult = int(meta.get("size_multiple", "16"))
@@ -102,9 +107,12 @@ def main():
         Lp = kitti.pad_top_right(L, H, W, pad)[None]
         Rp = kitti.pad_top_right(R, H, W, pad)[None]
         t0 = time.time()
-        depth, = sess.run(["depth"], {"left": Lp, "right": Rp, "fb": np.array([fu * b], np.float32)})
+        if sess is None:
+            depth = np.load(Path(args.pred_dir) / f"{fid}.npy")
+        else:
+            depth, = sess.run(["depth"], {"left": Lp, "right": Rp, "fb": np.array([fu * b], np.float32)})
+            depth = np.ascontiguousarray(kitti.crop_top_right(depth[0], h, w))
         times.append(time.time() - t0)
-        depth = np.ascontiguousarray(kitti.crop_top_right(depth[0], h, w))
         if args.save_dir:
             np.save(Path(args.save_dir) / f"{fid}.npy", depth.astype(np.float32))
         if args.compare_dir:
@@ -117,7 +125,7 @@ def main():
         print(f"[{i + 1}/{len(ids)}] {fid} {w}x{h} pad->{W}x{H} {times[-1]:.1f}s px {m.sum()}", file=sys.stderr, flush=True)
     t = table(np.concatenate(preds), np.concatenate(refs))
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    head = (f"model {args.model} ({meta.get('name')}), {len(ids)} frames of {root}, ORT {ort.__version__}, "
+    head = (f"model {args.model or args.pred_dir} ({meta.get('name')}), {len(ids)} frames of {root}, ORT {ort.__version__}, "
             f"{args.threads} threads\nerrors in metres (bias = pred - LiDAR, mean_rel = mean |err|/LiDAR); "
             f"LiDAR bins by LiDAR depth\nrun time per frame: median {np.median(times):.2f}s; peak RSS {rss:.0f} MiB\n")
     if cmp:
