@@ -5,6 +5,12 @@
 //! error statistics. The numerics (camera, kitti, lidar, depth, cloud, gdc,
 //! stats) know nothing of the service and serve the CLI and tests alike.
 
+// `!(x > 0.0)` is how validation rejects NaN along with non-positive
+// values; clippy's suggested `partial_cmp` form hides that intent.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Small fixed-size matrix code reads best with explicit indices.
+#![allow(clippy::needless_range_loop)]
+
 pub mod camera;
 pub mod cloud;
 pub mod depth;

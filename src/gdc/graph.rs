@@ -100,7 +100,7 @@ fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
 /// Connected components of the graph with edges taken as undirected;
 /// returns a component label per node (labels are the smallest node index
 /// of the component, so they are deterministic).
-pub fn components(graph: &KnnGraph, n: usize) -> Vec<u32> {
+pub fn components(graph: &KnnGraph, extra: &[(u32, u32)], n: usize) -> Vec<u32> {
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(parent: &mut [u32], mut x: u32) -> u32 {
         while parent[x as usize] != x {
@@ -110,9 +110,10 @@ pub fn components(graph: &KnnGraph, n: usize) -> Vec<u32> {
         }
         x
     }
-    for i in 0..n {
-        for j in graph.row(i) {
-            let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j as u32));
+    let knn = (0..n).flat_map(|i| graph.row(i).map(move |j| (i as u32, j as u32)));
+    for (i, j) in knn.chain(extra.iter().copied()) {
+        {
+            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
             if a != b {
                 let (lo, hi) = if a < b { (a, b) } else { (b, a) };
                 parent[hi as usize] = lo;
@@ -120,6 +121,37 @@ pub fn components(graph: &KnnGraph, n: usize) -> Vec<u32> {
         }
     }
     (0..n as u32).map(|i| find(&mut parent, i)).collect()
+}
+
+/// Edges between the nodes of vertically adjacent pixels whose points are
+/// closer than `max_relative` times their depth. A k-NN graph on a clean
+/// surface seen at range links points within an image row only (the row
+/// spacing on the ground grows with depth squared), which would leave rows
+/// without a landmark disconnected; these edges join rows along surfaces
+/// but not across depth edges. Sorted and without duplicates.
+pub fn image_edges(
+    node_of_pixel: &[u32],
+    width: usize,
+    xyz: &[[f32; 3]],
+    max_relative: f32,
+) -> Vec<(u32, u32)> {
+    let mut edges = Vec::new();
+    if width == 0 {
+        return edges;
+    }
+    for (&a, &b) in node_of_pixel.iter().zip(node_of_pixel.iter().skip(width)) {
+        if a == u32::MAX || b == u32::MAX || a == b {
+            continue;
+        }
+        let (pa, pb) = (&xyz[a as usize], &xyz[b as usize]);
+        let limit = max_relative * pa[2].min(pb[2]);
+        if dist2(pa, pb) < limit * limit {
+            edges.push((a.min(b), a.max(b)));
+        }
+    }
+    edges.sort_unstable();
+    edges.dedup();
+    edges
 }
 
 /// The transpose of the directed graph in compressed rows: for each node,
@@ -195,7 +227,8 @@ mod tests {
         let mut pts: Vec<[f32; 3]> = (0..5).map(|i| [i as f32, 0.0, 0.0]).collect();
         pts.extend((0..5).map(|i| [100.0 + i as f32, 0.0, 0.0]));
         let g = knn_graph(&pts, 2);
-        let c = components(&g, pts.len());
+        let c = components(&g, &[], pts.len());
+        assert!(components(&g, &[(0, 7)], pts.len()).iter().all(|&l| l == 0));
         assert_eq!(c[..5], [0; 5]);
         assert_eq!(c[5..], [5; 5]);
         let inc = incoming(&g, pts.len());

@@ -35,8 +35,9 @@
 //! `(L_UU + lambda D_UU) c_U = -L_UL c_L`. For `lambda > 0` (and for
 //! `lambda = 0` on every component with a landmark) the matrix is
 //! symmetric positive definite, so the problem is well-posed and the
-//! Jacobi-preconditioned CG converges to the unique minimiser; the result
-//! no longer depends on when the solver stops. The decay term makes a
+//! CG (preconditioned by an aggregation multigrid V-cycle, see
+//! [`multigrid`]) converges to the unique minimiser; the result no longer
+//! depends on when the solver stops beyond its tolerance. The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the
 //! landmark corrections. The corrected depth is `1 / (1/Z + c)` (or `Z + c`).
@@ -48,6 +49,7 @@
 
 pub mod eval;
 pub mod graph;
+pub mod multigrid;
 pub mod options;
 pub mod problem;
 pub mod select;
@@ -131,6 +133,11 @@ pub fn correct(
     }
 }
 
+/// Image-adjacent nodes are joined when their distance is under this
+/// fraction of their depth: ground rows are 4% of the depth apart at 50 m,
+/// a car in front of the road behind it 20% or more.
+const IMAGE_EDGE_RELATIVE: f32 = 0.1;
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -160,7 +167,19 @@ fn correct_in_pool(
 
     let t = Instant::now();
     let graph = graph::knn_graph(&nodes.xyz, opts.k);
-    let labels = graph::components(&graph, n);
+    // Diffuse mode adds image-adjacency edges along surfaces (see
+    // `graph::image_edges`); the paper's graph is the k-NN graph alone.
+    let extra = match opts.mode {
+        Mode::Paper => Vec::new(),
+        Mode::Diffuse => {
+            let mut node_of_pixel = vec![u32::MAX; depth.data.len()];
+            for &(pixel, node) in &nodes.members {
+                node_of_pixel[pixel as usize] = node;
+            }
+            graph::image_edges(&node_of_pixel, depth.width, &nodes.xyz, IMAGE_EDGE_RELATIVE)
+        }
+    };
+    let labels = graph::components(&graph, &extra, n);
     let incoming = graph::incoming(&graph, n);
     diag.ms_graph = ms(t);
     let mut has_landmark = vec![false; n];
@@ -228,14 +247,16 @@ fn correct_in_pool(
                     None => 0.0,
                 })
                 .collect();
-            let sys = DiffusionSystem::new(&graph, &incoming, &free, opts.lambda);
+            let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
             let b = sys.rhs(&fixed);
-            let inv_diag = sys.inverse_diagonal();
+            let mg = multigrid::Multigrid::new(sys.matrix());
+            let is_landmark: Vec<bool> = nodes.landmark.iter().map(|l| l.is_some()).collect();
+            let x0 = sys.nearest_fixed_guess(&fixed, &is_landmark);
             let out = solve::conjugate_gradient(
                 &|x, y| sys.apply(x, y),
                 &b,
-                vec![0.0; free.nodes.len()],
-                Some(&inv_diag),
+                x0,
+                Some(&|r: &[f64], z: &mut [f64]| mg.precondition(r, z)),
                 opts.tolerance,
                 opts.max_iterations,
             );

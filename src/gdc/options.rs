@@ -66,9 +66,13 @@ pub struct GdcOptions {
     pub region: Region,
     /// Edge of the sub-sampling voxel (m); `None` keeps every point.
     pub voxel: Option<f64>,
-    /// A landmark is used when `|Z - G| < gate + gate_relative * G`.
+    /// A landmark is used when
+    /// `|Z - G| < gate + gate_relative * G + gate_quadratic * G^2`.
+    /// The quadratic term follows stereo error, which grows with depth
+    /// squared (a fixed disparity error).
     pub gate: f64,
     pub gate_relative: f64,
+    pub gate_quadratic: f64,
     /// Diffuse mode: decay weight `lambda` of `lambda * ||C||^2`, relative
     /// to a point's degree in the graph.
     pub lambda: f64,
@@ -88,19 +92,24 @@ pub struct GdcOptions {
 }
 
 impl Default for GdcOptions {
+    /// The default (diffuse) settings, chosen by the pooled accuracy on the
+    /// 24 reference frames (`plpp eval-gdc`, see the README): a wider band
+    /// than the paper's (corrections reach the 64-beam rows around the
+    /// four beams), 0.1 m voxels, a depth-dependent gate.
     fn default() -> Self {
         GdcOptions {
             mode: Mode::Diffuse,
             k: 10,
-            band: Some([-0.1, 3.0]),
+            band: Some([-1.0, 6.0]),
             region: Region::default(),
-            voxel: None,
-            gate: 2.0,
+            voxel: Some(0.1),
+            gate: 1.0,
             gate_relative: 0.0,
-            lambda: 1e-3,
+            gate_quadratic: 0.002,
+            lambda: 1e-4,
             domain: Domain::Inverse,
             paper_tolerance: 5e-4,
-            tolerance: 1e-6,
+            tolerance: 1e-4,
             max_iterations: 2000,
             weight_epsilon: 1e-12,
             threads: None,
@@ -109,10 +118,15 @@ impl Default for GdcOptions {
 }
 
 impl GdcOptions {
-    /// The paper's settings (the published code's defaults).
+    /// The paper's settings (the published code's defaults): its band,
+    /// full resolution, a 2 m gate.
     pub fn paper() -> Self {
         GdcOptions {
             mode: Mode::Paper,
+            band: Some([-0.1, 3.0]),
+            voxel: None,
+            gate: 2.0,
+            gate_quadratic: 0.0,
             ..Self::default()
         }
     }
@@ -151,6 +165,7 @@ impl GdcOptions {
         for (name, v) in [
             ("gate", self.gate),
             ("gate_relative", self.gate_relative),
+            ("gate_quadratic", self.gate_quadratic),
             ("lambda", self.lambda),
         ] {
             if !(v.is_finite() && v >= 0.0) {

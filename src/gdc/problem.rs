@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 
 use super::graph::{Incoming, KnnGraph};
+use super::multigrid::Csr;
 
 /// Free nodes and the map back to all nodes.
 pub struct FreeSet {
@@ -114,93 +115,174 @@ impl PaperSystem<'_> {
 
 /// Diffusion with decay: `(L + lambda D)` over the free nodes, where `L`
 /// is the Laplacian of the k-NN graph with every directed edge taken in
-/// both directions and `D` its degree matrix.
+/// both directions and `D` its degree matrix. Stored as compressed rows
+/// over the free nodes, so one product is a gather per edge and nothing
+/// is allocated inside the solver loop.
 pub struct DiffusionSystem<'a> {
-    pub graph: &'a KnnGraph,
-    pub incoming: &'a Incoming,
     pub free: &'a FreeSet,
     pub lambda: f64,
     /// Degree of every node (out-edges plus in-edges).
     pub degree: Vec<f64>,
+    /// Per free row: `offsets[u]..offsets[u+1]` into `cols` (free indices).
+    offsets: Vec<u32>,
+    cols: Vec<u32>,
+    /// Per free row: the edges to fixed nodes, as node indices.
+    fixed_offsets: Vec<u32>,
+    fixed_cols: Vec<u32>,
 }
 
 impl<'a> DiffusionSystem<'a> {
+    /// `extra` are undirected edges added to the k-NN graph's (see
+    /// [`super::graph::image_edges`]).
     pub fn new(
-        graph: &'a KnnGraph,
-        incoming: &'a Incoming,
+        graph: &KnnGraph,
+        incoming: &Incoming,
+        extra: &[(u32, u32)],
         free: &'a FreeSet,
         lambda: f64,
     ) -> Self {
         let n = free.index.len();
-        let degree = (0..n)
+        let k = graph.k;
+        // Extra edges per node, compressed.
+        let mut extra_start = vec![0u32; n + 1];
+        for &(a, b) in extra {
+            extra_start[a as usize + 1] += 1;
+            extra_start[b as usize + 1] += 1;
+        }
+        for i in 0..n {
+            extra_start[i + 1] += extra_start[i];
+        }
+        let mut fill = extra_start.clone();
+        let mut extra_adj = vec![0u32; extra_start[n] as usize];
+        for &(a, b) in extra {
+            extra_adj[fill[a as usize] as usize] = b;
+            fill[a as usize] += 1;
+            extra_adj[fill[b as usize] as usize] = a;
+            fill[b as usize] += 1;
+        }
+        let degree: Vec<f64> = (0..n)
             .map(|i| {
-                (graph.row(i).count() + (incoming.offsets[i + 1] - incoming.offsets[i]) as usize)
-                    as f64
+                (graph.row(i).count()
+                    + (incoming.offsets[i + 1] - incoming.offsets[i]) as usize
+                    + (extra_start[i + 1] - extra_start[i]) as usize) as f64
             })
             .collect();
+        let mut offsets = Vec::with_capacity(free.nodes.len() + 1);
+        let mut fixed_offsets = Vec::with_capacity(free.nodes.len() + 1);
+        let mut cols = Vec::new();
+        let mut fixed_cols = Vec::new();
+        offsets.push(0);
+        fixed_offsets.push(0);
+        for &m in &free.nodes {
+            let m = m as usize;
+            let (a, b) = (
+                incoming.offsets[m] as usize,
+                incoming.offsets[m + 1] as usize,
+            );
+            let ins = incoming.entries[a..b].iter().map(|&flat| flat as usize / k);
+            let (ea, eb) = (extra_start[m] as usize, extra_start[m + 1] as usize);
+            let more = extra_adj[ea..eb].iter().map(|&j| j as usize);
+            for j in graph.row(m).chain(ins).chain(more) {
+                match free.index[j] {
+                    u32::MAX => fixed_cols.push(j as u32),
+                    u => cols.push(u),
+                }
+            }
+            offsets.push(cols.len() as u32);
+            fixed_offsets.push(fixed_cols.len() as u32);
+        }
         DiffusionSystem {
-            graph,
-            incoming,
             free,
             lambda,
             degree,
+            offsets,
+            cols,
+            fixed_offsets,
+            fixed_cols,
         }
-    }
-
-    /// Sum of `v_j` over all edges at node m, both directions.
-    #[inline]
-    fn neighbour_sum(&self, m: usize, v: &[f64]) -> f64 {
-        let k = self.graph.k;
-        let mut s = 0.0;
-        for j in self.graph.row(m) {
-            s += v[j];
-        }
-        let (a, b) = (
-            self.incoming.offsets[m] as usize,
-            self.incoming.offsets[m + 1] as usize,
-        );
-        for &flat in &self.incoming.entries[a..b] {
-            s += v[flat as usize / k];
-        }
-        s
     }
 
     /// `out = (L_UU + lambda D_UU) x`.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        let n = self.free.index.len();
-        let mut v = vec![0.0; n];
-        for (u, &node) in self.free.nodes.iter().enumerate() {
-            v[node as usize] = x[u];
-        }
+        let scale = 1.0 + self.lambda;
         out.par_iter_mut()
-            .zip(&self.free.nodes)
-            .with_min_len(2048)
-            .for_each(|(o, &m)| {
-                let m = m as usize;
-                *o = self.degree[m] * (1.0 + self.lambda) * v[m] - self.neighbour_sum(m, &v);
+            .enumerate()
+            .with_min_len(4096)
+            .for_each(|(u, o)| {
+                let (a, b) = (self.offsets[u] as usize, self.offsets[u + 1] as usize);
+                let s: f64 = self.cols[a..b].iter().map(|&c| x[c as usize]).sum();
+                let m = self.free.nodes[u] as usize;
+                *o = self.degree[m] * scale * x[u] - s;
             });
     }
 
     /// `-L_UF c_F`: the pull of the fixed corrections on each free node.
     pub fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
-        let mut v = fixed.to_vec();
-        for &node in &self.free.nodes {
-            v[node as usize] = 0.0;
-        }
-        self.free
-            .nodes
-            .par_iter()
-            .with_min_len(2048)
-            .map(|&m| self.neighbour_sum(m as usize, &v))
+        (0..self.free.nodes.len())
+            .map(|u| {
+                let (a, b) = (
+                    self.fixed_offsets[u] as usize,
+                    self.fixed_offsets[u + 1] as usize,
+                );
+                self.fixed_cols[a..b]
+                    .iter()
+                    .map(|&j| fixed[j as usize])
+                    .sum()
+            })
             .collect()
     }
 
-    /// Jacobi preconditioner: inverse diagonal.
-    pub fn inverse_diagonal(&self) -> Vec<f64> {
-        self.free
-            .nodes
-            .iter()
-            .map(|&m| 1.0 / (self.degree[m as usize] * (1.0 + self.lambda)).max(1e-300))
-            .collect()
+    /// The matrix explicitly, for the multigrid preconditioner.
+    pub fn matrix(&self) -> Csr {
+        let scale = 1.0 + self.lambda;
+        Csr::build(self.free.nodes.len(), |u, row| {
+            let (a, b) = (self.offsets[u] as usize, self.offsets[u + 1] as usize);
+            let m = self.free.nodes[u] as usize;
+            row.extend(self.cols[a..b].iter().map(|&c| (c, -1.0)));
+            row.push((u as u32, self.degree[m] * scale));
+        })
+    }
+
+    /// A starting guess: each free node takes the correction of the fixed
+    /// node nearest to it in hops (multi-source breadth-first search, ties
+    /// to the first reached in index order). The harmonic solution is
+    /// close to this away from edges, so CG starts near its target.
+    pub fn nearest_fixed_guess(&self, fixed: &[f64], is_source: &[bool]) -> Vec<f64> {
+        let nf = self.free.nodes.len();
+        let mut guess = vec![0.0; nf];
+        let mut seen = vec![false; nf];
+        let mut frontier: Vec<u32> = Vec::new();
+        for u in 0..nf {
+            let (a, b) = (
+                self.fixed_offsets[u] as usize,
+                self.fixed_offsets[u + 1] as usize,
+            );
+            if let Some(&j) = self.fixed_cols[a..b]
+                .iter()
+                .find(|&&j| is_source[j as usize])
+            {
+                guess[u] = fixed[j as usize];
+                seen[u] = true;
+                frontier.push(u as u32);
+            }
+        }
+        while !frontier.is_empty() {
+            let mut next = Vec::new();
+            for &u in &frontier {
+                let (a, b) = (
+                    self.offsets[u as usize] as usize,
+                    self.offsets[u as usize + 1] as usize,
+                );
+                for &c in &self.cols[a..b] {
+                    if !seen[c as usize] {
+                        seen[c as usize] = true;
+                        guess[c as usize] = guess[u as usize];
+                        next.push(c);
+                    }
+                }
+            }
+            frontier = next;
+        }
+        guess
     }
 }

@@ -43,7 +43,7 @@ impl Nodes {
 /// Whether LiDAR depth `g` is trusted against stereo depth `z`.
 #[inline]
 pub fn passes_gate(z: f64, g: f64, opts: &GdcOptions) -> bool {
-    (z - g).abs() < opts.gate + opts.gate_relative * g
+    (z - g).abs() < opts.gate + (opts.gate_relative + opts.gate_quadratic * g) * g
 }
 
 /// Selects the nodes of the graph.

@@ -26,6 +26,9 @@ fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
+/// A linear map `out = M v` over vectors of one length.
+pub type LinearMap<'a> = &'a (dyn Fn(&[f64], &mut [f64]) + Sync);
+
 /// Outcome of a CG run.
 #[derive(Clone, Debug)]
 pub struct CgOutcome {
@@ -38,12 +41,12 @@ pub struct CgOutcome {
 
 /// Solves `A x = b` for symmetric positive (semi-)definite `A` given by
 /// `apply(x, out)`, from `x0`, until `||r|| <= tol ||b||` or `max_iter`.
-/// `inv_diag` is an optional Jacobi preconditioner.
+/// `precondition(r, z)` is an optional symmetric preconditioner `z = M^-1 r`.
 pub fn conjugate_gradient(
-    apply: &(dyn Fn(&[f64], &mut [f64]) + Sync),
+    apply: LinearMap,
     b: &[f64],
     x0: Vec<f64>,
-    inv_diag: Option<&[f64]>,
+    precondition: Option<LinearMap>,
     tol: f64,
     max_iter: usize,
 ) -> CgOutcome {
@@ -65,12 +68,8 @@ pub fn conjugate_gradient(
     let mut r = vec![0.0; n];
     apply(&x, &mut r);
     r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
-    let precondition = |r: &[f64], z: &mut [f64]| match inv_diag {
-        Some(d) => z
-            .iter_mut()
-            .zip(r)
-            .zip(d)
-            .for_each(|((zi, ri), di)| *zi = ri * di),
+    let precondition = |r: &[f64], z: &mut [f64]| match precondition {
+        Some(m) => m(r, z),
         None => z.copy_from_slice(r),
     };
     let mut z = vec![0.0; n];
