@@ -43,7 +43,7 @@ def build(args):
     if args.kind == "psmnet":
         net = psmnet.PSMNet(192, tail=args.tail)
         weights.load_psmnet(net)
-        meta = dict(name="psmnet-kitti2015" + ("" if args.tail == "full" else "-qtail"),
+        meta = dict(name="psmnet-kitti2015" + ("" if args.tail == "full" else "-" + args.tail),
                     kind="psmnet", weights=weights.PROVENANCE, license=weights.LICENSE)
     elif args.kind == "sdn":
         from plpp_models import sdn
@@ -131,7 +131,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--kind", choices=["psmnet", "sdn", "tiny"], default="psmnet")
     ap.add_argument("--out", required=True)
-    ap.add_argument("--tail", choices=["full", "quarter"], default="full")
+    ap.add_argument("--tail", choices=["full", "quarter", "q192"], default="full")
     ap.add_argument("--subpixel-deconv", action="store_true",
                     help="rewrite ConvTranspose3d+BN as Conv3d + pixel shuffle (exact; quantisable)")
     ap.add_argument("--checkpoint", help="SDN checkpoint (train_sdn.py)")

@@ -152,7 +152,12 @@ class PSMNet(nn.Module):
     tail="full": official tail (trilinear upsampling of the cost to
     [maxdisp, H, W], softmax, soft-argmin at full resolution).
     tail="quarter": softmax and soft-argmin at 1/4 resolution over maxdisp/4
-    planes, disparity x4 then bilinear x4 upsampling (cheaper, approximate).
+    planes, disparity x4 then bilinear x4 upsampling (cheaper; measured much
+    less accurate with the KITTI weights, see model/README.md).
+    tail="q192": cost upsampled along disparity only (maxdisp planes) at 1/4
+    spatial resolution, softmax + soft-argmin there, then bilinear x4
+    upsampling of the disparity (the spatial interpolation moves after the
+    softmax; 16x less tail work).
     """
 
     def __init__(self, maxdisp: int = 192, tail: str = "full"):
@@ -193,6 +198,14 @@ class PSMNet(nn.Module):
         return cost1, cost2, cost3
 
     def regress(self, cost, h, w):
+        if self.tail == "q192":
+            c = F.interpolate(cost, size=(self.maxdisp, cost.shape[3], cost.shape[4]), mode="trilinear",
+                              align_corners=True).squeeze(1)                # [N, maxdisp, H/4, W/4]
+            p = F.softmax(c, dim=1)
+            d = torch.arange(self.maxdisp, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+            disp = (p * d).sum(1, keepdim=True)
+            disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=True)
+            return disp.squeeze(1)
         if self.tail == "quarter":
             c = cost.squeeze(1)                                      # [N, D/4, H/4, W/4]
             p = F.softmax(c, dim=1)
