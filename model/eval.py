@@ -58,7 +58,8 @@ def table(pred_all, ref_all) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True)
+    ap.add_argument("--model", help="ONNX model to run (or --pred-dir)")
+    ap.add_argument("--pred-dir", help="evaluate depth maps saved by --save-dir instead of running a model")
     ap.add_argument("--kitti", default=str(SHARED / "kitti" / "odometry"))
     ap.add_argument("--ids", nargs="*", help="frame ids (default: all in image_2)")
     ap.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
@@ -66,15 +67,20 @@ def main():
     ap.add_argument("--size-multiple", action="store_true",
                     help="pad to the next multiple of size_multiple instead of input_height x input_width")
     ap.add_argument("--save-dir", help="save predicted depth maps (<id>.npy, float32, metres, image size)")
+    ap.add_argument("--compare-dir", help="also report the relative depth difference to maps saved there (<id>.npy)")
     ap.add_argument("--out", help="also write the table (and the command) to this file")
     args = ap.parse_args()
 
     import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = args.threads
-    so.inter_op_num_threads = 1
-    sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
-    meta = sess.get_modelmeta().custom_metadata_map
+    if args.pred_dir:
+        sess, meta = None, {"input_height": "384", "input_width": "1248", "dynamic_shape": "true",
+                            "name": f"maps from {args.pred_dir}"}
+    else:
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = args.threads
+        so.inter_op_num_threads = 1
+        sess = ort.InferenceSession(args.model, so, providers=["CPUExecutionProvider"])
+        meta = sess.get_modelmeta().custom_metadata_map
     pad = parse_pad(meta)
     H0, W0 = int(meta["input_height"]), int(meta["input_width"])
     mult = int(meta.get("size_multiple", "16"))
@@ -85,7 +91,7 @@ def main():
         ids = ids[:args.limit]
     if args.save_dir:
         Path(args.save_dir).mkdir(parents=True, exist_ok=True)
-    preds, refs, times = [], [], []
+    preds, refs, times, cmp = [], [], [], []
     for i, fid in enumerate(ids):
         L = kitti.read_rgb(root / "image_2" / f"{fid}.png")
         R = kitti.read_rgb(root / "image_3" / f"{fid}.png")
@@ -101,11 +107,17 @@ def main():
         Lp = kitti.pad_top_right(L, H, W, pad)[None]
         Rp = kitti.pad_top_right(R, H, W, pad)[None]
         t0 = time.time()
-        depth, = sess.run(["depth"], {"left": Lp, "right": Rp, "fb": np.array([fu * b], np.float32)})
+        if sess is None:
+            depth = np.load(Path(args.pred_dir) / f"{fid}.npy")
+        else:
+            depth, = sess.run(["depth"], {"left": Lp, "right": Rp, "fb": np.array([fu * b], np.float32)})
+            depth = np.ascontiguousarray(kitti.crop_top_right(depth[0], h, w))
         times.append(time.time() - t0)
-        depth = np.ascontiguousarray(kitti.crop_top_right(depth[0], h, w))
         if args.save_dir:
             np.save(Path(args.save_dir) / f"{fid}.npy", depth.astype(np.float32))
+        if args.compare_dir:
+            other = np.load(Path(args.compare_dir) / f"{fid}.npy")
+            cmp.append(np.abs(depth.astype(np.float64) - other) / np.maximum(other, 1e-6))
         lid = kitti.lidar_depth_map(kitti.read_velodyne(root / "velodyne" / f"{fid}.bin"), cal, h, w)
         m = (lid > 0) & (depth > 0)
         preds.append(depth[m].astype(np.float64))
@@ -113,12 +125,16 @@ def main():
         print(f"[{i + 1}/{len(ids)}] {fid} {w}x{h} pad->{W}x{H} {times[-1]:.1f}s px {m.sum()}", file=sys.stderr, flush=True)
     t = table(np.concatenate(preds), np.concatenate(refs))
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    head = (f"model {args.model} ({meta.get('name')}), {len(ids)} frames of {root}, ORT {ort.__version__}, "
+    head = (f"model {args.model or args.pred_dir} ({meta.get('name')}), {len(ids)} frames of {root}, ORT {ort.__version__}, "
             f"{args.threads} threads\nerrors in metres (bias = pred - LiDAR, mean_rel = mean |err|/LiDAR); "
             f"LiDAR bins by LiDAR depth\nrun time per frame: median {np.median(times):.2f}s; peak RSS {rss:.0f} MiB\n")
+    if cmp:
+        c = np.concatenate([x.reshape(-1) for x in cmp])
+        head += (f"relative depth difference to {args.compare_dir} (all pixels): median {np.median(c):.3g}, "
+                 f"p99 {np.quantile(c, 0.99):.3g}, max {c.max():.3g}\n")
     print(head + t)
     if args.out:
-        cmd = "python " + " ".join(Path(a).name if a == sys.argv[0] else a for a in sys.argv)
+        cmd = "python " + " ".join(sys.argv)
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(f"# command: {cmd}\n" + head + t + "\n")
 
