@@ -49,20 +49,33 @@ struct Args {
 }
 
 fn request(kitti: &std::path::Path, id: &str, gdc: bool) -> pb::EstimateRequest {
-    let read = |d: &str, ext: &str| std::fs::read(kitti.join(d).join(format!("{id}.{ext}"))).unwrap();
+    let read =
+        |d: &str, ext: &str| std::fs::read(kitti.join(d).join(format!("{id}.{ext}"))).unwrap();
     pb::EstimateRequest {
         request_id: id.into(),
-        left: Some(pb::Image { kind: Some(pb::image::Kind::Encoded(read("image_2", "png"))) }),
-        right: Some(pb::Image { kind: Some(pb::image::Kind::Encoded(read("image_3", "png"))) }),
-        calib: Some(pb::Calibration {
-            kind: Some(pb::calibration::Kind::KittiText(String::from_utf8(read("calib", "txt")).unwrap())),
+        left: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(read("image_2", "png"))),
         }),
-        lidar: Some(pb::Lidar { kind: Some(pb::lidar::Kind::Points(read("velodyne", "bin"))) }),
+        right: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(read("image_3", "png"))),
+        }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(
+                String::from_utf8(read("calib", "txt")).unwrap(),
+            )),
+        }),
+        lidar: Some(pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(read("velodyne", "bin"))),
+        }),
         ground_truth_points: Vec::new(),
         options: Some(pb::Options {
             gdc: Some(gdc),
             simulate_beams: 4,
-            outputs: Some(pb::OutputOptions { depth: Some(false), corrected_depth: Some(false), ..Default::default() }),
+            outputs: Some(pb::OutputOptions {
+                depth: Some(false),
+                corrected_depth: Some(false),
+                ..Default::default()
+            }),
             ..Default::default()
         }),
     }
@@ -79,8 +92,16 @@ async fn main() {
     let ids: Vec<String> = plpp::kitti::Dataset::new(a.kitti.parent().unwrap().join("odometry"))
         .frame_ids()
         .unwrap_or_default();
-    let ids = if ids.is_empty() { vec!["000000".to_string()] } else { ids };
-    let reqs: Vec<pb::EstimateRequest> = ids.iter().take(16).map(|id| request(&a.kitti, id, !a.no_gdc)).collect();
+    let ids = if ids.is_empty() {
+        vec!["000000".to_string()]
+    } else {
+        ids
+    };
+    let reqs: Vec<pb::EstimateRequest> = ids
+        .iter()
+        .take(16)
+        .map(|id| request(&a.kitti, id, !a.no_gdc))
+        .collect();
     let modes: Vec<(&str, usize, u64)> = [("off", 1, 0), ("on", a.batch, a.delay_ms)]
         .into_iter()
         .filter(|(m, _, _)| a.only.as_deref().is_none_or(|o| o == *m))
@@ -109,7 +130,9 @@ async fn main() {
                 let reqs = reqs.clone();
                 let per = a.requests;
                 tasks.push(tokio::spawn(async move {
-                    let mut client = pb::plpp_client::PlppClient::connect(url).await.unwrap()
+                    let mut client = pb::plpp_client::PlppClient::connect(url)
+                        .await
+                        .unwrap()
                         .max_decoding_message_size(64 << 20);
                     let mut out = Vec::new();
                     for k in 0..per {

@@ -10,6 +10,7 @@ use tracing::{debug, warn};
 
 use super::batcher::Batcher;
 use super::gdc_bridge::{self, GdcOptions};
+
 use super::holdout;
 use super::metrics::Metrics;
 use super::pool::GdcPool;
@@ -46,6 +47,21 @@ fn check_deadline(deadline: Option<Instant>, stage: &str) -> Result<()> {
         ))),
         _ => Ok(()),
     }
+}
+
+/// Checks the GDC settings, naming a bad one as the request field it came
+/// from (`options.gdc_options.k`, not the library's `gdc.k`).
+fn validate_gdc(o: &GdcOptions) -> Result<()> {
+    o.validate().map_err(|e| match e {
+        Error::Invalid { field, reason } => {
+            let field = match field.strip_prefix("gdc.") {
+                Some(rest) => format!("options.gdc_options.{rest}"),
+                None => field,
+            };
+            Error::Invalid { field, reason }
+        }
+        other => other,
+    })
 }
 
 /// Runs CPU work on tokio's blocking pool.
@@ -337,7 +353,7 @@ impl Pipeline {
     ) -> Result<PipelineResult> {
         let t_start = Instant::now();
         req.options.validate()?;
-        req.options.gdc_options.validate()?;
+        validate_gdc(&req.options.gdc_options)?;
         check_deadline(deadline, "decoding")?;
         let options = Arc::new(req.options.clone());
         let opts = options.clone();
@@ -452,7 +468,7 @@ impl Pipeline {
     ) -> Result<PipelineResult> {
         let t_start = Instant::now();
         req.options.validate()?;
-        req.options.gdc_options.validate()?;
+        validate_gdc(&req.options.gdc_options)?;
         check_deadline(deadline, "decoding")?;
         let options = Arc::new(req.options.clone());
         let opts = options.clone();
@@ -547,10 +563,5 @@ impl Pipeline {
             ..Timings::default()
         };
         Ok(result)
-    }
-
-    /// The GDC settings in force when a request gives none.
-    pub fn default_gdc_options() -> GdcOptions {
-        GdcOptions::default()
     }
 }
