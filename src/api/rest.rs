@@ -153,19 +153,29 @@ struct Parts {
     options: Options,
 }
 
+/// A multipart error; over the body limit it names the limit, not the part
+/// that happened to cross it.
+fn multipart_err(part: &str, e: axum::extract::multipart::MultipartError) -> Error {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        Error::invalid(
+            "body",
+            "request larger than the message size limit (--max-message-mb, PLPP_MAX_MESSAGE_MB)",
+        )
+    } else {
+        Error::invalid(part, e.body_text())
+    }
+}
+
 async fn read_parts(mut mp: Multipart) -> Result<Parts> {
     let mut p = Parts::default();
     loop {
         let field = mp
             .next_field()
             .await
-            .map_err(|e| Error::invalid("multipart", e.body_text()))?;
+            .map_err(|e| multipart_err("multipart", e))?;
         let Some(field) = field else { break };
         let name = field.name().unwrap_or("").to_string();
-        let data: Bytes = field
-            .bytes()
-            .await
-            .map_err(|e| Error::invalid(name.clone(), e.body_text()))?;
+        let data: Bytes = field.bytes().await.map_err(|e| multipart_err(&name, e))?;
         let data = data.to_vec();
         match name.as_str() {
             "request_id" => p.request_id = String::from_utf8_lossy(&data).into_owned(),
@@ -224,9 +234,16 @@ fn is_multipart(headers: &HeaderMap) -> bool {
 }
 
 async fn json_body<T: serde::de::DeserializeOwned>(req: Request) -> Result<T> {
-    let bytes = Bytes::from_request(req, &())
-        .await
-        .map_err(|e| Error::invalid("body", e.body_text()))?;
+    let bytes = Bytes::from_request(req, &()).await.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            Error::invalid(
+                "body",
+                "request larger than the message size limit (--max-message-mb, PLPP_MAX_MESSAGE_MB)",
+            )
+        } else {
+            Error::invalid("body", e.body_text())
+        }
+    })?;
     serde_json::from_slice(&bytes).map_err(|e| Error::invalid("body", e.to_string()))
 }
 
