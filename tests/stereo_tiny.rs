@@ -108,3 +108,55 @@ fn mismatched_pair_is_refused_naming_right() {
         .to_string();
     assert!(e.contains("right"), "{e}");
 }
+
+#[test]
+fn estimate_cli_writes_npy_and_png_of_the_image_size() {
+    let Some(k) = common::kitti("estimate_cli") else {
+        return;
+    };
+    if !common::ort("estimate_cli") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = k.join("odometry");
+    for out in ["depth.npy", "depth.png"] {
+        let out = dir.path().join(out);
+        let status = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
+            .args(["estimate", "--left"])
+            .arg(d.join("image_2/040004.png"))
+            .arg("--right")
+            .arg(d.join("image_3/040004.png"))
+            .arg("--calib")
+            .arg(d.join("calib/040004.txt"))
+            .arg("--out")
+            .arg(&out)
+            .arg("--model")
+            .arg(common::tiny_model())
+            .args(["--intra-op-threads", "1"])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let map = plpp::depth::DepthMap::read(&out).unwrap();
+        assert_eq!((map.width, map.height), (1226, 370));
+        assert!(
+            map.count_valid() == 1226 * 370,
+            "the model gives every pixel a depth"
+        );
+    }
+    // a bad calibration is an error exit naming the file
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
+        .args(["estimate", "--left"])
+        .arg(d.join("image_2/040004.png"))
+        .arg("--right")
+        .arg(d.join("image_3/040004.png"))
+        .arg("--calib")
+        .arg(d.join("image_2/040004.png"))
+        .arg("--out")
+        .arg(dir.path().join("x.npy"))
+        .arg("--model")
+        .arg(common::tiny_model())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("040004.png"));
+}
