@@ -149,7 +149,7 @@ impl ModelInfo {
             && (input_height % size_multiple != 0 || input_width % size_multiple != 0)
         {
             bad.push(format!(
-                "input size {input_height}x{input_width} is not a multiple of size_multiple {size_multiple}"
+                "input_height x input_width = {input_height}x{input_width} is not a multiple of size_multiple {size_multiple}"
             ));
         }
         let padding = match PadConvention::parse(&val("padding")) {
