@@ -73,7 +73,7 @@ impl Batcher {
         settings: BatchSettings,
         warmup: bool,
         metrics: Arc<Metrics>,
-    ) -> (Batcher, std::thread::JoinHandle<()>) {
+    ) -> Result<(Batcher, std::thread::JoinHandle<()>)> {
         let settings = BatchSettings {
             max_batch_size: settings.max_batch_size.max(1),
             capacity: settings.capacity.max(1),
@@ -102,8 +102,8 @@ impl Batcher {
         let handle = std::thread::Builder::new()
             .name("plpp-model".into())
             .spawn(move || worker.run(rx, warmup, ready))
-            .expect("spawning the model thread");
-        (batcher, handle)
+            .map_err(|e| Error::Model(format!("cannot start the model thread: {e}")))?;
+        Ok((batcher, handle))
     }
 
     pub fn info(&self) -> &ModelInfo {

@@ -29,10 +29,25 @@ impl ImageInput {
         match self {
             ImageInput::Encoded(b) => RgbImage::decode(field, b),
             ImageInput::Raw { width, height, rgb } => {
+                check_dims(field, *width, *height)?;
                 RgbImage::from_raw(field, *width, *height, rgb.clone())
             }
         }
     }
+}
+
+/// Largest accepted image side: far above any camera, and small enough
+/// that `width * height * 4` cannot overflow.
+pub const MAX_SIDE: usize = 1 << 15;
+
+fn check_dims(field: &str, width: usize, height: usize) -> Result<()> {
+    if width > MAX_SIDE || height > MAX_SIDE {
+        return Err(Error::invalid(
+            field,
+            format!("{width}x{height}: each side must be at most {MAX_SIDE}"),
+        ));
+    }
+    Ok(())
 }
 
 /// A calibration as sent.
@@ -94,6 +109,7 @@ impl DepthInput {
             DepthFormat::Png16 => DepthMap::from_png16(field, &self.data),
             DepthFormat::Npy => DepthMap::from_npy(field, &self.data),
             DepthFormat::Float32 => {
+                check_dims(field, self.width, self.height)?;
                 if self.data.len() != self.width * self.height * 4 || self.data.is_empty() {
                     return Err(Error::invalid(
                         field,
@@ -327,6 +343,22 @@ mod tests {
             data: [1.5f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect(),
         };
         assert_eq!(d.decode("depth").unwrap().data, vec![1.5, 2.0]);
+        let huge = DepthInput {
+            width: usize::MAX / 2,
+            height: usize::MAX / 2,
+            ..d.clone()
+        };
+        assert!(huge
+            .decode("depth")
+            .unwrap_err()
+            .to_string()
+            .contains("at most"));
+        let raw = ImageInput::Raw {
+            width: u32::MAX as usize,
+            height: u32::MAX as usize,
+            rgb: vec![],
+        };
+        assert!(matches!(raw.decode("left"), Err(Error::Invalid { .. })));
         let bad = DepthInput { width: 3, ..d };
         let e = bad.decode("depth").unwrap_err().to_string();
         assert!(e.contains("depth") && e.contains("3x1"), "{e}");

@@ -84,7 +84,7 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
         capacity: config.queue_capacity,
     };
     let (batcher, model_thread) =
-        Batcher::start(model, settings, !config.no_warmup, metrics.clone());
+        Batcher::start(model, settings, !config.no_warmup, metrics.clone())?;
     let gdc = GdcPool::new(config.gdc_workers(), metrics.clone())?;
     let pipeline = Arc::new(Pipeline {
         batcher,
