@@ -39,8 +39,10 @@ impl KnnGraph {
     }
 }
 
-/// Exact k nearest neighbours of every point by a k-d tree. Ties are broken
-/// by index so the graph does not depend on the thread count.
+/// Exact k nearest neighbours of every point by a k-d tree, nearest first
+/// (equal distances by index). Each query is independent, so the graph does
+/// not depend on the thread count; among exactly equidistant candidates for
+/// the last slot the tree's choice stands.
 pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
     let n = xyz.len();
     let mut neighbours = vec![u32::MAX; n * k];
@@ -51,8 +53,7 @@ pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
         Ok(t) => t,
         Err(_) => return brute_force_graph(xyz, k),
     };
-    // A few extra candidates so that distance ties are broken by index.
-    let want = NonZeroUsize::new((k + 4).min(n)).unwrap_or(NonZeroUsize::MIN);
+    let want = NonZeroUsize::new((k + 1).min(n)).unwrap_or(NonZeroUsize::MIN);
     neighbours
         .par_chunks_mut(k)
         .enumerate()
@@ -69,6 +70,61 @@ pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
                 .collect();
             cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for (slot, (_, j)) in row.iter_mut().zip(cand) {
+                *slot = j;
+            }
+        });
+    KnnGraph { k, neighbours }
+}
+
+/// Approximate k-NN for clouds where every node is its own pixel (no
+/// voxels): a pseudo-LiDAR point's 3-D neighbours project next to it, so
+/// the candidates are the kept pixels in a `(2 half_rows + 1) x
+/// (2 half_cols + 1)` image window, ranked by 3-D distance (ties by index).
+/// Exact whenever the true neighbours lie in the window; how often they do
+/// on KITTI, and what the difference does to accuracy, is measured in the
+/// README (`examples/knn_agreement.rs`).
+pub fn image_window_graph(
+    node_of_pixel: &[u32],
+    width: usize,
+    pixel_of_node: &[u32],
+    xyz: &[[f32; 3]],
+    k: usize,
+    half_rows: usize,
+    half_cols: usize,
+) -> KnnGraph {
+    let n = xyz.len();
+    let height = node_of_pixel.len().checked_div(width).unwrap_or(0);
+    let mut neighbours = vec![u32::MAX; n * k];
+    if k == 0 {
+        return KnnGraph { k, neighbours };
+    }
+    neighbours
+        .par_chunks_mut(k)
+        .enumerate()
+        .with_min_len(512)
+        .for_each_init(Vec::new, |cand: &mut Vec<(f32, u32)>, (i, row)| {
+            cand.clear();
+            let p = pixel_of_node[i] as usize;
+            let (u, v) = (p % width, p / width);
+            let (v0, v1) = (v.saturating_sub(half_rows), (v + half_rows + 1).min(height));
+            let (u0, u1) = (u.saturating_sub(half_cols), (u + half_cols + 1).min(width));
+            for vv in v0..v1 {
+                for &j in &node_of_pixel[vv * width + u0..vv * width + u1] {
+                    if j != u32::MAX && j as usize != i {
+                        cand.push((dist2(&xyz[i], &xyz[j as usize]), j));
+                    }
+                }
+            }
+            let take = k.min(cand.len());
+            if take == 0 {
+                return;
+            }
+            let by = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            if cand.len() > take {
+                cand.select_nth_unstable_by(take - 1, by);
+            }
+            cand[..take].sort_unstable_by(by);
+            for (slot, &(_, j)) in row.iter_mut().zip(cand.iter()) {
                 *slot = j;
             }
         });
@@ -215,10 +271,12 @@ mod tests {
         let b = brute_force_graph(&pts, 10);
         // Same neighbour sets (distance ties could permute equal entries).
         for i in 0..pts.len() {
-            let x: Vec<usize> = a.row(i).collect();
-            let y: Vec<usize> = b.row(i).collect();
-            assert_eq!(x, y, "row {i}");
-            assert!(!x.contains(&i));
+            // Same distances in the same order; ids may differ only among
+            // exactly equidistant points (the cloud has a duplicate).
+            let dist =
+                |g: &KnnGraph| -> Vec<f32> { g.row(i).map(|j| dist2(&pts[i], &pts[j])).collect() };
+            assert_eq!(dist(&a), dist(&b), "row {i}");
+            assert!(!a.row(i).any(|j| j == i));
         }
     }
 

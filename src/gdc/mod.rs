@@ -60,7 +60,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-pub use options::{Domain, GdcOptions, Mode, Region};
+pub use options::{Domain, GdcOptions, KnnSearch, Mode, Region};
 
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
@@ -166,16 +166,27 @@ fn correct_in_pool(
     diag.lidar_outside = nodes.lidar_outside;
 
     let t = Instant::now();
-    let graph = graph::knn_graph(&nodes.xyz, opts.k);
+    let mut node_of_pixel = vec![u32::MAX; depth.data.len()];
+    for &(pixel, node) in &nodes.members {
+        node_of_pixel[pixel as usize] = node;
+    }
+    let graph = match (opts.knn, opts.voxel) {
+        (KnnSearch::ImageWindow, None) => graph::image_window_graph(
+            &node_of_pixel,
+            depth.width,
+            &nodes.pixel,
+            &nodes.xyz,
+            opts.k,
+            3,
+            7,
+        ),
+        _ => graph::knn_graph(&nodes.xyz, opts.k),
+    };
     // Diffuse mode adds image-adjacency edges along surfaces (see
     // `graph::image_edges`); the paper's graph is the k-NN graph alone.
     let extra = match opts.mode {
         Mode::Paper => Vec::new(),
         Mode::Diffuse => {
-            let mut node_of_pixel = vec![u32::MAX; depth.data.len()];
-            for &(pixel, node) in &nodes.members {
-                node_of_pixel[pixel as usize] = node;
-            }
             graph::image_edges(&node_of_pixel, depth.width, &nodes.xyz, IMAGE_EDGE_RELATIVE)
         }
     };

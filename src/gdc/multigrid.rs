@@ -29,29 +29,30 @@ impl Csr {
         self.offsets.len() - 1
     }
 
-    /// Builds `n` rows; `fill(i, buf)` pushes row i's `(col, value)`
-    /// entries in any order, duplicates allowed (they are summed). One
-    /// buffer is reused, so nothing is allocated per row.
+    /// Builds `n` rows of an `n x n` matrix; `fill(i, buf)` pushes row
+    /// i's `(col, value)` entries in any order, duplicates allowed (they
+    /// are summed, in push order). Columns keep first-seen order; a marker
+    /// array replaces sorting and nothing is allocated per row.
     pub fn build(n: usize, mut fill: impl FnMut(usize, &mut Vec<(u32, f64)>)) -> Self {
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0u32);
         let mut cols = Vec::new();
-        let mut vals = Vec::new();
+        let mut vals: Vec<f64> = Vec::new();
         let mut buf = Vec::new();
+        // position[c] = index in `cols` of column c in the current row.
+        let mut position = vec![u32::MAX; n];
         for i in 0..n {
             buf.clear();
             fill(i, &mut buf);
-            buf.sort_unstable_by_key(|e| e.0);
-            let mut last = u32::MAX;
+            let row_start = cols.len();
             for &(c, v) in &buf {
-                if c == last {
-                    if let Some(x) = vals.last_mut() {
-                        *x += v;
-                    }
+                let pos = position[c as usize];
+                if pos != u32::MAX && pos as usize >= row_start {
+                    vals[pos as usize] += v;
                 } else {
+                    position[c as usize] = cols.len() as u32;
                     cols.push(c);
                     vals.push(v);
-                    last = c;
                 }
             }
             offsets.push(cols.len() as u32);
