@@ -1,0 +1,99 @@
+//! GDC under the reference protocol on the 24 frames: the paper mode
+//! reproduces the published code's figures, the default mode meets the
+//! accuracy targets (issue: 10-20 m <= -6%, 20-30 <= -20%, 30-40 <= -6%,
+//! 40-50 <= -3%, no bin worse by more than 0.5%).
+
+mod support;
+
+use plpp::gdc::eval::{evaluate, EvalReport};
+use plpp::gdc::GdcOptions;
+use plpp::lidar::BeamFilter;
+
+fn run(opts: &GdcOptions) -> Option<EvalReport> {
+    let kitti = support::kitti_root()?;
+    let reference = support::reference_root()?;
+    Some(
+        evaluate(
+            &kitti.join("odometry"),
+            &reference.join("psmnet_depth"),
+            &BeamFilter::four_beam(),
+            opts,
+        )
+        .unwrap(),
+    )
+}
+
+fn change(r: &EvalReport, bin: usize) -> f64 {
+    let (b, a) = (
+        r.before.bins[bin].median.unwrap(),
+        r.after.bins[bin].median.unwrap(),
+    );
+    100.0 * (a - b) / b
+}
+
+#[test]
+fn paper_mode_reproduces_the_published_code() {
+    let Some(report) = run(&GdcOptions::paper()) else {
+        return support::skip(
+            "paper_mode_reproduces_the_published_code",
+            "KITTI frames or reference maps",
+        );
+    };
+    let reference = support::reference_root()
+        .unwrap()
+        .join("reference_gdc_pooled.json");
+    let published: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(reference).unwrap()).unwrap();
+    for (i, row) in published.as_array().unwrap().iter().enumerate() {
+        let pixels = row["pixels"].as_u64().unwrap() as usize;
+        let before = row["median_before"].as_f64().unwrap();
+        let after = row["median_after"].as_f64().unwrap();
+        assert_eq!(
+            report.before.bins[i].count, pixels,
+            "bin {i}: same evaluated pixels"
+        );
+        assert!(
+            (report.before.bins[i].median.unwrap() - before).abs() < 1e-5,
+            "bin {i}"
+        );
+        let ours = report.after.bins[i].median.unwrap();
+        // The published code differs only in k-NN ties and float order.
+        assert!(
+            (ours - after).abs() / after < 0.005,
+            "bin {i}: {ours} vs published {after}"
+        );
+    }
+}
+
+#[test]
+fn default_mode_meets_the_accuracy_targets() {
+    let Some(report) = run(&GdcOptions::default()) else {
+        return support::skip(
+            "default_mode_meets_the_accuracy_targets",
+            "KITTI frames or reference maps",
+        );
+    };
+    eprintln!("{report}");
+    for (bin, target) in [(1, -6.0), (2, -20.0), (3, -6.0), (4, -3.0)] {
+        assert!(
+            change(&report, bin) <= target,
+            "bin {bin}: {:.1}% > {target}%",
+            change(&report, bin)
+        );
+    }
+    for bin in 0..8 {
+        assert!(
+            change(&report, bin) <= 0.5,
+            "bin {bin} worse: {:.1}%",
+            change(&report, bin)
+        );
+    }
+    for f in &report.frames {
+        assert!(
+            f.diagnostics.converged && f.diagnostics.true_relative_residual < 2e-4,
+            "{}: {:?}",
+            f.id,
+            f.diagnostics
+        );
+    }
+}
