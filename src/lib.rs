@@ -11,6 +11,7 @@
 // Small fixed-size matrix code reads best with explicit indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod api;
 pub mod camera;
 pub mod cloud;
 pub mod depth;
@@ -19,6 +20,8 @@ pub mod gdc;
 pub mod kitti;
 pub mod lidar;
 pub mod rgb;
+pub mod service;
 pub mod stats;
+pub mod stereo;
 
 pub use error::{Error, Result};

@@ -32,6 +32,10 @@ pub enum Command {
     Correct(correct::Args),
     /// The GDC evaluation protocol over a KITTI folder and depth maps.
     EvalGdc(eval_gdc::Args),
+    /// Stereo pair -> depth map (.png or .npy) with the stereo model.
+    Estimate(plpp::stereo::cli::EstimateArgs),
+    /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
+    Serve(plpp::service::Config),
 }
 
 /// Runs the parsed command.
@@ -42,6 +46,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Stats(a) => stats::run(a),
         Command::Correct(a) => correct::run(a),
         Command::EvalGdc(a) => eval_gdc::run(a),
+        Command::Estimate(a) => Ok(a.run()?),
+        Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::service::serve(c))?),
     }
 }
 
