@@ -248,3 +248,41 @@ async fn shutdown_drains_in_flight_work_and_stops_accepting() {
         "no longer accepting"
     );
 }
+
+#[tokio::test]
+async fn rest_client_that_hangs_up_removes_its_queued_work() {
+    let Some(k) = common::kitti("rest_client_hangs_up") else {
+        return;
+    };
+    if !common::ort("rest_client_hangs_up") {
+        return;
+    }
+    let s = common::start_tiny(|c| {
+        c.max_batch_size = 8;
+        c.max_queue_delay_ms = 600;
+    })
+    .await;
+    let f = common::frame(&k, "000000");
+    // the client gives up after 200 ms and closes the connection
+    let r = reqwest::Client::builder()
+        .timeout(Duration::from_millis(200))
+        .build()
+        .unwrap()
+        .post(format!("http://{}/v1/estimate", s.http_addr))
+        .multipart(common::form(&f, false, None))
+        .send()
+        .await;
+    assert!(r.is_err());
+    let n = common::wait_metric(
+        s.http_addr,
+        r#"plpp_dropped_total{reason="cancelled"}"#,
+        1.0,
+        Duration::from_secs(3),
+    )
+    .await;
+    assert_eq!(n, 1.0);
+    let m = common::metrics(s.http_addr).await;
+    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    s.shutdown();
+    s.wait().await.unwrap();
+}

@@ -124,6 +124,19 @@ impl Batcher {
         self.pending.load(Ordering::Acquire)
     }
 
+    /// Refuses early, before a request is decoded, when the queue is full
+    /// (`submit` checks again: this is only to save the decoding work).
+    pub fn check_capacity(&self) -> Result<()> {
+        if self.pending() >= self.settings.capacity {
+            self.metrics.dropped("queue_full");
+            return Err(Error::Overloaded(format!(
+                "{} requests already wait for the model",
+                self.settings.capacity
+            )));
+        }
+        Ok(())
+    }
+
     /// Queues one pair and waits for its depth. Refuses at once with
     /// `Overloaded` when `capacity` requests are already waiting.
     pub async fn submit(

@@ -355,6 +355,7 @@ impl Pipeline {
         req.options.validate()?;
         validate_gdc(&req.options.gdc_options)?;
         check_deadline(deadline, "decoding")?;
+        self.batcher.check_capacity()?;
         let options = Arc::new(req.options.clone());
         let opts = options.clone();
         let (left, right, mut decoded) = blocking(move || {
