@@ -216,6 +216,15 @@ async fn model_info_and_health() {
     }
     let s = common::start_tiny(|c| c.max_batch_size = 3).await;
     let mut client = common::grpc_client(s.grpc_addr).await;
+    // the x-request-id metadata names a request that has no request_id
+    if let Some(k) = common::kitti("model_info_and_health") {
+        let f = common::frame(&k, "000000");
+        let mut req = tonic::Request::new(common::estimate_request(&f, false));
+        req.metadata_mut()
+            .insert("x-request-id", "from-metadata".parse().unwrap());
+        let r = client.estimate(req).await.unwrap().into_inner();
+        assert_eq!(r.request_id, "from-metadata");
+    }
     let i = client
         .get_model_info(pb::GetModelInfoRequest {})
         .await

@@ -275,6 +275,16 @@ fn deadline<T>(req: &Request<T>) -> Option<Instant> {
     Some(d - margin)
 }
 
+/// The `x-request-id` metadata of a call ("" when absent); the request's
+/// own `request_id` field wins over it.
+fn metadata_id<T>(req: &Request<T>) -> String {
+    req.metadata()
+        .get("x-request-id")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string()
+}
+
 /// Runs `work` within the call's deadline: the pipeline refuses stages that
 /// start late; this also bounds a stage that ends late.
 async fn within<T>(
@@ -346,7 +356,12 @@ impl pb::plpp_server::Plpp for PlppService {
         request: Request<pb::EstimateRequest>,
     ) -> std::result::Result<Response<pb::EstimateResponse>, Status> {
         let deadline = deadline(&request);
-        self.estimate_one(request.into_inner(), deadline, "Estimate")
+        let header_id = metadata_id(&request);
+        let mut r = request.into_inner();
+        if r.request_id.is_empty() {
+            r.request_id = header_id;
+        }
+        self.estimate_one(r, deadline, "Estimate")
             .await
             .map(Response::new)
             .map_err(|e| grpc_status(&e))
@@ -402,7 +417,12 @@ impl pb::plpp_server::Plpp for PlppService {
     ) -> std::result::Result<Response<pb::CorrectResponse>, Status> {
         let deadline = deadline(&request);
         let t0 = Instant::now();
-        let req = correct_request(request.into_inner());
+        let header_id = metadata_id(&request);
+        let mut r = request.into_inner();
+        if r.request_id.is_empty() {
+            r.request_id = header_id;
+        }
+        let req = correct_request(r);
         let id = req
             .as_ref()
             .map(|r| r.request_id.clone())
