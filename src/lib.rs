@@ -23,5 +23,6 @@ pub mod rgb;
 pub mod service;
 pub mod stats;
 pub mod stereo;
+pub mod synthetic;
 
 pub use error::{Error, Result};

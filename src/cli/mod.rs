@@ -3,6 +3,7 @@
 mod correct;
 mod eval_gdc;
 mod project;
+mod sample;
 mod sparsify;
 mod stats;
 
@@ -32,6 +33,8 @@ pub enum Command {
     Correct(correct::Args),
     /// The GDC evaluation protocol over a KITTI folder and depth maps.
     EvalGdc(eval_gdc::Args),
+    /// Write a synthetic KITTI-layout frame with known depth.
+    Sample(sample::Args),
     /// Stereo pair -> depth map (.png or .npy) with the stereo model.
     Estimate(plpp::stereo::cli::EstimateArgs),
     /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
@@ -46,6 +49,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Stats(a) => stats::run(a),
         Command::Correct(a) => correct::run(a),
         Command::EvalGdc(a) => eval_gdc::run(a),
+        Command::Sample(a) => sample::run(a),
         Command::Estimate(a) => Ok(a.run()?),
         Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::service::serve(c))?),
     }
