@@ -47,9 +47,11 @@ impl PointCloud {
 
 /// Back-projects every pixel with a depth in `(0, max_depth]` into `frame`.
 ///
-/// The transform is affine in depth along each pixel's ray, so each point is
-/// `z * a + b` with `a`, `b` from a per-column and a per-row term: three
-/// multiply-adds per point instead of two matrix products.
+/// The transform is affine in depth along each pixel's ray: with `M` the
+/// camera-to-frame transform, point = `z * (r_k(v) + c_k(u)) + (s_k(v) +
+/// d_k(u))` per axis k, where the column terms `c`, `d` and the row terms
+/// `r`, `s` are computed once (f64) and each point costs three
+/// multiply-adds (f32, ample for metres at 80 m).
 pub fn depth_to_cloud(
     depth: &DepthMap,
     calib: &Calibration,
@@ -57,46 +59,51 @@ pub fn depth_to_cloud(
     max_depth: f32,
 ) -> PointCloud {
     let (w, h) = (depth.width, depth.height);
-    // rect x = z * (u - cu + u*p23/z ...) : exact form x = z*ax(u) + bx(u)
-    // with ax = (u - cu)/fu, bx = (u*p23 - p03)/fu, likewise y.
-    let ax: Vec<f64> = (0..w).map(|u| (u as f64 - calib.cu) / calib.fu).collect();
-    let bx: Vec<f64> = (0..w)
-        .map(|u| (u as f64 * calib.p23 - calib.p03) / calib.fu)
-        .collect();
     let m = match frame {
         Frame::Camera => crate::camera::identity(),
         Frame::Lidar => calib.rect_to_velo,
     };
+    // Rectified x = z * ax(u) + bx(u), y = z * ay(v) + by(v) (exact inverse
+    // of P2, see camera.rs).
+    let mut col_c = vec![[0f32; 3]; w];
+    let mut col_d = vec![[0f32; 3]; w];
+    for u in 0..w {
+        let ax = (u as f64 - calib.cu) / calib.fu;
+        let bx = (u as f64 * calib.p23 - calib.p03) / calib.fu;
+        for k in 0..3 {
+            col_c[u][k] = (m[k][0] * ax) as f32;
+            col_d[u][k] = (m[k][0] * bx) as f32;
+        }
+    }
+    let n = depth
+        .data
+        .iter()
+        .filter(|&&z| z > 0.0 && z <= max_depth)
+        .count();
     let mut cloud = PointCloud {
         frame,
-        xyz: Vec::with_capacity(depth.count_valid()),
-        pixel: Vec::with_capacity(depth.count_valid()),
+        xyz: Vec::with_capacity(n),
+        pixel: Vec::with_capacity(n),
     };
     for v in 0..h {
         let ay = (v as f64 - calib.cv) / calib.fv;
         let by = (v as f64 * calib.p23 - calib.p13) / calib.fv;
-        // Per row, point = z * (A0 + A1 ax) + (B0 + B1 bx) for each output axis.
-        let mut a0 = [0f64; 3];
-        let mut a1 = [0f64; 3];
-        let mut b0 = [0f64; 3];
-        for i in 0..3 {
-            a0[i] = m[i][1] * ay + m[i][2];
-            a1[i] = m[i][0];
-            b0[i] = m[i][1] * by + m[i][3];
+        let mut r = [0f32; 3];
+        let mut s = [0f32; 3];
+        for k in 0..3 {
+            r[k] = (m[k][1] * ay + m[k][2]) as f32;
+            s[k] = (m[k][1] * by + m[k][3]) as f32;
         }
         let row = &depth.data[v * w..(v + 1) * w];
-        for (u, &z) in row.iter().enumerate() {
+        for (u, ((&z, c), d)) in row.iter().zip(&col_c).zip(&col_d).enumerate() {
             if !(z > 0.0 && z <= max_depth) {
                 continue;
             }
-            let z = z as f64;
-            let (axu, bxu) = (ax[u], bx[u]);
-            let p = [
-                (z * (a0[0] + a1[0] * axu) + b0[0] + a1[0] * bxu) as f32,
-                (z * (a0[1] + a1[1] * axu) + b0[1] + a1[1] * bxu) as f32,
-                (z * (a0[2] + a1[2] * axu) + b0[2] + a1[2] * bxu) as f32,
-            ];
-            cloud.xyz.push(p);
+            cloud.xyz.push([
+                z * (r[0] + c[0]) + (s[0] + d[0]),
+                z * (r[1] + c[1]) + (s[1] + d[1]),
+                z * (r[2] + c[2]) + (s[2] + d[2]),
+            ]);
             cloud.pixel.push((v * w + u) as u32);
         }
     }
