@@ -68,8 +68,11 @@ def build(args):
         psmnet.use_subpixel_deconvs(net)
         meta["name"] += "-spdc"
     model = psmnet.StereoDepth(net, DEPTH_MIN, DEPTH_MAX).eval()
+    meta["depth_min"], meta["depth_max"] = DEPTH_MIN, DEPTH_MAX
     if args.kind == "sdn":
-        model = net.contract_wrapper(DEPTH_MIN, DEPTH_MAX).eval()
+        # SDN regresses over depth planes 1..80 m: that is its range
+        meta["depth_min"], meta["depth_max"] = 1.0, 80.0
+        model = net.contract_wrapper(1.0, 80.0).eval()
     return model, meta
 
 
@@ -182,8 +185,8 @@ def main():
             "size_multiple": "16",
             "dynamic_shape": "true" if dynamic else "false",
             "padding": PAD_DESC,
-            "depth_min": repr(DEPTH_MIN),
-            "depth_max": repr(DEPTH_MAX),
+            "depth_min": repr(meta["depth_min"]),
+            "depth_max": repr(meta["depth_max"]),
             "weights": meta["weights"],
             "license": meta["license"],
         }
