@@ -243,7 +243,9 @@ fn correct_in_pool(
             diag.true_relative_residual = out.true_relative_residual;
             diag.converged = out.converged;
             let mut z = fixed;
-            free.scatter(&out.x, &z.clone(), &mut z);
+            for (u, &node) in free.nodes.iter().enumerate() {
+                z[node as usize] = out.x[u];
+            }
             let c: Vec<f64> = (0..n).map(|i| z[i] - nodes.depth[i]).collect();
             (c, Domain::Depth)
         }

@@ -63,29 +63,27 @@ pub fn select_nodes(
             let z = depth.data[i];
             let g = lidar.data[i];
             let has_lidar = DepthMap::valid(g);
-            let keep = DepthMap::valid(z) && {
-                let z = z as f64;
-                let p = calib.image_to_rect(u as f64, v as f64, z);
-                z > r.z[0]
-                    && z < r.z[1]
-                    && p[0] >= r.x[0]
-                    && p[0] < r.x[1]
-                    && p[1] >= r.y[0]
-                    && p[1] < r.y[1]
-                    && band.is_none_or(|(lo, hi)| {
-                        let norm = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-                        let theta = (p[1] / norm).asin().to_degrees();
-                        theta >= lo && theta < hi
-                    })
-            };
+            let zf = z as f64;
+            // One back-projection per pixel, used by the test and the node.
+            let p = calib.image_to_rect(u as f64, v as f64, zf);
+            let keep = DepthMap::valid(z)
+                && zf > r.z[0]
+                && zf < r.z[1]
+                && p[0] >= r.x[0]
+                && p[0] < r.x[1]
+                && p[1] >= r.y[0]
+                && p[1] < r.y[1]
+                && band.is_none_or(|(lo, hi)| {
+                    let norm = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    let theta = (p[1] / norm).asin().to_degrees();
+                    theta >= lo && theta < hi
+                });
             if !keep {
                 if has_lidar {
                     nodes.lidar_outside += 1;
                 }
                 continue;
             }
-            let zf = z as f64;
-            let p = calib.image_to_rect(u as f64, v as f64, zf);
             let landmark = if has_lidar {
                 if passes_gate(zf, g as f64, opts) {
                     Some(g as f64)
