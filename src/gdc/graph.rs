@@ -102,33 +102,49 @@ pub fn image_window_graph(
         .par_chunks_mut(k)
         .enumerate()
         .with_min_len(512)
-        .for_each_init(Vec::new, |cand: &mut Vec<(f32, u32)>, (i, row)| {
-            cand.clear();
-            let p = pixel_of_node[i] as usize;
-            let (u, v) = (p % width, p / width);
-            let (v0, v1) = (v.saturating_sub(half_rows), (v + half_rows + 1).min(height));
-            let (u0, u1) = (u.saturating_sub(half_cols), (u + half_cols + 1).min(width));
-            for vv in v0..v1 {
-                for &j in &node_of_pixel[vv * width + u0..vv * width + u1] {
-                    if j != u32::MAX && j as usize != i {
-                        cand.push((dist2(&xyz[i], &xyz[j as usize]), j));
+        .for_each_init(
+            || Vec::with_capacity(k + 1),
+            |top: &mut Vec<(f32, u32)>, (i, row)| {
+                top.clear();
+                let p = pixel_of_node[i] as usize;
+                let (u, v) = (p % width, p / width);
+                let (u0, u1) = (u.saturating_sub(half_cols), (u + half_cols + 1).min(width));
+                // Rows nearest the centre first, so the k-th distance
+                // shrinks early and most candidates are rejected by one
+                // comparison.
+                for dv in 0..=half_rows {
+                    let rows = [v.checked_sub(dv), (dv > 0).then_some(v + dv)];
+                    for vv in rows.into_iter().flatten().filter(|&vv| vv < height) {
+                        for &j in &node_of_pixel[vv * width + u0..vv * width + u1] {
+                            if j == u32::MAX || j as usize == i {
+                                continue;
+                            }
+                            push_bounded(top, k, (dist2(&xyz[i], &xyz[j as usize]), j));
+                        }
                     }
                 }
-            }
-            let take = k.min(cand.len());
-            if take == 0 {
-                return;
-            }
-            let by = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
-            if cand.len() > take {
-                cand.select_nth_unstable_by(take - 1, by);
-            }
-            cand[..take].sort_unstable_by(by);
-            for (slot, &(_, j)) in row.iter_mut().zip(cand.iter()) {
-                *slot = j;
-            }
-        });
+                for (slot, &(_, j)) in row.iter_mut().zip(top.iter()) {
+                    *slot = j;
+                }
+            },
+        );
     KnnGraph { k, neighbours }
+}
+
+/// Keeps the `k` smallest `(distance, index)` pairs of a stream, sorted.
+#[inline]
+fn push_bounded(top: &mut Vec<(f32, u32)>, k: usize, c: (f32, u32)) {
+    let less = |a: &(f32, u32), b: &(f32, u32)| a.0 < b.0 || (a.0 == b.0 && a.1 < b.1);
+    if top.len() == k {
+        match top.last() {
+            Some(worst) if less(&c, worst) => {
+                top.pop();
+            }
+            _ => return,
+        }
+    }
+    let pos = top.partition_point(|e| less(e, &c));
+    top.insert(pos, c);
 }
 
 /// The same graph by exhaustive search, for tests and tiny inputs.
@@ -217,6 +233,9 @@ pub struct Incoming {
     pub offsets: Vec<u32>,
     /// Flat index `row * k + slot` into the forward graph.
     pub entries: Vec<u32>,
+    /// The row (source node) of each entry: `entries[e] / k`, stored
+    /// because a division per edge dominated building the systems.
+    pub sources: Vec<u32>,
 }
 
 pub fn incoming(graph: &KnnGraph, n: usize) -> Incoming {
@@ -231,16 +250,22 @@ pub fn incoming(graph: &KnnGraph, n: usize) -> Incoming {
     }
     let mut fill = counts.clone();
     let mut entries = vec![0u32; counts[n] as usize];
-    for (flat, &j) in graph.neighbours.iter().enumerate() {
-        if j != u32::MAX {
-            let pos = &mut fill[j as usize];
-            entries[*pos as usize] = flat as u32;
-            *pos += 1;
+    let mut sources = vec![0u32; counts[n] as usize];
+    let k = graph.k.max(1);
+    for (row, slots) in graph.neighbours.chunks(k).enumerate() {
+        for (slot, &j) in slots.iter().enumerate() {
+            if j != u32::MAX {
+                let pos = &mut fill[j as usize];
+                entries[*pos as usize] = (row * k + slot) as u32;
+                sources[*pos as usize] = row as u32;
+                *pos += 1;
+            }
         }
     }
     Incoming {
         offsets: counts,
         entries,
+        sources,
     }
 }
 
@@ -294,6 +319,9 @@ mod tests {
         for j in 0..pts.len() {
             for e in &inc.entries[inc.offsets[j] as usize..inc.offsets[j + 1] as usize] {
                 assert_eq!(g.neighbours[*e as usize] as usize, j);
+            }
+            for (e, s) in inc.entries.iter().zip(&inc.sources) {
+                assert_eq!(*e as usize / g.k, *s as usize);
             }
         }
     }

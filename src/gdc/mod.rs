@@ -262,7 +262,7 @@ fn correct_in_pool(
                 .collect();
             let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
             let b = sys.rhs(&fixed);
-            let mg = multigrid::Multigrid::new(sys.matrix());
+            let mg = multigrid::Multigrid::new(&sys.matrix);
             let is_landmark: Vec<bool> = nodes.landmark.iter().map(|l| l.is_some()).collect();
             let x0 = sys.nearest_fixed_guess(&fixed, &is_landmark);
             let out = solve::conjugate_gradient(

@@ -8,112 +8,219 @@
 //! iterations. Levels are built by greedy aggregation of neighbourhoods
 //! (piecewise-constant prolongation `P`, Galerkin coarse matrix
 //! `P^T A P`), smoothed by weighted Jacobi before and after the coarse
-//! correction (a symmetric preconditioner, as CG requires), with a dense
-//! Cholesky solve on the coarsest level. Everything runs in a fixed order,
-//! so results do not depend on the thread count.
+//! correction, with a dense Cholesky solve on the coarsest level.
+//!
+//! The V-cycle runs in f32: a preconditioner only has to approximate
+//! `A^-1`, so its rounding changes the iteration count, never the solution
+//! the (f64, flexible) CG converges to, and it halves the memory traffic
+//! of the smoothing products. Everything runs in a fixed order, so results
+//! do not depend on the thread count.
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 use rayon::prelude::*;
 
-/// A square sparse matrix in compressed rows, diagonal included.
+/// Rows per parallel task in products and builds.
+const ROWS_PER_TASK: usize = 2048;
+
+/// A symmetric matrix `A = diag(d) - W` in compressed rows: `W` holds the
+/// off-diagonal weights (no diagonal entries), `d` the diagonal. The
+/// weights of the diffusion system are edge multiplicities and those of
+/// its coarse levels sums of them: small integers, exact in f32, so one
+/// copy serves the f64 products of CG and the f32 products of the V-cycle.
 #[derive(Clone, Debug)]
 pub struct Csr {
     pub offsets: Vec<u32>,
     pub cols: Vec<u32>,
-    pub vals: Vec<f64>,
+    pub weights: Vec<f32>,
+    pub diag: Vec<f64>,
 }
 
 impl Csr {
     pub fn n(&self) -> usize {
-        self.offsets.len() - 1
+        self.diag.len()
     }
 
-    /// Builds `n` rows of an `n x n` matrix; `fill(i, buf)` pushes row
-    /// i's `(col, value)` entries in any order, duplicates allowed (they
-    /// are summed, in push order). Columns keep first-seen order; a marker
-    /// array replaces sorting and nothing is allocated per row.
-    pub fn build(n: usize, mut fill: impl FnMut(usize, &mut Vec<(u32, f64)>)) -> Self {
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0u32);
-        let mut cols = Vec::new();
-        let mut vals: Vec<f64> = Vec::new();
-        let mut buf = Vec::new();
-        // position[c] = index in `cols` of column c in the current row.
-        let mut position = vec![u32::MAX; n];
-        for i in 0..n {
-            buf.clear();
-            fill(i, &mut buf);
-            let row_start = cols.len();
-            for &(c, v) in &buf {
-                let pos = position[c as usize];
-                if pos != u32::MAX && pos as usize >= row_start {
-                    vals[pos as usize] += v;
-                } else {
-                    position[c as usize] = cols.len() as u32;
-                    cols.push(c);
-                    vals.push(v);
+    /// Off-diagonal entries stored.
+    pub fn off_diagonal_len(&self) -> usize {
+        self.cols.len()
+    }
+
+    /// Builds `n` rows; `fill(i, buf)` pushes row i's off-diagonal
+    /// `(col, weight)` entries in any order and returns the diagonal.
+    /// Duplicates are summed in push order; an entry on the diagonal
+    /// itself is subtracted from the returned diagonal (the Galerkin
+    /// product of a within-aggregate edge). Columns keep first-seen order.
+    /// Rows are built in parallel blocks and joined in order, so the
+    /// result does not depend on the thread count.
+    pub fn build(n: usize, fill: impl Fn(usize, &mut Vec<(u32, f32)>) -> f64 + Sync) -> Self {
+        struct Block {
+            lens: Vec<u32>,
+            cols: Vec<u32>,
+            weights: Vec<f32>,
+            diag: Vec<f64>,
+        }
+        let starts: Vec<usize> = (0..n).step_by(ROWS_PER_TASK).collect();
+        let blocks: Vec<Block> = starts
+            .par_iter()
+            .map(|&start| {
+                let end = (start + ROWS_PER_TASK).min(n);
+                let mut block = Block {
+                    lens: Vec::with_capacity(end - start),
+                    cols: Vec::new(),
+                    weights: Vec::new(),
+                    diag: Vec::with_capacity(end - start),
+                };
+                let mut buf = Vec::new();
+                // position[c] = index in `block.cols` of column c in the
+                // current row (valid when >= the row's start).
+                let mut position = vec![u32::MAX; n];
+                for i in start..end {
+                    buf.clear();
+                    let mut d = fill(i, &mut buf);
+                    let row_start = block.cols.len();
+                    for &(c, w) in &buf {
+                        if c as usize == i {
+                            d -= w as f64;
+                            continue;
+                        }
+                        let pos = position[c as usize];
+                        if pos != u32::MAX && pos as usize >= row_start {
+                            block.weights[pos as usize] += w;
+                        } else {
+                            position[c as usize] = block.cols.len() as u32;
+                            block.cols.push(c);
+                            block.weights.push(w);
+                        }
+                    }
+                    block.lens.push((block.cols.len() - row_start) as u32);
+                    block.diag.push(d);
                 }
+                block
+            })
+            .collect();
+        let total: usize = blocks.iter().map(|b| b.cols.len()).sum();
+        let mut a = Csr {
+            offsets: Vec::with_capacity(n + 1),
+            cols: Vec::with_capacity(total),
+            weights: Vec::with_capacity(total),
+            diag: Vec::with_capacity(n),
+        };
+        a.offsets.push(0);
+        for b in blocks {
+            for len in b.lens {
+                let last = *a.offsets.last().unwrap_or(&0);
+                a.offsets.push(last + len);
             }
-            offsets.push(cols.len() as u32);
+            a.cols.extend(b.cols);
+            a.weights.extend(b.weights);
+            a.diag.extend(b.diag);
         }
-        Csr {
-            offsets,
-            cols,
-            vals,
-        }
+        a
     }
 
     #[inline]
-    fn row(&self, i: usize) -> (&[u32], &[f64]) {
+    pub fn row(&self, i: usize) -> (&[u32], &[f32]) {
         let (a, b) = (self.offsets[i] as usize, self.offsets[i + 1] as usize);
-        (&self.cols[a..b], &self.vals[a..b])
+        (&self.cols[a..b], &self.weights[a..b])
     }
 
-    /// `out = A x`.
+    /// `out = A x` in f64.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
         out.par_iter_mut()
             .enumerate()
-            .with_min_len(4096)
+            .with_min_len(ROWS_PER_TASK)
             .for_each(|(i, o)| {
-                let (c, v) = self.row(i);
-                *o = c.iter().zip(v).map(|(&j, &a)| a * x[j as usize]).sum();
+                let (c, w) = self.row(i);
+                *o = self.diag[i] * x[i] - gather_dot(c, w, x);
             });
     }
 
-    fn diagonal(&self) -> Vec<f64> {
-        (0..self.n())
-            .map(|i| {
-                let (c, v) = self.row(i);
-                c.iter()
-                    .zip(v)
-                    .find(|(&j, _)| j as usize == i)
-                    .map_or(0.0, |(_, &a)| a)
-            })
-            .collect()
+    /// `out = A x` in f32, with `diag` the f32 diagonal.
+    fn apply32(&self, diag: &[f32], x: &[f32], out: &mut [f32]) {
+        let row = |i: usize| {
+            let (c, w) = self.row(i);
+            diag[i] * x[i] - gather_dot(c, w, x)
+        };
+        if self.n() >= 2 * ROWS_PER_TASK {
+            out.par_iter_mut()
+                .enumerate()
+                .with_min_len(ROWS_PER_TASK)
+                .for_each(|(i, o)| *o = row(i));
+        } else {
+            out.iter_mut().enumerate().for_each(|(i, o)| *o = row(i));
+        }
     }
 }
 
+/// Values a weighted gather can be summed in.
+pub trait Real: Copy + std::ops::Add<Output = Self> + std::ops::Mul<Output = Self> {
+    const ZERO: Self;
+    fn from_weight(w: f32) -> Self;
+}
+
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    #[inline]
+    fn from_weight(w: f32) -> f32 {
+        w
+    }
+}
+
+impl Real for f64 {
+    const ZERO: f64 = 0.0;
+    #[inline]
+    fn from_weight(w: f32) -> f64 {
+        w as f64
+    }
+}
+
+/// `sum_k w_k x[c_k]` with four partial sums: one running sum would make
+/// every row a chain of dependent additions (latency-bound, ~1.5 ns an
+/// entry); four chains overlap. The order is fixed, so the result is too.
+#[inline]
+fn gather_dot<T: Real>(c: &[u32], w: &[f32], x: &[T]) -> T {
+    let mut acc = [T::ZERO; 4];
+    let (c4, w4) = (c.chunks_exact(4), w.chunks_exact(4));
+    let (ct, wt) = (c4.remainder(), w4.remainder());
+    for (cc, ww) in c4.zip(w4) {
+        for l in 0..4 {
+            acc[l] = acc[l] + T::from_weight(ww[l]) * x[cc[l] as usize];
+        }
+    }
+    for (l, (&j, &a)) in ct.iter().zip(wt).enumerate() {
+        acc[l] = acc[l] + T::from_weight(a) * x[j as usize];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// Smoothing data of one level (all levels but the coarsest).
 struct Level {
-    a: Csr,
-    inv_diag: Vec<f64>,
+    diag: Vec<f32>,
+    inv_diag: Vec<f32>,
     /// Aggregate (coarse index) of each node of this level.
     agg: Vec<u32>,
 }
 
-/// The multigrid hierarchy.
-pub struct Multigrid {
+/// The multigrid hierarchy over a borrowed fine matrix.
+pub struct Multigrid<'a> {
+    fine: &'a Csr,
+    /// `coarse[l]` = the matrix of level `l + 1`.
+    coarse: Vec<Csr>,
+    /// Smoothing data of levels `0..levels.len()`; the next level is the
+    /// coarsest, solved directly.
     levels: Vec<Level>,
     coarsest: Coarsest,
 }
 
 enum Coarsest {
     Cholesky(faer::linalg::solvers::Llt<f64>),
-    Jacobi(Csr, Vec<f64>),
+    /// Fallback when the coarsest matrix is not numerically SPD.
+    Jacobi(Vec<f64>),
 }
 
 /// Jacobi weight for smoothing (the usual 2/3 for Laplacian-like matrices).
-const OMEGA: f64 = 2.0 / 3.0;
+const OMEGA: f32 = 2.0 / 3.0;
 /// Coarsen until at most this many unknowns remain, then solve directly.
 const COARSEST: usize = 400;
 
@@ -169,93 +276,134 @@ fn galerkin(a: &Csr, agg: &[u32], nc: usize) -> Csr {
         fill[g as usize] += 1;
     }
     Csr::build(nc, |g, buf| {
+        let mut d = 0.0;
         for &i in &members[start[g] as usize..start[g + 1] as usize] {
-            let (c, v) = a.row(i as usize);
-            buf.extend(c.iter().zip(v).map(|(&j, &x)| (agg[j as usize], x)));
+            let (c, w) = a.row(i as usize);
+            buf.extend(c.iter().zip(w).map(|(&j, &x)| (agg[j as usize], x)));
+            d += a.diag[i as usize];
         }
+        d
     })
 }
 
-impl Multigrid {
-    pub fn new(a: Csr) -> Self {
+impl<'a> Multigrid<'a> {
+    pub fn new(fine: &'a Csr) -> Self {
+        let mut coarse: Vec<Csr> = Vec::new();
         let mut levels = Vec::new();
-        let mut current = a;
-        while current.n() > COARSEST {
-            let (agg, nc) = aggregate(&current);
+        loop {
+            let current = coarse.last().unwrap_or(fine);
+            if current.n() <= COARSEST {
+                break;
+            }
+            let (agg, nc) = aggregate(current);
             if nc as f64 > 0.8 * current.n() as f64 {
                 break; // not coarsening any more
             }
-            let coarse = galerkin(&current, &agg, nc);
-            let inv_diag = inverse(&current.diagonal());
+            let next = galerkin(current, &agg, nc);
+            let diag: Vec<f32> = current.diag.iter().map(|&d| d as f32).collect();
+            let inv_diag = diag
+                .iter()
+                .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
+                .collect();
             levels.push(Level {
-                a: current,
+                diag,
                 inv_diag,
                 agg,
             });
-            current = coarse;
+            coarse.push(next);
         }
-        let n = current.n();
+        let last = coarse.last().unwrap_or(fine);
+        let n = last.n();
         let mut dense = Mat::<f64>::zeros(n, n);
         for i in 0..n {
-            let (c, v) = current.row(i);
-            for (&j, &x) in c.iter().zip(v) {
-                dense[(i, j as usize)] = x;
+            dense[(i, i)] = last.diag[i];
+            let (c, w) = last.row(i);
+            for (&j, &x) in c.iter().zip(w) {
+                dense[(i, j as usize)] -= x as f64;
             }
         }
         let coarsest = match dense.llt(Side::Lower) {
             Ok(llt) => Coarsest::Cholesky(llt),
-            Err(_) => {
-                let d = inverse(&current.diagonal());
-                Coarsest::Jacobi(current, d)
-            }
+            Err(_) => Coarsest::Jacobi(
+                last.diag
+                    .iter()
+                    .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+                    .collect(),
+            ),
         };
-        Multigrid { levels, coarsest }
+        Multigrid {
+            fine,
+            coarse,
+            levels,
+            coarsest,
+        }
+    }
+
+    /// The fine matrix.
+    pub fn matrix(&self) -> &Csr {
+        self.fine
+    }
+
+    /// Unknowns per level, finest first (for diagnostics and tests).
+    pub fn level_sizes(&self) -> Vec<usize> {
+        std::iter::once(self.fine.n())
+            .chain(self.coarse.iter().map(Csr::n))
+            .collect()
+    }
+
+    fn matrix_of(&self, level: usize) -> &Csr {
+        if level == 0 {
+            self.fine
+        } else {
+            &self.coarse[level - 1]
+        }
     }
 
     /// `z = M^-1 r`, one V-cycle from zero.
     pub fn precondition(&self, r: &[f64], z: &mut [f64]) {
-        self.cycle(0, r, z);
-    }
-
-    fn cycle(&self, depth: usize, r: &[f64], z: &mut [f64]) {
-        let Some(level) = self.levels.get(depth) else {
+        if self.levels.is_empty() {
             self.solve_coarsest(r, z);
             return;
+        }
+        let r32: Vec<f32> = r.iter().map(|&x| x as f32).collect();
+        let mut z32 = vec![0.0f32; r.len()];
+        self.cycle(0, &r32, &mut z32);
+        z.iter_mut().zip(&z32).for_each(|(a, &b)| *a = b as f64);
+    }
+
+    fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32]) {
+        let Some(level) = self.levels.get(depth) else {
+            let r64: Vec<f64> = r.iter().map(|&x| x as f64).collect();
+            let mut z64 = vec![0.0; r.len()];
+            self.solve_coarsest(&r64, &mut z64);
+            z.iter_mut().zip(&z64).for_each(|(a, &b)| *a = b as f32);
+            return;
         };
-        let n = r.len();
+        let a = self.matrix_of(depth);
         // Pre-smooth from zero: z = omega D^-1 r.
         z.iter_mut()
             .zip(r)
             .zip(&level.inv_diag)
             .for_each(|((zi, ri), di)| *zi = OMEGA * ri * di);
-        let mut az = vec![0.0; n];
-        level.a.apply(z, &mut az);
-        let nc = self
-            .levels
-            .get(depth + 1)
-            .map_or_else(|| self.coarsest_n(), |l| l.a.n());
-        let mut rc = vec![0.0; nc];
-        for i in 0..n {
-            rc[level.agg[i] as usize] += r[i] - az[i];
+        let mut az = vec![0.0f32; r.len()];
+        a.apply32(&level.diag, z, &mut az);
+        let nc = self.matrix_of(depth + 1).n();
+        let mut rc = vec![0.0f32; nc];
+        for ((&g, &ri), &azi) in level.agg.iter().zip(r).zip(&az) {
+            rc[g as usize] += ri - azi;
         }
-        let mut ec = vec![0.0; nc];
+        let mut ec = vec![0.0f32; nc];
         self.cycle(depth + 1, &rc, &mut ec);
         z.iter_mut()
             .zip(&level.agg)
             .for_each(|(zi, &g)| *zi += ec[g as usize]);
         // Post-smooth: z += omega D^-1 (r - A z).
-        level.a.apply(z, &mut az);
-        z.par_iter_mut()
-            .enumerate()
-            .with_min_len(4096)
-            .for_each(|(i, zi)| *zi += OMEGA * (r[i] - az[i]) * level.inv_diag[i]);
-    }
-
-    fn coarsest_n(&self) -> usize {
-        match &self.coarsest {
-            Coarsest::Cholesky(l) => l.L().nrows(),
-            Coarsest::Jacobi(a, _) => a.n(),
-        }
+        a.apply32(&level.diag, z, &mut az);
+        z.iter_mut()
+            .zip(r)
+            .zip(&az)
+            .zip(&level.inv_diag)
+            .for_each(|(((zi, ri), azi), di)| *zi += OMEGA * (ri - azi) * di);
     }
 
     fn solve_coarsest(&self, r: &[f64], z: &mut [f64]) {
@@ -267,13 +415,14 @@ impl Multigrid {
                     *zi = x[(i, 0)];
                 }
             }
-            Coarsest::Jacobi(a, d) => {
+            Coarsest::Jacobi(inv) => {
+                let a = self.matrix_of(self.levels.len());
                 z.iter_mut().for_each(|v| *v = 0.0);
                 let mut az = vec![0.0; r.len()];
                 for _ in 0..50 {
                     a.apply(z, &mut az);
                     for i in 0..r.len() {
-                        z[i] += OMEGA * (r[i] - az[i]) * d[i];
+                        z[i] += OMEGA as f64 * (r[i] - az[i]) * inv[i];
                     }
                 }
             }
@@ -281,8 +430,82 @@ impl Multigrid {
     }
 }
 
-fn inverse(d: &[f64]) -> Vec<f64> {
-    d.iter()
-        .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
-        .collect()
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A path graph 0-1-...-(n-1) with unit weights, diagonal `deg + shift`.
+    fn path(n: usize, shift: f64) -> Csr {
+        Csr::build(n, |i, buf| {
+            if i > 0 {
+                buf.push(((i - 1) as u32, 1.0));
+            }
+            if i + 1 < n {
+                buf.push(((i + 1) as u32, 1.0));
+            }
+            buf.len() as f64 + shift
+        })
+    }
+
+    #[test]
+    fn build_sums_duplicates_and_folds_self_entries() {
+        let a = Csr::build(3, |i, buf| {
+            buf.extend([(((i + 1) % 3) as u32, 1.0), (((i + 1) % 3) as u32, 2.0)]);
+            buf.push((i as u32, 0.5));
+            10.0
+        });
+        for i in 0..3 {
+            assert_eq!(a.row(i).0, &[((i + 1) % 3) as u32]);
+            assert_eq!(a.row(i).1, &[3.0]);
+            assert_eq!(a.diag[i], 9.5);
+        }
+    }
+
+    #[test]
+    fn galerkin_matches_dense_triple_product() {
+        let a = path(9, 0.25);
+        let agg: Vec<u32> = vec![0, 0, 0, 1, 1, 2, 2, 2, 1];
+        let c = galerkin(&a, &agg, 3);
+        let dense = |m: &Csr| {
+            let n = m.n();
+            let mut d = vec![vec![0.0; n]; n];
+            for (i, row) in d.iter_mut().enumerate() {
+                row[i] = m.diag[i];
+                let (cols, w) = m.row(i);
+                for (&j, &x) in cols.iter().zip(w) {
+                    row[j as usize] -= x as f64;
+                }
+            }
+            d
+        };
+        let (da, dc) = (dense(&a), dense(&c));
+        for g in 0..3 {
+            for h in 0..3 {
+                let mut s = 0.0;
+                for i in 0..9 {
+                    for j in 0..9 {
+                        if agg[i] == g && agg[j] == h {
+                            s += da[i][j];
+                        }
+                    }
+                }
+                assert!((dc[g as usize][h as usize] - s).abs() < 1e-12, "{g},{h}");
+            }
+        }
+    }
+
+    #[test]
+    fn v_cycle_reduces_the_error_on_a_long_path() {
+        let a = path(5000, 1e-4);
+        let mg = Multigrid::new(&a);
+        assert!(mg.level_sizes().len() > 2, "{:?}", mg.level_sizes());
+        let b: Vec<f64> = (0..5000).map(|i| ((i * 37) % 11) as f64 - 5.0).collect();
+        let mut z = vec![0.0; b.len()];
+        mg.precondition(&b, &mut z);
+        let mut az = vec![0.0; b.len()];
+        a.apply(&z, &mut az);
+        let r: f64 = az.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum();
+        let b2: f64 = b.iter().map(|x| x * x).sum();
+        assert!(r.sqrt() < 0.5 * b2.sqrt(), "{} vs {}", r.sqrt(), b2.sqrt());
+    }
 }

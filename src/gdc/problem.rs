@@ -66,7 +66,6 @@ impl PaperSystem<'_> {
 
     /// `(A^T y)_m` for the free nodes m.
     fn apply_at_free(&self, y: &[f64], out: &mut [f64]) {
-        let k = self.graph.k;
         out.par_iter_mut()
             .zip(&self.free.nodes)
             .with_min_len(2048)
@@ -77,9 +76,11 @@ impl PaperSystem<'_> {
                     self.incoming.offsets[m] as usize,
                     self.incoming.offsets[m + 1] as usize,
                 );
-                for &flat in &self.incoming.entries[a..b] {
-                    let row = flat as usize / k;
-                    s -= self.weights[flat as usize] * y[row];
+                for (&flat, &row) in self.incoming.entries[a..b]
+                    .iter()
+                    .zip(&self.incoming.sources[a..b])
+                {
+                    s -= self.weights[flat as usize] * y[row as usize];
                 }
                 *o = s;
             });
@@ -115,34 +116,28 @@ impl PaperSystem<'_> {
 
 /// Diffusion with decay: `(L + lambda D)` over the free nodes, where `L`
 /// is the Laplacian of the k-NN graph with every directed edge taken in
-/// both directions and `D` its degree matrix. Stored as compressed rows
-/// over the free nodes, so one product is a gather per edge and nothing
-/// is allocated inside the solver loop.
-pub struct DiffusionSystem<'a> {
-    pub free: &'a FreeSet,
-    pub lambda: f64,
-    /// Degree of every node (out-edges plus in-edges).
-    pub degree: Vec<f64>,
-    /// Per free row: `offsets[u]..offsets[u+1]` into `cols` (free indices).
-    offsets: Vec<u32>,
-    cols: Vec<u32>,
-    /// Per free row: the edges to fixed nodes, as node indices.
+/// both directions (a mutual pair counts twice) plus the extra edges, and
+/// `D` its degree matrix. Stored once, deduplicated, as the compressed
+/// matrix the CG products and the multigrid's finest level share.
+pub struct DiffusionSystem {
+    pub matrix: Csr,
+    /// Per free row: the edges to fixed nodes, as node indices (repeated
+    /// for multiple edges).
     fixed_offsets: Vec<u32>,
     fixed_cols: Vec<u32>,
 }
 
-impl<'a> DiffusionSystem<'a> {
+impl DiffusionSystem {
     /// `extra` are undirected edges added to the k-NN graph's (see
     /// [`super::graph::image_edges`]).
     pub fn new(
         graph: &KnnGraph,
         incoming: &Incoming,
         extra: &[(u32, u32)],
-        free: &'a FreeSet,
+        free: &FreeSet,
         lambda: f64,
     ) -> Self {
         let n = free.index.len();
-        let k = graph.k;
         // Extra edges per node, compressed.
         let mut extra_start = vec![0u32; n + 1];
         for &(a, b) in extra {
@@ -160,43 +155,41 @@ impl<'a> DiffusionSystem<'a> {
             extra_adj[fill[b as usize] as usize] = a;
             fill[b as usize] += 1;
         }
-        let degree: Vec<f64> = (0..n)
-            .map(|i| {
-                (graph.row(i).count()
-                    + (incoming.offsets[i + 1] - incoming.offsets[i]) as usize
-                    + (extra_start[i + 1] - extra_start[i]) as usize) as f64
-            })
-            .collect();
-        let mut offsets = Vec::with_capacity(free.nodes.len() + 1);
-        let mut fixed_offsets = Vec::with_capacity(free.nodes.len() + 1);
-        let mut cols = Vec::new();
-        let mut fixed_cols = Vec::new();
-        offsets.push(0);
-        fixed_offsets.push(0);
-        for &m in &free.nodes {
-            let m = m as usize;
+        let neighbours = |m: usize| {
             let (a, b) = (
                 incoming.offsets[m] as usize,
                 incoming.offsets[m + 1] as usize,
             );
-            let ins = incoming.entries[a..b].iter().map(|&flat| flat as usize / k);
+            let ins = incoming.sources[a..b].iter().map(|&row| row as usize);
             let (ea, eb) = (extra_start[m] as usize, extra_start[m + 1] as usize);
             let more = extra_adj[ea..eb].iter().map(|&j| j as usize);
-            for j in graph.row(m).chain(ins).chain(more) {
-                match free.index[j] {
-                    u32::MAX => fixed_cols.push(j as u32),
-                    u => cols.push(u),
+            graph.row(m).chain(ins).chain(more)
+        };
+        let scale = 1.0 + lambda;
+        let matrix = Csr::build(free.nodes.len(), |u, row| {
+            let mut degree = 0usize;
+            for j in neighbours(free.nodes[u] as usize) {
+                degree += 1;
+                let c = free.index[j];
+                if c != u32::MAX {
+                    row.push((c, 1.0));
                 }
             }
-            offsets.push(cols.len() as u32);
+            degree as f64 * scale
+        });
+        let mut fixed_offsets = Vec::with_capacity(free.nodes.len() + 1);
+        let mut fixed_cols = Vec::new();
+        fixed_offsets.push(0);
+        for &m in &free.nodes {
+            fixed_cols.extend(
+                neighbours(m as usize)
+                    .filter(|&j| free.index[j] == u32::MAX)
+                    .map(|j| j as u32),
+            );
             fixed_offsets.push(fixed_cols.len() as u32);
         }
         DiffusionSystem {
-            free,
-            lambda,
-            degree,
-            offsets,
-            cols,
+            matrix,
             fixed_offsets,
             fixed_cols,
         }
@@ -204,21 +197,12 @@ impl<'a> DiffusionSystem<'a> {
 
     /// `out = (L_UU + lambda D_UU) x`.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        let scale = 1.0 + self.lambda;
-        out.par_iter_mut()
-            .enumerate()
-            .with_min_len(4096)
-            .for_each(|(u, o)| {
-                let (a, b) = (self.offsets[u] as usize, self.offsets[u + 1] as usize);
-                let s: f64 = self.cols[a..b].iter().map(|&c| x[c as usize]).sum();
-                let m = self.free.nodes[u] as usize;
-                *o = self.degree[m] * scale * x[u] - s;
-            });
+        self.matrix.apply(x, out);
     }
 
     /// `-L_UF c_F`: the pull of the fixed corrections on each free node.
     pub fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
-        (0..self.free.nodes.len())
+        (0..self.matrix.n())
             .map(|u| {
                 let (a, b) = (
                     self.fixed_offsets[u] as usize,
@@ -232,23 +216,12 @@ impl<'a> DiffusionSystem<'a> {
             .collect()
     }
 
-    /// The matrix explicitly, for the multigrid preconditioner.
-    pub fn matrix(&self) -> Csr {
-        let scale = 1.0 + self.lambda;
-        Csr::build(self.free.nodes.len(), |u, row| {
-            let (a, b) = (self.offsets[u] as usize, self.offsets[u + 1] as usize);
-            let m = self.free.nodes[u] as usize;
-            row.extend(self.cols[a..b].iter().map(|&c| (c, -1.0)));
-            row.push((u as u32, self.degree[m] * scale));
-        })
-    }
-
     /// A starting guess: each free node takes the correction of the fixed
     /// node nearest to it in hops (multi-source breadth-first search, ties
     /// to the first reached in index order). The harmonic solution is
     /// close to this away from edges, so CG starts near its target.
     pub fn nearest_fixed_guess(&self, fixed: &[f64], is_source: &[bool]) -> Vec<f64> {
-        let nf = self.free.nodes.len();
+        let nf = self.matrix.n();
         let mut guess = vec![0.0; nf];
         let mut seen = vec![false; nf];
         let mut frontier: Vec<u32> = Vec::new();
@@ -269,11 +242,7 @@ impl<'a> DiffusionSystem<'a> {
         while !frontier.is_empty() {
             let mut next = Vec::new();
             for &u in &frontier {
-                let (a, b) = (
-                    self.offsets[u as usize] as usize,
-                    self.offsets[u as usize + 1] as usize,
-                );
-                for &c in &self.cols[a..b] {
+                for &c in self.matrix.row(u as usize).0 {
                     if !seen[c as usize] {
                         seen[c as usize] = true;
                         guess[c as usize] = guess[u as usize];

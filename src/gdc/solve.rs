@@ -41,7 +41,11 @@ pub struct CgOutcome {
 
 /// Solves `A x = b` for symmetric positive (semi-)definite `A` given by
 /// `apply(x, out)`, from `x0`, until `||r|| <= tol ||b||` or `max_iter`.
-/// `precondition(r, z)` is an optional symmetric preconditioner `z = M^-1 r`.
+/// `precondition(r, z)` is an optional symmetric preconditioner `z = M^-1 r`;
+/// it may be inexact (the multigrid V-cycle runs in f32), so `beta` takes
+/// the flexible (Polak-Ribiere) form `r_new . (z_new - z_old) / r_old . z_old`,
+/// which equals the classical one for an exact preconditioner and keeps
+/// convergence when the preconditioner is slightly non-linear.
 pub fn conjugate_gradient(
     apply: LinearMap,
     b: &[f64],
@@ -99,9 +103,10 @@ pub fn conjugate_gradient(
         if converged {
             break;
         }
+        let r_z_old = dot(&r, &z);
         precondition(&r, &mut z);
         let rz_new = dot(&r, &z);
-        let beta = rz_new / rz;
+        let beta = ((rz_new - r_z_old) / rz).max(0.0);
         rz = rz_new;
         p.par_iter_mut()
             .zip(&z)

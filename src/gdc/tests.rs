@@ -16,10 +16,15 @@ use crate::camera::Calibration;
 
 /// A small wavy surface with distinct depths and a few landmarks.
 fn small_problem() -> (Vec<[f32; 3]>, Vec<f64>, Vec<Option<f64>>) {
+    surface_problem(12, 10)
+}
+
+/// A wavy `nx x ny` surface with distinct depths and a few landmarks.
+fn surface_problem(nx: usize, ny: usize) -> (Vec<[f32; 3]>, Vec<f64>, Vec<Option<f64>>) {
     let mut pts = Vec::new();
     let mut landmark = Vec::new();
-    for i in 0..12 {
-        for j in 0..10 {
+    for i in 0..nx {
+        for j in 0..ny {
             let x = i as f32 * 0.3;
             let y = j as f32 * 0.2;
             let z = 8.0 + 0.4 * x + 0.2 * (3.0 * y).sin();
@@ -109,7 +114,15 @@ fn paper_cg_matches_dense_direct_solve() {
 
 #[test]
 fn diffusion_cg_matches_dense_direct_solve() {
-    let (pts, depth, landmark) = small_problem();
+    // 120 points: the preconditioner is one exact coarse solve; 1,500
+    // points: it is an f32 V-cycle with smoothing levels, which CG must
+    // converge through to the same f64 answer.
+    diffusion_against_direct(12, 10, 1);
+    diffusion_against_direct(50, 30, 2);
+}
+
+fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
+    let (pts, depth, landmark) = surface_problem(nx, ny);
     let n = pts.len();
     let g = knn_graph(&pts, 10);
     let inc = incoming(&g, n);
@@ -120,7 +133,8 @@ fn diffusion_cg_matches_dense_direct_solve() {
     let lambda = 0.01;
     let extra = [(0u32, 57u32), (3, 90), (11, 12)];
     let sys = DiffusionSystem::new(&g, &inc, &extra, &free, lambda);
-    let mg = super::multigrid::Multigrid::new(sys.matrix());
+    let mg = super::multigrid::Multigrid::new(&sys.matrix);
+    assert!(mg.level_sizes().len() >= min_levels, "{:?}", mg.level_sizes());
     let b = sys.rhs(&c_fixed);
     let out = conjugate_gradient(
         &|x, y| sys.apply(x, y),
@@ -158,7 +172,10 @@ fn diffusion_cg_matches_dense_direct_solve() {
         .collect();
     let direct = dense_solve(&m, &bd);
     let d = rel_diff(&out.x, &direct);
-    assert!(d <= 1e-8, "CG vs direct: {d}");
+    assert!(d <= 1e-8, "CG vs direct ({n} points): {d}");
+    let mut mx = vec![0.0; b.len()];
+    sys.apply(&out.x, &mut mx);
+    assert!(rel_diff(&mx, &b) < 1e-12, "true residual");
 }
 
 /// A synthetic scene: a ground plane and a box seen by the object-frame
