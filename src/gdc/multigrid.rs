@@ -18,6 +18,8 @@
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
+use std::sync::Mutex;
+
 use rayon::prelude::*;
 
 /// Rows per parallel task in products and builds.
@@ -60,11 +62,16 @@ impl Csr {
             weights: Vec<f32>,
             diag: Vec<f64>,
         }
-        let starts: Vec<usize> = (0..n).step_by(ROWS_PER_TASK).collect();
+        // A few blocks per thread: each needs an n-long marker array, and
+        // fresh large allocations cost page faults.
+        let block = n
+            .div_ceil(4 * rayon::current_num_threads())
+            .max(ROWS_PER_TASK);
+        let starts: Vec<usize> = (0..n).step_by(block).collect();
         let blocks: Vec<Block> = starts
             .par_iter()
             .map(|&start| {
-                let end = (start + ROWS_PER_TASK).min(n);
+                let end = (start + block).min(n);
                 let mut block = Block {
                     lens: Vec::with_capacity(end - start),
                     cols: Vec::new(),
@@ -211,6 +218,24 @@ pub struct Multigrid<'a> {
     /// coarsest, solved directly.
     levels: Vec<Level>,
     coarsest: Coarsest,
+    /// Work vectors, allocated once: a V-cycle per CG iteration would
+    /// otherwise allocate (and page-fault) several vectors per level.
+    scratch: Mutex<Scratch>,
+}
+
+#[derive(Default)]
+struct Scratch {
+    r: Vec<f32>,
+    z: Vec<f32>,
+    levels: Vec<LevelScratch>,
+}
+
+/// Per level: `A z`, the restricted residual and the coarse correction.
+#[derive(Default)]
+struct LevelScratch {
+    az: Vec<f32>,
+    rc: Vec<f32>,
+    ec: Vec<f32>,
 }
 
 enum Coarsest {
@@ -331,11 +356,26 @@ impl<'a> Multigrid<'a> {
                     .collect(),
             ),
         };
+        let sizes: Vec<usize> = std::iter::once(fine.n())
+            .chain(coarse.iter().map(Csr::n))
+            .collect();
+        let scratch = Scratch {
+            r: vec![0.0; fine.n()],
+            z: vec![0.0; fine.n()],
+            levels: (0..levels.len())
+                .map(|l| LevelScratch {
+                    az: vec![0.0; sizes[l]],
+                    rc: vec![0.0; sizes[l + 1]],
+                    ec: vec![0.0; sizes[l + 1]],
+                })
+                .collect(),
+        };
         Multigrid {
             fine,
             coarse,
             levels,
             coarsest,
+            scratch: Mutex::new(scratch),
         }
     }
 
@@ -365,14 +405,29 @@ impl<'a> Multigrid<'a> {
             self.solve_coarsest(r, z);
             return;
         }
-        let r32: Vec<f32> = r.iter().map(|&x| x as f32).collect();
-        let mut z32 = vec![0.0f32; r.len()];
-        self.cycle(0, &r32, &mut z32);
-        z.iter_mut().zip(&z32).for_each(|(a, &b)| *a = b as f64);
+        // The lock is uncontended (CG calls this once per iteration); a
+        // poisoned lock only means an earlier panic mid-cycle, and every
+        // vector is overwritten before it is read.
+        let mut guard = self
+            .scratch
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let Scratch {
+            r: r32,
+            z: z32,
+            levels,
+        } = &mut *guard;
+        r32.iter_mut().zip(r).for_each(|(a, &b)| *a = b as f32);
+        self.cycle(0, r32, z32, levels);
+        z.iter_mut()
+            .zip(z32.iter())
+            .for_each(|(a, &b)| *a = b as f64);
     }
 
-    fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32]) {
-        let Some(level) = self.levels.get(depth) else {
+    fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32], scratch: &mut [LevelScratch]) {
+        let (Some(level), Some((work, deeper))) =
+            (self.levels.get(depth), scratch.split_first_mut())
+        else {
             let r64: Vec<f64> = r.iter().map(|&x| x as f64).collect();
             let mut z64 = vec![0.0; r.len()];
             self.solve_coarsest(&r64, &mut z64);
@@ -385,23 +440,21 @@ impl<'a> Multigrid<'a> {
             .zip(r)
             .zip(&level.inv_diag)
             .for_each(|((zi, ri), di)| *zi = OMEGA * ri * di);
-        let mut az = vec![0.0f32; r.len()];
-        a.apply32(&level.diag, z, &mut az);
-        let nc = self.matrix_of(depth + 1).n();
-        let mut rc = vec![0.0f32; nc];
-        for ((&g, &ri), &azi) in level.agg.iter().zip(r).zip(&az) {
+        let LevelScratch { az, rc, ec } = work;
+        a.apply32(&level.diag, z, az);
+        rc.iter_mut().for_each(|v| *v = 0.0);
+        for ((&g, &ri), &azi) in level.agg.iter().zip(r).zip(az.iter()) {
             rc[g as usize] += ri - azi;
         }
-        let mut ec = vec![0.0f32; nc];
-        self.cycle(depth + 1, &rc, &mut ec);
+        self.cycle(depth + 1, rc, ec, deeper);
         z.iter_mut()
             .zip(&level.agg)
             .for_each(|(zi, &g)| *zi += ec[g as usize]);
         // Post-smooth: z += omega D^-1 (r - A z).
-        a.apply32(&level.diag, z, &mut az);
+        a.apply32(&level.diag, z, az);
         z.iter_mut()
             .zip(r)
-            .zip(&az)
+            .zip(az.iter())
             .zip(&level.inv_diag)
             .for_each(|(((zi, ri), azi), di)| *zi += OMEGA * (ri - azi) * di);
     }

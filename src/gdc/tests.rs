@@ -134,7 +134,11 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
     let extra = [(0u32, 57u32), (3, 90), (11, 12)];
     let sys = DiffusionSystem::new(&g, &inc, &extra, &free, lambda);
     let mg = super::multigrid::Multigrid::new(&sys.matrix);
-    assert!(mg.level_sizes().len() >= min_levels, "{:?}", mg.level_sizes());
+    assert!(
+        mg.level_sizes().len() >= min_levels,
+        "{:?}",
+        mg.level_sizes()
+    );
     let b = sys.rhs(&c_fixed);
     let out = conjugate_gradient(
         &|x, y| sys.apply(x, y),
