@@ -170,28 +170,34 @@ fn correct_in_pool(
     for &(pixel, node) in &nodes.members {
         node_of_pixel[pixel as usize] = node;
     }
-    let graph = match (opts.knn, opts.voxel) {
-        (KnnSearch::ImageWindow, None) => graph::image_window_graph(
-            &node_of_pixel,
-            depth.width,
-            &nodes.pixel,
-            &nodes.xyz,
-            opts.k,
-            3,
-            7,
-        ),
-        _ => graph::knn_graph(&nodes.xyz, opts.k),
-    };
-    // Diffuse mode adds image-adjacency edges along surfaces (see
-    // `graph::image_edges`); the paper's graph is the k-NN graph alone.
-    let extra = match opts.mode {
-        Mode::Paper => Vec::new(),
-        Mode::Diffuse => {
-            graph::image_edges(&node_of_pixel, depth.width, &nodes.xyz, IMAGE_EDGE_RELATIVE)
-        }
-    };
-    let labels = graph::components(&graph, &extra, n);
-    let incoming = graph::incoming(&graph, n);
+    // Independent stages run side by side: several are sequential inside,
+    // and each is deterministic, so joining them changes no result.
+    let (graph, extra) = rayon::join(
+        || match (opts.knn, opts.voxel) {
+            (KnnSearch::ImageWindow, None) => graph::image_window_graph(
+                &node_of_pixel,
+                depth.width,
+                &nodes.pixel,
+                &nodes.xyz,
+                opts.k,
+                3,
+                7,
+            ),
+            _ => graph::knn_graph(&nodes.xyz, opts.k),
+        },
+        // Diffuse mode adds image-adjacency edges along surfaces (see
+        // `graph::image_edges`); the paper's graph is the k-NN graph alone.
+        || match opts.mode {
+            Mode::Paper => Vec::new(),
+            Mode::Diffuse => {
+                graph::image_edges(&node_of_pixel, depth.width, &nodes.xyz, IMAGE_EDGE_RELATIVE)
+            }
+        },
+    );
+    let (labels, incoming) = rayon::join(
+        || graph::components(&graph, &extra, n),
+        || graph::incoming(&graph, n),
+    );
     diag.ms_graph = ms(t);
     let mut has_landmark = vec![false; n];
     for i in 0..n {
@@ -261,10 +267,17 @@ fn correct_in_pool(
                 })
                 .collect();
             let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
-            let b = sys.rhs(&fixed);
-            let mg = multigrid::Multigrid::new(&sys.matrix);
-            let is_landmark: Vec<bool> = nodes.landmark.iter().map(|l| l.is_some()).collect();
-            let x0 = sys.nearest_fixed_guess(&fixed, &is_landmark);
+            let (mg, (b, x0)) = rayon::join(
+                || multigrid::Multigrid::new(&sys.matrix),
+                || {
+                    let is_landmark: Vec<bool> =
+                        nodes.landmark.iter().map(|l| l.is_some()).collect();
+                    (
+                        sys.rhs(&fixed),
+                        sys.nearest_fixed_guess(&fixed, &is_landmark),
+                    )
+                },
+            );
             let out = solve::conjugate_gradient(
                 &|x, y| sys.apply(x, y),
                 &b,
