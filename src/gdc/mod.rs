@@ -35,9 +35,11 @@
 //! `(L_UU + lambda D_UU) c_U = -L_UL c_L`. For `lambda > 0` (and for
 //! `lambda = 0` on every component with a landmark) the matrix is
 //! symmetric positive definite, so the problem is well-posed and the
-//! CG (preconditioned by an aggregation multigrid V-cycle, see
-//! [`multigrid`]) converges to the unique minimiser; the result no longer
-//! depends on when the solver stops beyond its tolerance. The decay term makes a
+//! CG (f64, flexible form, preconditioned by an aggregation multigrid
+//! cycle in f32, see [`multigrid`]) converges to the unique minimiser; the
+//! result no longer depends on when the solver stops beyond its tolerance
+//! (1e-3, 1e-4 and 3e-3 give the same pooled table to 0.1 percentage
+//! points). The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the
 //! landmark corrections. The corrected depth is `1 / (1/Z + c)` (or `Z + c`).
