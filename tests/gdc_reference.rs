@@ -88,9 +88,12 @@ fn default_mode_meets_the_accuracy_targets() {
             change(&report, bin)
         );
     }
+    // Converged, with the true residual (recomputed) within a factor 2 of
+    // the tolerance the recursive residual was held to.
+    let tolerance = GdcOptions::default().tolerance;
     for f in &report.frames {
         assert!(
-            f.diagnostics.converged && f.diagnostics.true_relative_residual < 2e-4,
+            f.diagnostics.converged && f.diagnostics.true_relative_residual < 2.0 * tolerance,
             "{}: {:?}",
             f.id,
             f.diagnostics
