@@ -36,6 +36,8 @@ from plpp_models import kitti, psmnet, tiny, weights  # noqa: E402
 DEPTH_MIN = 1.0
 DEPTH_MAX = 400.0
 PAD_DESC = "top,right;value=124,116,104"
+GRAPH_CONV2D = ("conv2d: 3x3x3 stride-1 Conv3d as three dilated Conv2d on a D-interleaved layout, "
+                "BN folded, soft-argmin as sum(exp*d)/sum(exp) (model/plpp_models/psmnet_conv2d.py)")
 DEFAULT_KITTI = Path(__file__).resolve().parents[2] / "shared" / "kitti" / "odometry"
 
 
@@ -63,6 +65,12 @@ def build(args):
                     license="MIT")
     else:
         raise SystemExit(f"unknown kind {args.kind}")
+    if getattr(args, "conv2d", False):
+        if args.kind != "psmnet" or args.tail != "full" or args.subpixel_deconv:
+            raise SystemExit("--conv2d is implemented for --kind psmnet --tail full without --subpixel-deconv")
+        from plpp_models import psmnet_conv2d
+        net = psmnet_conv2d.PSMNetConv2d(net.eval()).eval()
+        meta["graph"] = GRAPH_CONV2D
     if args.subpixel_deconv:
         net.eval()
         psmnet.use_subpixel_deconvs(net)
@@ -137,6 +145,8 @@ def main():
     ap.add_argument("--tail", choices=["full", "quarter", "q192"], default="full")
     ap.add_argument("--subpixel-deconv", action="store_true",
                     help="rewrite ConvTranspose3d+BN as Conv3d + pixel shuffle (exact; quantisable)")
+    ap.add_argument("--conv2d", action="store_true",
+                    help="PSMNet only: run the 3D convolutions as 2D convolutions (exact; faster in ONNX Runtime)")
     ap.add_argument("--checkpoint", help="SDN checkpoint (train_sdn.py)")
     ap.add_argument("--height", type=int, default=384)
     ap.add_argument("--width", type=int, default=1248)
@@ -190,6 +200,8 @@ def main():
             "weights": meta["weights"],
             "license": meta["license"],
         }
+        if "graph" in meta:
+            md["graph"] = meta["graph"]
         if dynamic:
             md["min_height"] = "256"
             md["min_width"] = "256"
