@@ -38,7 +38,7 @@ DEPTH_MAX = 400.0
 PAD_DESC = "top,right;value=124,116,104"
 GRAPH_CONV2D = ("conv2d: 3x3x3 stride-1 Conv3d as three dilated Conv2d on a D-interleaved layout, "
                 "BN folded, soft-argmin as sum(exp*d)/sum(exp) (model/plpp_models/psmnet_conv2d.py)")
-KITTI_FB = 387.0  # ~ 718.9 px * 0.54 m (KITTI odometry / raw colour pair)
+KITTI_FB = 381.0  # fu * baseline of the 40 odometry frames: 380.3 .. 382.7 px m
 DEFAULT_KITTI = Path(__file__).resolve().parents[2] / "shared" / "kitti" / "odometry"
 
 
@@ -46,7 +46,7 @@ def build(args):
     if args.kind == "psmnet":
         if args.maxdisp % 16 or not 16 <= args.maxdisp <= 192:
             raise SystemExit("--maxdisp must be a multiple of 16 in 16..192 (maxdisp/4 planes through two stride-2 levels)")
-        net = psmnet.PSMNet(args.maxdisp, tail=args.tail)
+        net = psmnet.PSMNet(args.maxdisp, tail=args.tail, disp_grid=args.disp_grid)
         weights.load_psmnet(net)
         meta = dict(name="psmnet-kitti2015" + ("" if args.tail == "full" else "-" + args.tail),
                     kind="psmnet", weights=weights.PROVENANCE, license=weights.LICENSE)
@@ -75,11 +75,17 @@ def build(args):
         net = psmnet_conv2d.PSMNetConv2d(net.eval()).eval()
         meta["graph"] = GRAPH_CONV2D
     if args.kind == "psmnet" and args.maxdisp != 192:
-        # the soft-argmin runs over disparities 0..maxdisp-1, so the nearest depth the
-        # network can output is fb / (maxdisp - 1); the constant clamp stays depth_min
-        md = (f"maxdisp {args.maxdisp} ({args.maxdisp // 4} quarter-resolution planes): disparity <= "
-              f"{args.maxdisp - 1} px, so depth >= fb/{args.maxdisp - 1} (e.g. "
-              f"{KITTI_FB / (args.maxdisp - 1):.2f} m at KITTI fb {KITTI_FB:.0f} px m); nearer surfaces read as that depth")
+        # the soft-argmin runs over disparities 0..P-1, so the nearest depth the network
+        # can output is fb / (P - 1); the constant clamp (depth_min) stays a true lower bound
+        nq = args.maxdisp // 4
+        if args.disp_grid == "192":
+            top = psmnet.disparity_grid_matrix(nq).shape[0] - 1
+            how = f"disparity axis upsampled on the official maxdisp-192 grid (quarter plane k = disparity k*191/47) to 0..{top}"
+        else:
+            top = args.maxdisp - 1
+            how = f"trilinear to {args.maxdisp} planes"
+        md = (f"maxdisp {args.maxdisp} ({nq} quarter-resolution planes, {how}): disparity <= {top} px, so depth >= "
+              f"fb/{top} ({KITTI_FB / top:.2f} m at KITTI fb {KITTI_FB:.0f} px m); nearer surfaces read as about that depth")
         meta["graph"] = meta["graph"] + "; " + md if "graph" in meta else md
     if args.subpixel_deconv:
         net.eval()
@@ -160,6 +166,9 @@ def main():
     ap.add_argument("--maxdisp", type=int, default=192,
                     help="PSMNet only: disparity range in pixels (multiple of 16; 192 = the official value). "
                          "The 3D part runs over maxdisp/4 planes; nearest depth fb/(maxdisp-1)")
+    ap.add_argument("--disp-grid", choices=["192", "own"], default="192",
+                    help="with --maxdisp < 192: '192' keeps the official model's quarter -> full disparity "
+                         "mapping (fewer output planes); 'own' upsamples trilinearly to maxdisp planes")
     ap.add_argument("--checkpoint", help="SDN checkpoint (train_sdn.py)")
     ap.add_argument("--height", type=int, default=384)
     ap.add_argument("--width", type=int, default=1248)

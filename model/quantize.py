@@ -32,6 +32,8 @@ def main():
     ap.add_argument("--ops", default="all", help="'all', or a comma list of op types, e.g. Conv,ConvTranspose")
     ap.add_argument("--exclude-tail", action="store_true",
                     help="keep the nodes after the last 3D convolution (softmax/regression/resize) in fp32")
+    ap.add_argument("--name-contains", default="",
+                    help="quantise only nodes (of --ops types) whose name contains this, e.g. feature_extraction")
     ap.add_argument("--kitti", default=str(SHARED / "kitti" / "odometry"))
     ap.add_argument("--calib-frames", nargs="*", default=CALIB_IDS)
     ap.add_argument("--calib-size", default="256x512")
@@ -75,14 +77,20 @@ def main():
             nodes = list(pm.graph.node)
             last = max(i for i, n in enumerate(nodes) if n.op_type == "Conv" and len(n.input) and True)
             exclude = [n.name for n in nodes[last + 1:]]
+        nodes = None
+        if args.name_contains:
+            nodes = [n.name for n in pm.graph.node if args.name_contains in n.name
+                     and (op_types is None or n.op_type in op_types)]
+            print(f"quantising {len(nodes)} nodes containing {args.name_contains!r}", file=sys.stderr)
         quantize_static(str(pre), args.out, Reader(), quant_format=QuantFormat.QDQ, op_types_to_quantize=op_types,
-                        per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        nodes_to_quantize=nodes, per_channel=True, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         calibrate_method=CalibrationMethod.MinMax, nodes_to_exclude=exclude)
     q = onnx.load(args.out)
     del q.metadata_props[:]
     meta["name"] = meta.get("name", "model") + "-int8"
     meta["quantization"] = (f"int8 static QDQ, per-channel s8 weights, u8 activations, ops={args.ops}"
-                            f"{', tail fp32' if args.exclude_tail else ''}, MinMax calibration on "
+                            f"{', tail fp32' if args.exclude_tail else ''}"
+                            f"{', nodes containing ' + args.name_contains if args.name_contains else ''}, MinMax calibration on "
                             f"{len(samples)} KITTI crops {ch}x{cw} ({','.join(args.calib_frames)})")
     for k, v in meta.items():
         e = q.metadata_props.add()

@@ -145,6 +145,45 @@ def build_cost_volume(ref, tgt, ndisp: int):
     return vol.permute(0, 1, 3, 2, 4)                     # [N, 2C, D, H, W]
 
 
+OFFICIAL_MAXDISP = 192
+
+
+def disparity_grid_matrix(nplanes: int, device=None, dtype=torch.float32):
+    """[n_out, nplanes] linear interpolation along disparity that keeps the quarter ->
+    full-resolution disparity mapping of the official maxdisp 192 model
+    (align_corners=True from 48 to 192 planes: quarter plane k <-> disparity
+    k * 191 / 47) for a cost volume with fewer quarter planes. Output planes are
+    the disparities 0 .. n_out - 1 that lie inside the volume (no extrapolation):
+    n_out = floor((nplanes - 1) * 191 / 47) + 1 (143 for 36 planes, 126 for 32)."""
+    q = OFFICIAL_MAXDISP // 4
+    ratio = (q - 1) / (OFFICIAL_MAXDISP - 1)
+    n_out = int(((nplanes - 1) * (OFFICIAL_MAXDISP - 1)) // (q - 1)) + 1
+    pos = torch.arange(n_out, dtype=torch.float64) * ratio
+    i0 = pos.floor().long().clamp(max=nplanes - 1)
+    f = pos - i0
+    m = torch.zeros(n_out, nplanes, dtype=torch.float64)
+    m[torch.arange(n_out), i0] += 1 - f
+    i1 = (i0 + 1).clamp(max=nplanes - 1)
+    m[torch.arange(n_out), i1] += f
+    return m.to(device=device, dtype=dtype)
+
+
+def full_tail_cost(cost, maxdisp: int, h: int, w: int, grid: str):
+    """Cost [N, 1, D, H/4, W/4] -> full-resolution cost [N, P, H, W] over disparities 0..P-1.
+
+    grid="own": the official tail, trilinear (align_corners=True) to maxdisp planes
+    (P = maxdisp). grid="192": for maxdisp < 192, the same spatial bilinear
+    upsampling but the disparity axis interpolated on the official 192 model's
+    grid (:func:`disparity_grid_matrix`; P = 143 at maxdisp 144). For maxdisp 192
+    both are the official tail."""
+    if grid == "own" or maxdisp == OFFICIAL_MAXDISP:
+        return F.interpolate(cost, size=(maxdisp, h, w), mode="trilinear", align_corners=True).squeeze(1)
+    n, _, d = cost.shape[:3]
+    c = F.interpolate(cost.squeeze(1), size=(h, w), mode="bilinear", align_corners=True)   # [N, D, H, W]
+    m = disparity_grid_matrix(d, cost.device, cost.dtype)
+    return torch.matmul(m, c.reshape(n, d, h * w)).reshape(n, m.shape[0], h, w)
+
+
 class PSMNet(nn.Module):
     """Stacked-hourglass PSMNet. ``forward`` returns disparity [N, H, W] in
     input pixels (eval: the third output; training: the three outputs).
@@ -160,10 +199,11 @@ class PSMNet(nn.Module):
     softmax; 16x less tail work).
     """
 
-    def __init__(self, maxdisp: int = 192, tail: str = "full"):
+    def __init__(self, maxdisp: int = 192, tail: str = "full", disp_grid: str = "192"):
         super().__init__()
         self.maxdisp = maxdisp
         self.tail = tail
+        self.disp_grid = disp_grid
         self.feature_extraction = FeatureExtraction()
         self.dres0 = nn.Sequential(convbn_3d(64, 32, 3, 1, 1), nn.ReLU(inplace=True),
                                    convbn_3d(32, 32, 3, 1, 1), nn.ReLU(inplace=True))
@@ -213,9 +253,9 @@ class PSMNet(nn.Module):
             disp = (p * d).sum(1, keepdim=True) * 4.0
             disp = F.interpolate(disp, size=(h, w), mode="bilinear", align_corners=True)
             return disp.squeeze(1)
-        c = F.interpolate(cost, size=(self.maxdisp, h, w), mode="trilinear", align_corners=True).squeeze(1)
+        c = full_tail_cost(cost, self.maxdisp, h, w, self.disp_grid)
         p = F.softmax(c, dim=1)
-        d = torch.arange(self.maxdisp, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+        d = torch.arange(c.shape[1], dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
         return (p * d).sum(1)
 
     def forward(self, left, right):

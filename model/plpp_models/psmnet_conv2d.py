@@ -36,7 +36,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .psmnet import PSMNet
+from .psmnet import PSMNet, full_tail_cost
 
 
 def fold_bn(conv: nn.Module, bn: nn.Module | None):
@@ -227,6 +227,7 @@ class PSMNetConv2d(nn.Module):
         super().__init__()
         assert net.tail == "full", "the conv2d rewrite implements the full tail only"
         self.maxdisp = net.maxdisp
+        self.disp_grid = net.disp_grid
         d = net.maxdisp // 4
         self.d = d
         self.feature_extraction = net.feature_extraction
@@ -273,7 +274,7 @@ class PSMNetConv2d(nn.Module):
     def forward(self, left, right):
         h, w = left.shape[2], left.shape[3]
         cost = self.cost3(left, right)
-        c = F.interpolate(cost, size=(self.maxdisp, h, w), mode="trilinear", align_corners=True).squeeze(1)
+        c = full_tail_cost(cost, self.maxdisp, h, w, self.disp_grid)
         e = torch.exp(c - c.amax(1, keepdim=True))
-        dv = torch.arange(self.maxdisp, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+        dv = torch.arange(c.shape[1], dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
         return (e * dv).sum(1) / e.sum(1)
