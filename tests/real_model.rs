@@ -1,10 +1,18 @@
 //! The real default model (PSMNet, KITTI 2015 weights) on one KITTI frame,
-//! end to end through gRPC. Slow (one model run: ~15-45 s on 2 cores), so
+//! end to end through gRPC. Slow (one model run: ~6-15 s on 2 cores), so
 //! it is the only test that runs it, and it checks everything that needs
 //! it at once:
 //! * Rust pre-/post-processing against the Python reference: the depth
-//!   agrees with shared/reference/psmnet_depth/000000.npy (made by this same
-//!   network with model/check_reference.py's padding) within 1e-3 relative;
+//!   agrees with models/reference/000000.npy (made from this same model file
+//!   by model/eval.py --save-dir, with the server's padding) within 1e-3
+//!   relative;
+//! * the model is still the official network: since the default model runs
+//!   with maxdisp 128 instead of 192 (model/README.md, `--maxdisp`), its depth
+//!   is no longer within 1e-3 of shared/reference/psmnet_depth/000000.npy
+//!   (the maxdisp-192 network; measured on this frame: median relative
+//!   difference 2.8e-4, p99 2.9e-2, 0.42% of pixels more than 10% apart, max
+//!   1.46), so that comparison is bounded by its distribution instead: median
+//!   <= 1e-3 and at most 1% of the pixels more than 10% apart;
 //! * the depth agrees with the projected LiDAR within PSMNet's known error;
 //! * with 4-beam LiDAR, GDC beats the stereo depth at 20-50 m.
 
@@ -50,22 +58,44 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
-    let reference = plpp::depth::DepthMap::read(&refdir.join("000000.npy")).unwrap();
-    assert_eq!(
-        (reference.width, reference.height),
-        (d.width as usize, d.height as usize)
+    let rel_diffs = |path: &std::path::Path| {
+        let reference = plpp::depth::DepthMap::read(path).unwrap();
+        assert_eq!(
+            (reference.width, reference.height),
+            (d.width as usize, d.height as usize)
+        );
+        let mut e: Vec<f64> = depth
+            .iter()
+            .zip(&reference.data)
+            .filter(|(_, b)| **b > 0.0)
+            .map(|(a, b)| ((a - b) / b).abs() as f64)
+            .collect();
+        e.sort_by(f64::total_cmp);
+        e
+    };
+    // same model file, Python pre-/post-processing
+    let e = rel_diffs(&common::root().join("models/reference/000000.npy"));
+    let worst = e.last().copied().unwrap_or(f64::INFINITY);
+    eprintln!(
+        "vs models/reference (this model, Python): max relative difference {worst:.3e} over {} pixels",
+        e.len()
     );
-    let (mut worst, mut n) = (0f64, 0usize);
-    for (a, b) in depth.iter().zip(&reference.data) {
-        if *b > 0.0 {
-            worst = worst.max(((a - b) / b).abs() as f64);
-            n += 1;
-        }
-    }
-    eprintln!("vs reference: max relative difference {worst:.3e} over {n} pixels");
     assert!(
-        n > 400_000 && worst <= 1e-3,
+        e.len() > 400_000 && worst <= 1e-3,
         "max relative difference {worst}"
+    );
+    // the official maxdisp-192 network (see the module comment)
+    let e = rel_diffs(&refdir.join("000000.npy"));
+    let median = e[e.len() / 2];
+    let far = e.iter().filter(|x| **x > 0.1).count() as f64 / e.len() as f64;
+    eprintln!(
+        "vs shared/reference (maxdisp 192): median relative difference {median:.3e}, {:.3}% of {} pixels > 10%",
+        100.0 * far,
+        e.len()
+    );
+    assert!(
+        e.len() > 400_000 && median <= 1e-3 && far <= 0.01,
+        "median {median}, share > 10% {far}"
     );
 
     let st = r.stats.expect("stats");
