@@ -255,7 +255,8 @@ class PSMNet(nn.Module):
             return disp.squeeze(1)
         c = full_tail_cost(cost, self.maxdisp, h, w, self.disp_grid)
         p = F.softmax(c, dim=1)
-        d = torch.arange(c.shape[1], dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+        n = self.maxdisp if (self.disp_grid == "own" or self.maxdisp == OFFICIAL_MAXDISP) else c.shape[1]
+        d = torch.arange(n, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
         return (p * d).sum(1)
 
     def forward(self, left, right):

@@ -276,5 +276,7 @@ class PSMNetConv2d(nn.Module):
         cost = self.cost3(left, right)
         c = full_tail_cost(cost, self.maxdisp, h, w, self.disp_grid)
         e = torch.exp(c - c.amax(1, keepdim=True))
-        dv = torch.arange(c.shape[1], dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
+        # a constant plane count where it is maxdisp keeps maxdisp-192 exports byte-identical to before
+        n = self.maxdisp if (self.disp_grid == "own" or self.maxdisp == 192) else c.shape[1]
+        dv = torch.arange(n, dtype=c.dtype, device=c.device).reshape(1, -1, 1, 1)
         return (e * dv).sum(1) / e.sum(1)
