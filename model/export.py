@@ -36,12 +36,17 @@ from plpp_models import kitti, psmnet, tiny, weights  # noqa: E402
 DEPTH_MIN = 1.0
 DEPTH_MAX = 400.0
 PAD_DESC = "top,right;value=124,116,104"
+GRAPH_CONV2D = ("conv2d: 3x3x3 stride-1 Conv3d as three dilated Conv2d on a D-interleaved layout, "
+                "BN folded, soft-argmin as sum(exp*d)/sum(exp) (model/plpp_models/psmnet_conv2d.py)")
+KITTI_FB = 381.0  # fu * baseline of the 40 odometry frames: 380.3 .. 382.7 px m
 DEFAULT_KITTI = Path(__file__).resolve().parents[2] / "shared" / "kitti" / "odometry"
 
 
 def build(args):
     if args.kind == "psmnet":
-        net = psmnet.PSMNet(192, tail=args.tail)
+        if args.maxdisp % 16 or not 16 <= args.maxdisp <= 192:
+            raise SystemExit("--maxdisp must be a multiple of 16 in 16..192 (maxdisp/4 planes through two stride-2 levels)")
+        net = psmnet.PSMNet(args.maxdisp, tail=args.tail, disp_grid=args.disp_grid)
         weights.load_psmnet(net)
         meta = dict(name="psmnet-kitti2015" + ("" if args.tail == "full" else "-" + args.tail),
                     kind="psmnet", weights=weights.PROVENANCE, license=weights.LICENSE)
@@ -63,6 +68,25 @@ def build(args):
                     license="MIT")
     else:
         raise SystemExit(f"unknown kind {args.kind}")
+    if getattr(args, "conv2d", False):
+        if args.kind != "psmnet" or args.tail != "full" or args.subpixel_deconv:
+            raise SystemExit("--conv2d is implemented for --kind psmnet --tail full without --subpixel-deconv")
+        from plpp_models import psmnet_conv2d
+        net = psmnet_conv2d.PSMNetConv2d(net.eval()).eval()
+        meta["graph"] = GRAPH_CONV2D
+    if args.kind == "psmnet" and args.maxdisp != 192:
+        # the soft-argmin runs over disparities 0..P-1, so the nearest depth the network
+        # can output is fb / (P - 1); the constant clamp (depth_min) stays a true lower bound
+        nq = args.maxdisp // 4
+        if args.disp_grid == "192":
+            top = psmnet.disparity_grid_matrix(nq).shape[0] - 1
+            how = f"disparity axis upsampled on the official maxdisp-192 grid (quarter plane k = disparity k*191/47) to 0..{top}"
+        else:
+            top = args.maxdisp - 1
+            how = f"trilinear to {args.maxdisp} planes"
+        md = (f"maxdisp {args.maxdisp} ({nq} quarter-resolution planes, {how}): disparity <= {top} px, so depth >= "
+              f"fb/{top} ({KITTI_FB / top:.2f} m at KITTI fb {KITTI_FB:.0f} px m); nearer surfaces read as about that depth")
+        meta["graph"] = meta["graph"] + "; " + md if "graph" in meta else md
     if args.subpixel_deconv:
         net.eval()
         psmnet.use_subpixel_deconvs(net)
@@ -137,6 +161,14 @@ def main():
     ap.add_argument("--tail", choices=["full", "quarter", "q192"], default="full")
     ap.add_argument("--subpixel-deconv", action="store_true",
                     help="rewrite ConvTranspose3d+BN as Conv3d + pixel shuffle (exact; quantisable)")
+    ap.add_argument("--conv2d", action="store_true",
+                    help="PSMNet only: run the 3D convolutions as 2D convolutions (exact; faster in ONNX Runtime)")
+    ap.add_argument("--maxdisp", type=int, default=192,
+                    help="PSMNet only: disparity range in pixels (multiple of 16; 192 = the official value). "
+                         "The 3D part runs over maxdisp/4 planes; nearest depth fb/(maxdisp-1)")
+    ap.add_argument("--disp-grid", choices=["192", "own"], default="192",
+                    help="with --maxdisp < 192: '192' keeps the official model's quarter -> full disparity "
+                         "mapping (fewer output planes); 'own' upsamples trilinearly to maxdisp planes")
     ap.add_argument("--checkpoint", help="SDN checkpoint (train_sdn.py)")
     ap.add_argument("--height", type=int, default=384)
     ap.add_argument("--width", type=int, default=1248)
@@ -190,6 +222,8 @@ def main():
             "weights": meta["weights"],
             "license": meta["license"],
         }
+        if "graph" in meta:
+            md["graph"] = meta["graph"]
         if dynamic:
             md["min_height"] = "256"
             md["min_width"] = "256"
