@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -96,6 +97,9 @@ def main():
     ap.add_argument("--batch", type=int, default=1)
     ap.add_argument("--crop", default="256x512")
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--lr-schedule", choices=["constant", "cosine"], default="constant",
+                    help="cosine: from --lr down to --lr-min over this run's --steps")
+    ap.add_argument("--lr-min", type=float, default=5e-5)
     ap.add_argument("--max-depth", type=float, default=80.0)
     ap.add_argument("--train-features", action="store_true")
     ap.add_argument("--val-every", type=int, default=50)
@@ -149,6 +153,11 @@ def main():
     set_train_mode(model, args.train_features)
     t0 = time.time()
     for step in range(step0 + 1, step0 + args.steps + 1):
+        if args.lr_schedule == "cosine":
+            frac = (step - step0 - 1) / max(args.steps - 1, 1)
+            lr = args.lr_min + 0.5 * (args.lr - args.lr_min) * (1.0 + math.cos(math.pi * frac))
+            for g in opt.param_groups:
+                g["lr"] = lr
         idx = rng.integers(0, len(tr.items), args.batch)
         L, R, z, fb = batch(tr, idx, ch, cw, rng, device)
         m = z > 0
