@@ -46,11 +46,6 @@ impl Csr {
         self.diag.len()
     }
 
-    /// Off-diagonal entries stored.
-    pub fn off_diagonal_len(&self) -> usize {
-        self.cols.len()
-    }
-
     /// Builds `n` rows; `fill(i, buf)` pushes row i's off-diagonal
     /// `(col, weight)` entries in any order and returns the diagonal.
     /// Duplicates are summed in push order; an entry on the diagonal
@@ -206,6 +201,7 @@ fn gather_dot<T: Real>(c: &[u32], w: &[f32], x: &[T]) -> T {
 
 /// Smoothing data of one level (all levels but the coarsest).
 struct Level {
+    /// The diagonal in f32, for `A z` (empty on the additive finest level).
     diag: Vec<f32>,
     inv_diag: Vec<f32>,
     /// Aggregate (coarse index) of each node of this level.
@@ -328,13 +324,19 @@ impl<'a> Multigrid<'a> {
                 break; // not coarsening any more
             }
             let next = galerkin(current, &agg, nc);
-            let diag: Vec<f32> = current.diag.iter().map(|&d| d as f32).collect();
-            let inv_diag = diag
+            let diag32: Vec<f32> = current.diag.iter().map(|&d| d as f32).collect();
+            let inv_diag = diag32
                 .iter()
                 .map(|&x| if x > 0.0 { 1.0 / x } else { 0.0 })
                 .collect();
             levels.push(Level {
-                diag,
+                // Only the multiplicative levels form `A z`; the additive
+                // finest level needs the inverse alone.
+                diag: if levels.is_empty() {
+                    Vec::new()
+                } else {
+                    diag32
+                },
                 inv_diag,
                 agg,
             });
@@ -381,11 +383,6 @@ impl<'a> Multigrid<'a> {
             coarsest,
             scratch: Mutex::new(scratch),
         }
-    }
-
-    /// The fine matrix.
-    pub fn matrix(&self) -> &Csr {
-        self.fine
     }
 
     /// Unknowns per level, finest first (for diagnostics and tests).
