@@ -239,7 +239,7 @@ fn correct_in_pool(
                 .map(|&m| nodes.depth[m as usize])
                 .collect();
             let out = solve::conjugate_gradient(
-                &|x, y| sys.apply(x, y),
+                &|x: &[f64], y: &mut [f64]| sys.apply(x, y),
                 &b,
                 x0,
                 None,
@@ -281,10 +281,10 @@ fn correct_in_pool(
                 },
             );
             let out = solve::conjugate_gradient(
-                &|x, y| sys.apply(x, y),
+                &sys.matrix,
                 &b,
                 x0,
-                Some(&|r: &[f64], z: &mut [f64]| mg.precondition(r, z)),
+                Some(&mg),
                 opts.tolerance,
                 opts.max_iterations,
             );

@@ -25,6 +25,8 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
+use super::solve::{dot, fill_chunks_sum, Operator, Preconditioner};
+
 /// Rows per parallel task in products and builds.
 const ROWS_PER_TASK: usize = 2048;
 
@@ -132,13 +134,22 @@ impl Csr {
 
     /// `out = A x` in f64.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
-        out.par_iter_mut()
-            .enumerate()
-            .with_min_len(ROWS_PER_TASK)
-            .for_each(|(i, o)| {
-                let (c, w) = self.row(i);
-                *o = self.diag[i] * x[i] - gather_dot(c, w, x);
-            });
+        self.apply_dot(x, out);
+    }
+
+    /// `out = A x` in f64, returning `x . out` summed per fixed chunk of
+    /// rows as [`dot`] sums it (one pass instead of two).
+    pub fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
+        fill_chunks_sum(out, |start, o| {
+            let mut s = 0.0;
+            for (r, oi) in o.iter_mut().enumerate() {
+                let i = start + r;
+                let (cols, w) = self.row(i);
+                *oi = self.diag[i] * x[i] - gather_dot(cols, w, x);
+                s += x[i] * *oi;
+            }
+            s
+        })
     }
 
     /// `out = A x` in f32, with `diag` the f32 diagonal.
@@ -155,6 +166,22 @@ impl Csr {
         } else {
             out.iter_mut().enumerate().for_each(|(i, o)| *o = row(i));
         }
+    }
+}
+
+impl Preconditioner for Multigrid<'_> {
+    fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
+        Multigrid::precondition_dot(self, r, z)
+    }
+}
+
+impl Operator for Csr {
+    fn apply(&self, x: &[f64], out: &mut [f64]) {
+        Csr::apply(self, x, out)
+    }
+
+    fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
+        Csr::apply_dot(self, x, out)
     }
 }
 
@@ -224,8 +251,6 @@ pub struct Multigrid<'a> {
 
 #[derive(Default)]
 struct Scratch {
-    r: Vec<f32>,
-    z: Vec<f32>,
     levels: Vec<LevelScratch>,
 }
 
@@ -365,8 +390,6 @@ impl<'a> Multigrid<'a> {
             .chain(coarse.iter().map(Csr::n))
             .collect();
         let scratch = Scratch {
-            r: vec![0.0; fine.n()],
-            z: vec![0.0; fine.n()],
             levels: (0..levels.len())
                 .map(|l| LevelScratch {
                     // The additive finest level never forms A z.
@@ -402,10 +425,21 @@ impl<'a> Multigrid<'a> {
 
     /// `z = M^-1 r`, one V-cycle from zero.
     pub fn precondition(&self, r: &[f64], z: &mut [f64]) {
-        if self.levels.is_empty() {
+        self.precondition_dot(r, z);
+    }
+
+    /// `z = M^-1 r`, returning `r . z`. The finest level is additive,
+    /// `z = omega D^-1 r + P M_c P^T r`, with no product with the fine
+    /// matrix (which the multiplicative cycle needs twice): CG takes ~1.6x
+    /// the iterations but each costs one fine product instead of three
+    /// (measured on the reference frames: the solve is 25-30% faster).
+    /// The restriction is one sequential pass; the coarse correction, the
+    /// widening to f64 and `r . z` share one parallel pass.
+    pub fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
+        let Some(level) = self.levels.first() else {
             self.solve_coarsest(r, z);
-            return;
-        }
+            return dot(r, z);
+        };
         // The lock is uncontended (CG calls this once per iteration); a
         // poisoned lock only means an earlier panic mid-cycle, and every
         // vector is overwritten before it is read.
@@ -413,16 +447,27 @@ impl<'a> Multigrid<'a> {
             .scratch
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Scratch {
-            r: r32,
-            z: z32,
-            levels,
-        } = &mut *guard;
-        r32.iter_mut().zip(r).for_each(|(a, &b)| *a = b as f32);
-        self.cycle(0, r32, z32, levels);
-        z.iter_mut()
-            .zip(z32.iter())
-            .for_each(|(a, &b)| *a = b as f64);
+        let Some((first, deeper)) = guard.levels.split_first_mut() else {
+            self.solve_coarsest(r, z);
+            return dot(r, z);
+        };
+        let LevelScratch { rc, ec, .. } = first;
+        rc.iter_mut().for_each(|v| *v = 0.0);
+        for (&g, &ri) in level.agg.iter().zip(r) {
+            rc[g as usize] += ri as f32;
+        }
+        self.cycle(1, rc, ec, deeper);
+        let ec: &[f32] = ec;
+        fill_chunks_sum(z, |start, zs| {
+            let mut s = 0.0;
+            for (o, zi) in zs.iter_mut().enumerate() {
+                let i = start + o;
+                let z32 = OMEGA * (r[i] as f32) * level.inv_diag[i] + ec[level.agg[i] as usize];
+                *zi = z32 as f64;
+                s += r[i] * *zi;
+            }
+            s
+        })
     }
 
     fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32], scratch: &mut [LevelScratch]) {
@@ -442,22 +487,6 @@ impl<'a> Multigrid<'a> {
             .zip(&level.inv_diag)
             .for_each(|((zi, ri), di)| *zi = OMEGA * ri * di);
         let LevelScratch { az, rc, ec } = work;
-        if depth == 0 {
-            // Additive on the finest level: z = omega D^-1 r + P M_c P^T r.
-            // No product with the fine matrix, which the multiplicative
-            // cycle needs twice: CG takes ~1.6x the iterations but each
-            // costs one fine product instead of three (measured on the
-            // reference frames: the solve is 25-30% faster).
-            rc.iter_mut().for_each(|v| *v = 0.0);
-            for (&g, &ri) in level.agg.iter().zip(r) {
-                rc[g as usize] += ri;
-            }
-            self.cycle(depth + 1, rc, ec, deeper);
-            z.iter_mut()
-                .zip(&level.agg)
-                .for_each(|(zi, &g)| *zi += ec[g as usize]);
-            return;
-        }
         a.apply32(&level.diag, z, az);
         rc.iter_mut().for_each(|v| *v = 0.0);
         for ((&g, &ri), &azi) in level.agg.iter().zip(r).zip(az.iter()) {
@@ -592,10 +621,10 @@ mod tests {
         let b: Vec<f64> = (0..5000).map(|i| ((i * 37) % 11) as f64 - 5.0).collect();
         let solve = |pre: bool| {
             crate::gdc::solve::conjugate_gradient(
-                &|x, y| a.apply(x, y),
+                &a,
                 &b,
                 vec![0.0; b.len()],
-                pre.then_some(&|r: &[f64], z: &mut [f64]| mg.precondition(r, z)),
+                pre.then_some(&mg as &dyn Preconditioner),
                 1e-10,
                 100_000,
             )

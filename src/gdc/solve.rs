@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 /// Chunk length of every reduction; fixed so the summation order is too.
-const CHUNK: usize = 4096;
+pub const CHUNK: usize = 4096;
 
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -26,8 +26,48 @@ fn norm(a: &[f64]) -> f64 {
     dot(a, a).sqrt()
 }
 
-/// A linear map `out = M v` over vectors of one length.
-pub type LinearMap<'a> = &'a (dyn Fn(&[f64], &mut [f64]) + Sync);
+/// A symmetric positive (semi-)definite operator `out = A x`.
+pub trait Operator: Sync {
+    fn apply(&self, x: &[f64], out: &mut [f64]);
+
+    /// `out = A x`, returning `x . out` summed as [`dot`] sums it; an
+    /// operator may fuse the two passes.
+    fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
+        self.apply(x, out);
+        dot(x, out)
+    }
+}
+
+impl<F: Fn(&[f64], &mut [f64]) + Sync> Operator for F {
+    fn apply(&self, x: &[f64], out: &mut [f64]) {
+        self(x, out)
+    }
+}
+
+/// A symmetric preconditioner `z = M^-1 r`, which may be inexact.
+pub trait Preconditioner: Sync {
+    /// `z = M^-1 r`, returning `r . z` summed as [`dot`] sums it.
+    fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64;
+}
+
+/// Fills `out` by fixed chunks of [`CHUNK`] entries, in parallel when
+/// there are several: `f(first index, chunk)` writes one chunk and returns
+/// a partial sum, and the partials are added in chunk order, so the total
+/// (like [`dot`]'s) does not depend on the thread count.
+pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
+    let partial: Vec<f64> = if out.len() > CHUNK {
+        out.par_chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, o)| f(c * CHUNK, o))
+            .collect()
+    } else {
+        out.chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, o)| f(c * CHUNK, o))
+            .collect()
+    };
+    partial.iter().sum()
+}
 
 /// Outcome of a CG run.
 #[derive(Clone, Debug)]
@@ -39,18 +79,21 @@ pub struct CgOutcome {
     pub converged: bool,
 }
 
-/// Solves `A x = b` for symmetric positive (semi-)definite `A` given by
-/// `apply(x, out)`, from `x0`, until `||r|| <= tol ||b||` or `max_iter`.
-/// `precondition(r, z)` is an optional symmetric preconditioner `z = M^-1 r`;
-/// it may be inexact (the multigrid V-cycle runs in f32), so `beta` takes
-/// the flexible (Polak-Ribiere) form `r_new . (z_new - z_old) / r_old . z_old`,
+/// Solves `A x = b` for symmetric positive (semi-)definite `A`, from `x0`,
+/// until `||r|| <= tol ||b||` or `max_iter`. The optional preconditioner
+/// may be inexact (the multigrid V-cycle runs in f32), so `beta` takes the
+/// flexible (Polak-Ribiere) form `r_new . (z_new - z_old) / r_old . z_old`,
 /// which equals the classical one for an exact preconditioner and keeps
-/// convergence when the preconditioner is slightly non-linear.
+/// convergence when the preconditioner is slightly non-linear. Each
+/// iteration makes four passes over the vectors (product and `p . Ap`;
+/// the updates of `x` and `r` with `r . r` and `r . z_old`; the
+/// preconditioner with `r . z`; the update of `p`): with vectors of a few
+/// 10^4 entries the passes, not the arithmetic, cost the time.
 pub fn conjugate_gradient(
-    apply: LinearMap,
+    op: &dyn Operator,
     b: &[f64],
     x0: Vec<f64>,
-    precondition: Option<LinearMap>,
+    precondition: Option<&dyn Preconditioner>,
     tol: f64,
     max_iter: usize,
 ) -> CgOutcome {
@@ -60,7 +103,7 @@ pub fn conjugate_gradient(
     if n == 0 || b_norm == 0.0 {
         // b = 0: x0 = 0 is exact for SPD A; report the true residual of x0.
         let mut ax = vec![0.0; n];
-        apply(&x, &mut ax);
+        op.apply(&x, &mut ax);
         let r = norm(&ax);
         return CgOutcome {
             true_relative_residual: if b_norm == 0.0 { r } else { 0.0 },
@@ -70,42 +113,60 @@ pub fn conjugate_gradient(
         };
     }
     let mut r = vec![0.0; n];
-    apply(&x, &mut r);
+    op.apply(&x, &mut r);
     r.iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
-    let precondition = |r: &[f64], z: &mut [f64]| match precondition {
-        Some(m) => m(r, z),
-        None => z.copy_from_slice(r),
+    let mut rr = dot(&r, &r);
+    let precondition = |r: &[f64], z: &mut [f64], rr: f64| match precondition {
+        Some(m) => m.precondition_dot(r, z),
+        None => {
+            z.copy_from_slice(r);
+            rr
+        }
     };
     let mut z = vec![0.0; n];
-    precondition(&r, &mut z);
+    let mut rz = precondition(&r, &mut z, rr);
     let mut p = z.clone();
-    let mut rz = dot(&r, &z);
     let mut ap = vec![0.0; n];
     let mut iterations = 0;
-    let mut converged = norm(&r) <= tol * b_norm;
+    let mut converged = rr.sqrt() <= tol * b_norm;
     while !converged && iterations < max_iter {
-        apply(&p, &mut ap);
-        let pap = dot(&p, &ap);
+        let pap = op.apply_dot(&p, &mut ap);
         if !(pap > 0.0) {
             break; // direction in the null space: nothing more to gain
         }
         let alpha = rz / pap;
-        x.par_iter_mut()
-            .zip(&p)
-            .with_min_len(CHUNK)
-            .for_each(|(xi, pi)| *xi += alpha * pi);
-        r.par_iter_mut()
-            .zip(&ap)
-            .with_min_len(CHUNK)
-            .for_each(|(ri, api)| *ri -= alpha * api);
+        // x += alpha p and r -= alpha Ap, with r . r and r . z_old.
+        let sums: Vec<(f64, f64)> = x
+            .par_chunks_mut(CHUNK)
+            .zip(r.par_chunks_mut(CHUNK))
+            .zip(
+                p.par_chunks(CHUNK)
+                    .zip(ap.par_chunks(CHUNK))
+                    .zip(z.par_chunks(CHUNK)),
+            )
+            .map(|((xs, rs), ((ps, aps), zs))| {
+                let (mut rr, mut rz) = (0.0, 0.0);
+                for ((xi, ri), ((pi, api), zi)) in xs
+                    .iter_mut()
+                    .zip(rs.iter_mut())
+                    .zip(ps.iter().zip(aps).zip(zs))
+                {
+                    *xi += alpha * pi;
+                    *ri -= alpha * api;
+                    rr += *ri * *ri;
+                    rz += *ri * zi;
+                }
+                (rr, rz)
+            })
+            .collect();
+        rr = sums.iter().map(|s| s.0).sum();
+        let r_z_old: f64 = sums.iter().map(|s| s.1).sum();
         iterations += 1;
-        converged = norm(&r) <= tol * b_norm;
+        converged = rr.sqrt() <= tol * b_norm;
         if converged {
             break;
         }
-        let r_z_old = dot(&r, &z);
-        precondition(&r, &mut z);
-        let rz_new = dot(&r, &z);
+        let rz_new = precondition(&r, &mut z, rr);
         let beta = ((rz_new - r_z_old) / rz).max(0.0);
         rz = rz_new;
         p.par_iter_mut()
@@ -113,7 +174,7 @@ pub fn conjugate_gradient(
             .with_min_len(CHUNK)
             .for_each(|(pi, zi)| *pi = zi + beta * *pi);
     }
-    apply(&x, &mut ap);
+    op.apply(&x, &mut ap);
     let true_res = ap
         .iter()
         .zip(b)

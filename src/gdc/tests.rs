@@ -74,7 +74,14 @@ fn paper_cg_matches_dense_direct_solve() {
     };
     let b = sys.rhs(&fixed);
     let x0: Vec<f64> = free.nodes.iter().map(|&m| depth[m as usize]).collect();
-    let out = conjugate_gradient(&|x, y| sys.apply(x, y), &b, x0, None, 1e-14, 100_000);
+    let out = conjugate_gradient(
+        &|x: &[f64], y: &mut [f64]| sys.apply(x, y),
+        &b,
+        x0,
+        None,
+        1e-14,
+        100_000,
+    );
 
     // Independent: assemble A = I - W densely, M = A_U^T A_U, b = -A_U^T A_L g.
     let mut a = Mat::<f64>::zeros(n, n);
@@ -141,10 +148,10 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
     );
     let b = sys.rhs(&c_fixed);
     let out = conjugate_gradient(
-        &|x, y| sys.apply(x, y),
+        &sys.matrix,
         &b,
         vec![0.0; b.len()],
-        Some(&|r: &[f64], z: &mut [f64]| mg.precondition(r, z)),
+        Some(&mg),
         1e-14,
         100_000,
     );
