@@ -56,27 +56,39 @@ impl Csr {
     /// Rows are built in parallel blocks and joined in order, so the
     /// result does not depend on the thread count.
     pub fn build(n: usize, fill: impl Fn(usize, &mut Vec<(u32, f32)>) -> f64 + Sync) -> Self {
-        struct Block {
+        Self::build_with(n, |i, buf, _: &mut ()| fill(i, buf)).0
+    }
+
+    /// [`Csr::build`] with a side output: `fill(i, buf, side)` may also
+    /// record anything about row i in its block's `side`, and the blocks'
+    /// side outputs come back in row order (block boundaries depend only
+    /// on `n` and the thread count, so callers must concatenate them).
+    pub fn build_with<S: Default + Send + Sync>(
+        n: usize,
+        fill: impl Fn(usize, &mut Vec<(u32, f32)>, &mut S) -> f64 + Sync,
+    ) -> (Self, Vec<S>) {
+        struct Block<S> {
             lens: Vec<u32>,
             cols: Vec<u32>,
             weights: Vec<f32>,
             diag: Vec<f64>,
+            side: S,
         }
-        // A few blocks per thread: each needs an n-long marker array, and
-        // fresh large allocations cost page faults.
-        let block = n
-            .div_ceil(4 * rayon::current_num_threads())
-            .max(ROWS_PER_TASK);
+        // A few blocks per thread, at least 64 rows (coarse rows are long):
+        // each needs an n-long marker array, and fresh large allocations
+        // cost page faults.
+        let block = n.div_ceil(4 * rayon::current_num_threads()).max(64);
         let starts: Vec<usize> = (0..n).step_by(block).collect();
-        let blocks: Vec<Block> = starts
+        let blocks: Vec<Block<S>> = starts
             .par_iter()
             .map(|&start| {
                 let end = (start + block).min(n);
                 let mut block = Block {
                     lens: Vec::with_capacity(end - start),
-                    cols: Vec::new(),
-                    weights: Vec::new(),
+                    cols: Vec::with_capacity(16 * (end - start)),
+                    weights: Vec::with_capacity(16 * (end - start)),
                     diag: Vec::with_capacity(end - start),
+                    side: S::default(),
                 };
                 let mut buf = Vec::new();
                 // position[c] = index in `block.cols` of column c in the
@@ -84,7 +96,7 @@ impl Csr {
                 let mut position = vec![u32::MAX; n];
                 for i in start..end {
                     buf.clear();
-                    let mut d = fill(i, &mut buf);
+                    let mut d = fill(i, &mut buf, &mut block.side);
                     let row_start = block.cols.len();
                     for &(c, w) in &buf {
                         if c as usize == i {
@@ -106,24 +118,49 @@ impl Csr {
                 block
             })
             .collect();
-        let total: usize = blocks.iter().map(|b| b.cols.len()).sum();
-        let mut a = Csr {
-            offsets: Vec::with_capacity(n + 1),
-            cols: Vec::with_capacity(total),
-            weights: Vec::with_capacity(total),
-            diag: Vec::with_capacity(n),
-        };
-        a.offsets.push(0);
-        for b in blocks {
-            for len in b.lens {
-                let last = *a.offsets.last().unwrap_or(&0);
-                a.offsets.push(last + len);
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0u32);
+        for b in &blocks {
+            for &len in &b.lens {
+                let last = *offsets.last().unwrap_or(&0);
+                offsets.push(last + len);
             }
-            a.cols.extend(b.cols);
-            a.weights.extend(b.weights);
-            a.diag.extend(b.diag);
         }
-        a
+        let total = *offsets.last().unwrap_or(&0) as usize;
+        let mut cols = vec![0u32; total];
+        let mut weights = vec![0.0f32; total];
+        // Each block's entries go to their own disjoint range, in parallel.
+        let mut targets = Vec::with_capacity(blocks.len());
+        let (mut c_rest, mut w_rest) = (&mut cols[..], &mut weights[..]);
+        for b in &blocks {
+            let (c, cr) = c_rest.split_at_mut(b.cols.len());
+            let (w, wr) = w_rest.split_at_mut(b.weights.len());
+            targets.push((c, w));
+            c_rest = cr;
+            w_rest = wr;
+        }
+        targets
+            .into_par_iter()
+            .zip(&blocks)
+            .for_each(|((c, w), b)| {
+                c.copy_from_slice(&b.cols);
+                w.copy_from_slice(&b.weights);
+            });
+        let mut diag = Vec::with_capacity(n);
+        let mut sides = Vec::with_capacity(blocks.len());
+        for b in blocks {
+            diag.extend(b.diag);
+            sides.push(b.side);
+        }
+        (
+            Csr {
+                offsets,
+                cols,
+                weights,
+                diag,
+            },
+            sides,
+        )
     }
 
     #[inline]

@@ -166,27 +166,37 @@ impl DiffusionSystem {
             graph.row(m).chain(ins).chain(more)
         };
         let scale = 1.0 + lambda;
-        let matrix = Csr::build(free.nodes.len(), |u, row| {
+        // One pass over each free node's neighbours: free ones become
+        // matrix entries, fixed ones go to the node's right-hand-side list.
+        #[derive(Default)]
+        struct Fixed {
+            lens: Vec<u32>,
+            cols: Vec<u32>,
+        }
+        let (matrix, fixed) = Csr::build_with(free.nodes.len(), |u, row, fixed: &mut Fixed| {
+            let before = fixed.cols.len();
             let mut degree = 0usize;
             for j in neighbours(free.nodes[u] as usize) {
                 degree += 1;
                 let c = free.index[j];
                 if c != u32::MAX {
                     row.push((c, 1.0));
+                } else {
+                    fixed.cols.push(j as u32);
                 }
             }
+            fixed.lens.push((fixed.cols.len() - before) as u32);
             degree as f64 * scale
         });
         let mut fixed_offsets = Vec::with_capacity(free.nodes.len() + 1);
-        let mut fixed_cols = Vec::new();
         fixed_offsets.push(0);
-        for &m in &free.nodes {
-            fixed_cols.extend(
-                neighbours(m as usize)
-                    .filter(|&j| free.index[j] == u32::MAX)
-                    .map(|j| j as u32),
-            );
-            fixed_offsets.push(fixed_cols.len() as u32);
+        let mut fixed_cols = Vec::with_capacity(fixed.iter().map(|f| f.cols.len()).sum());
+        for f in fixed {
+            for len in f.lens {
+                let last = *fixed_offsets.last().unwrap_or(&0);
+                fixed_offsets.push(last + len);
+            }
+            fixed_cols.extend(f.cols);
         }
         DiffusionSystem {
             matrix,
