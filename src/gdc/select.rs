@@ -49,6 +49,71 @@ pub fn passes_gate(z: f64, g: f64, opts: &GdcOptions) -> bool {
     (z - g).abs() < opts.gate + (opts.gate_relative + opts.gate_quadratic * g) * g
 }
 
+/// Whether any pixel of row `v` with a depth above `z_lo` can have an
+/// elevation sine in `[lo, hi)`. A pixel back-projects to `z d + delta`,
+/// with `d = ((u - cu) / fu, (v - cv) / fv, 1)` and a small offset `delta`
+/// from the camera-2 terms of `P2`; the sine `y / |p|` is monotone in `z`
+/// between `z_lo` and infinity, so bounding it at both ends, with the
+/// extremes of `|d|` and `|delta|` over the row, bounds it for every
+/// pixel. The band covers a few dozen of KITTI's 375 rows, so most rows
+/// are rejected without touching their pixels.
+fn row_may_meet_band(
+    calib: &Calibration,
+    width: usize,
+    v: usize,
+    z_lo: f64,
+    lo: f64,
+    hi: f64,
+) -> bool {
+    let z = z_lo.max(1e-3);
+    let ty = (v as f64 - calib.cv) / calib.fv;
+    let dy = ((v as f64 * calib.p23 - calib.p13) / calib.fv).abs();
+    let (mut d_min, mut d_max, mut delta) = (f64::INFINITY, 0.0f64, 0.0f64);
+    // |d| and |delta| are convex in u: the extremes are at the row's ends
+    // and, for the minimum of |d|, at the principal point.
+    let ends = [0.0, (width.max(1) - 1) as f64];
+    for u in ends {
+        let tx = (u - calib.cu) / calib.fu;
+        let d = (tx * tx + ty * ty + 1.0).sqrt();
+        let dx = (u * calib.p23 - calib.p03) / calib.fu;
+        d_max = d_max.max(d);
+        d_min = d_min.min(d);
+        delta = delta.max((dx * dx + dy * dy).sqrt());
+    }
+    if calib.cu > ends[0] && calib.cu < ends[1] {
+        d_min = d_min.min((ty * ty + 1.0).sqrt());
+    }
+    // With y in [z ty - dy, z ty + dy] and |p| in [z |d| - delta, z |d| +
+    // delta], a bound on y / |p| for a fixed z divides the y bound by the
+    // largest norm when it is positive and by the smallest when negative;
+    // as a function of z it is monotone, so its extremes over [z_lo, inf)
+    // are at z_lo and in the limit.
+    let smallest_norm = z * d_min - delta;
+    let lowest = {
+        let y = z * ty - dy;
+        let near = if y >= 0.0 {
+            y / (z * d_max + delta)
+        } else if smallest_norm > 0.0 {
+            y / smallest_norm
+        } else {
+            f64::NEG_INFINITY
+        };
+        near.min(ty / if ty >= 0.0 { d_max } else { d_min })
+    };
+    let highest = {
+        let y = z * ty + dy;
+        let near = if y <= 0.0 {
+            y / (z * d_max + delta)
+        } else if smallest_norm > 0.0 {
+            y / smallest_norm
+        } else {
+            f64::INFINITY
+        };
+        near.max(ty / if ty >= 0.0 { d_min } else { d_max })
+    };
+    lowest < hi && highest >= lo
+}
+
 /// A kept pixel, from the parallel per-pixel pass.
 struct Kept {
     pixel: u32,
@@ -84,12 +149,20 @@ pub fn select_nodes(
         .band
         .map(|[lo, hi]| (lo.to_radians().sin(), hi.to_radians().sin()));
     let width = depth.width;
+    let row_in_band = |v: usize| {
+        band.is_none_or(|(lo, hi)| row_may_meet_band(calib, width, v, opts.region.z[0], lo, hi))
+    };
     let row_starts: Vec<usize> = (0..depth.height).step_by(ROWS_PER_TASK).collect();
     let blocks: Vec<RowBlock> = row_starts
         .par_iter()
         .map(|&v0| {
             let mut block = RowBlock::default();
             for v in v0..(v0 + ROWS_PER_TASK).min(depth.height) {
+                if !row_in_band(v) {
+                    let row = &lidar.data[v * width..(v + 1) * width];
+                    block.lidar_outside += row.iter().filter(|&&g| DepthMap::valid(g)).count();
+                    continue;
+                }
                 for u in 0..width {
                     let i = v * width + u;
                     let z = depth.data[i];
@@ -187,4 +260,59 @@ pub fn select_nodes(
         }
     }
     nodes
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every pixel whose back-projection lies in the band belongs to a row
+    /// the row test keeps, for random pixels and depths, on KITTI's camera
+    /// and on one with large offset terms.
+    #[test]
+    fn row_test_never_drops_a_pixel_in_the_band() {
+        let kitti = crate::camera::tests::object_calib();
+        let mut skewed = kitti.clone();
+        skewed.p03 = -400.0;
+        skewed.p13 = 30.0;
+        skewed.p23 = 0.4;
+        let mut s = 7u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64) / (1u64 << 53) as f64
+        };
+        let (width, height) = (1242usize, 375usize);
+        for calib in [&kitti, &skewed] {
+            for &(lo_deg, hi_deg, z_lo) in &[
+                (-0.1, 3.0, 1.0),
+                (-1.0, 6.0, 0.5),
+                (-8.0, -2.0, 1.0),
+                (2.0, 20.0, 0.1),
+            ] {
+                let (lo, hi) = (f64::sin(lo_deg * 0.0174533), f64::sin(hi_deg * 0.0174533));
+                let kept: Vec<bool> = (0..height)
+                    .map(|v| row_may_meet_band(calib, width, v, z_lo, lo, hi))
+                    .collect();
+                assert!(
+                    kept.iter().filter(|&&k| k).count() < height,
+                    "{lo_deg}..{hi_deg}"
+                );
+                let mut inside = 0;
+                for _ in 0..200_000 {
+                    let u = (next() * width as f64) as usize;
+                    let v = (next() * height as f64) as usize;
+                    let z = z_lo + (80.0 - z_lo) * next().powi(3);
+                    let p = calib.image_to_rect(u as f64, v as f64, z);
+                    let sine = p[1] / (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    if sine >= lo && sine < hi {
+                        inside += 1;
+                        assert!(kept[v], "row {v} dropped: u {u} z {z} sine {sine}");
+                    }
+                }
+                assert!(inside > 100, "{inside}");
+            }
+        }
+    }
 }
