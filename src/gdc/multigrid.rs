@@ -270,6 +270,7 @@ struct Level {
     inv_diag: Vec<f32>,
     /// Aggregate (coarse index) of each node of this level.
     agg: Vec<u32>,
+    members: Members,
 }
 
 /// The multigrid hierarchy over a borrowed fine matrix.
@@ -346,24 +347,59 @@ fn aggregate(a: &Csr) -> (Vec<u32>, usize) {
 }
 
 /// `P^T A P` for piecewise-constant `P` given by `agg`.
-fn galerkin(a: &Csr, agg: &[u32], nc: usize) -> Csr {
-    // Members of each aggregate in compressed form.
-    let mut start = vec![0u32; nc + 1];
-    for &g in agg {
-        start[g as usize + 1] += 1;
+/// The members of each aggregate in compressed rows, in increasing order.
+struct Members {
+    start: Vec<u32>,
+    members: Vec<u32>,
+}
+
+impl Members {
+    fn new(agg: &[u32], nc: usize) -> Members {
+        let mut start = vec![0u32; nc + 1];
+        for &g in agg {
+            start[g as usize + 1] += 1;
+        }
+        for i in 0..nc {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; agg.len()];
+        for (i, &g) in agg.iter().enumerate() {
+            members[fill[g as usize] as usize] = i as u32;
+            fill[g as usize] += 1;
+        }
+        Members { start, members }
     }
-    for i in 0..nc {
-        start[i + 1] += start[i];
+
+    fn of(&self, g: usize) -> &[u32] {
+        &self.members[self.start[g] as usize..self.start[g + 1] as usize]
     }
-    let mut fill = start.clone();
-    let mut members = vec![0u32; agg.len()];
-    for (i, &g) in agg.iter().enumerate() {
-        members[fill[g as usize] as usize] = i as u32;
-        fill[g as usize] += 1;
+
+    /// `out = P^T v`: each aggregate's sum over its members in increasing
+    /// order (the order a sequential scatter adds them in), in parallel.
+    fn restrict(&self, out: &mut [f32], v: impl Fn(usize) -> f32 + Sync) {
+        let sum = |(g, o): (usize, &mut f32)| {
+            *o = self.of(g).iter().fold(0.0, |s, &i| s + v(i as usize));
+        };
+        if out.len() >= 2 * RESTRICT_PER_TASK {
+            out.par_iter_mut()
+                .enumerate()
+                .with_min_len(RESTRICT_PER_TASK)
+                .for_each(sum);
+        } else {
+            out.iter_mut().enumerate().for_each(sum);
+        }
     }
+}
+
+/// Aggregates per parallel task of a restriction.
+const RESTRICT_PER_TASK: usize = 512;
+
+/// `P^T A P` for piecewise-constant `P` given by `agg`.
+fn galerkin(a: &Csr, agg: &[u32], members: &Members, nc: usize) -> Csr {
     Csr::build(nc, |g, buf| {
         let mut d = 0.0;
-        for &i in &members[start[g] as usize..start[g + 1] as usize] {
+        for &i in members.of(g) {
             let (c, w) = a.row(i as usize);
             buf.extend(c.iter().zip(w).map(|(&j, &x)| (agg[j as usize], x)));
             d += a.diag[i as usize];
@@ -385,7 +421,8 @@ impl<'a> Multigrid<'a> {
             if nc as f64 > 0.8 * current.n() as f64 {
                 break; // not coarsening any more
             }
-            let next = galerkin(current, &agg, nc);
+            let members = Members::new(&agg, nc);
+            let next = galerkin(current, &agg, &members, nc);
             let diag32: Vec<f32> = current.diag.iter().map(|&d| d as f32).collect();
             let inv_diag = diag32
                 .iter()
@@ -401,6 +438,7 @@ impl<'a> Multigrid<'a> {
                 },
                 inv_diag,
                 agg,
+                members,
             });
             coarse.push(next);
         }
@@ -489,10 +527,7 @@ impl<'a> Multigrid<'a> {
             return dot(r, z);
         };
         let LevelScratch { rc, ec, .. } = first;
-        rc.iter_mut().for_each(|v| *v = 0.0);
-        for (&g, &ri) in level.agg.iter().zip(r) {
-            rc[g as usize] += ri as f32;
-        }
+        level.members.restrict(rc, |i| r[i] as f32);
         self.cycle(1, rc, ec, deeper);
         let ec: &[f32] = ec;
         fill_chunks_sum(z, |start, zs| {
@@ -525,9 +560,9 @@ impl<'a> Multigrid<'a> {
             .for_each(|((zi, ri), di)| *zi = OMEGA * ri * di);
         let LevelScratch { az, rc, ec } = work;
         a.apply32(&level.diag, z, az);
-        rc.iter_mut().for_each(|v| *v = 0.0);
-        for ((&g, &ri), &azi) in level.agg.iter().zip(r).zip(az.iter()) {
-            rc[g as usize] += ri - azi;
+        {
+            let az: &[f32] = az;
+            level.members.restrict(rc, |i| r[i] - az[i]);
         }
         self.cycle(depth + 1, rc, ec, deeper);
         z.iter_mut()
@@ -601,7 +636,7 @@ mod tests {
     fn galerkin_matches_dense_triple_product() {
         let a = path(9, 0.25);
         let agg: Vec<u32> = vec![0, 0, 0, 1, 1, 2, 2, 2, 1];
-        let c = galerkin(&a, &agg, 3);
+        let c = galerkin(&a, &agg, &Members::new(&agg, 3), 3);
         let dense = |m: &Csr| {
             let n = m.n();
             let mut d = vec![vec![0.0; n]; n];

@@ -155,16 +155,6 @@ impl DiffusionSystem {
             extra_adj[fill[b as usize] as usize] = a;
             fill[b as usize] += 1;
         }
-        let neighbours = |m: usize| {
-            let (a, b) = (
-                incoming.offsets[m] as usize,
-                incoming.offsets[m + 1] as usize,
-            );
-            let ins = incoming.sources[a..b].iter().map(|&row| row as usize);
-            let (ea, eb) = (extra_start[m] as usize, extra_start[m + 1] as usize);
-            let more = extra_adj[ea..eb].iter().map(|&j| j as usize);
-            graph.row(m).chain(ins).chain(more)
-        };
         let scale = 1.0 + lambda;
         // One pass over each free node's neighbours: free ones become
         // matrix entries, fixed ones go to the node's right-hand-side list.
@@ -173,18 +163,34 @@ impl DiffusionSystem {
             lens: Vec<u32>,
             cols: Vec<u32>,
         }
+        let k = graph.k;
         let (matrix, fixed) = Csr::build_with(free.nodes.len(), |u, row, fixed: &mut Fixed| {
+            let m = free.nodes[u] as usize;
             let before = fixed.cols.len();
             let mut degree = 0usize;
-            for j in neighbours(free.nodes[u] as usize) {
+            let mut take = |j: u32| {
                 degree += 1;
-                let c = free.index[j];
+                let c = free.index[j as usize];
                 if c != u32::MAX {
                     row.push((c, 1.0));
                 } else {
-                    fixed.cols.push(j as u32);
+                    fixed.cols.push(j);
+                }
+            };
+            // Out-edges, in-edges, extra edges: each directed k-NN edge
+            // counts in both its end points' rows.
+            for &j in &graph.neighbours[m * k..(m + 1) * k] {
+                if j != u32::MAX {
+                    take(j);
                 }
             }
+            let (a, b) = (
+                incoming.offsets[m] as usize,
+                incoming.offsets[m + 1] as usize,
+            );
+            incoming.sources[a..b].iter().for_each(|&j| take(j));
+            let (a, b) = (extra_start[m] as usize, extra_start[m + 1] as usize);
+            extra_adj[a..b].iter().for_each(|&j| take(j));
             fixed.lens.push((fixed.cols.len() - before) as u32);
             degree as f64 * scale
         });
