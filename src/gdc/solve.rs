@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 /// Chunk length of every reduction; fixed so the summation order is too.
-pub const CHUNK: usize = 4096;
+const CHUNK: usize = 4096;
 
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
