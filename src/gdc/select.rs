@@ -89,7 +89,9 @@ fn row_may_meet_band(
     // as a function of z it is monotone, so its extremes over [z_lo, inf)
     // are at z_lo and in the limit.
     let smallest_norm = z * d_min - delta;
-    let lowest = {
+    // The lowest sine of a row whose rays have slope `ty`; mirroring the row
+    // (y -> -y) turns the highest sine into minus the lowest.
+    let lowest_for = |ty: f64| {
         let y = z * ty - dy;
         let near = if y >= 0.0 {
             y / (z * d_max + delta)
@@ -100,17 +102,7 @@ fn row_may_meet_band(
         };
         near.min(ty / if ty >= 0.0 { d_max } else { d_min })
     };
-    let highest = {
-        let y = z * ty + dy;
-        let near = if y <= 0.0 {
-            y / (z * d_max + delta)
-        } else if smallest_norm > 0.0 {
-            y / smallest_norm
-        } else {
-            f64::INFINITY
-        };
-        near.max(ty / if ty >= 0.0 { d_min } else { d_max })
-    };
+    let (lowest, highest) = (lowest_for(ty), -lowest_for(-ty));
     lowest < hi && highest >= lo
 }
 
