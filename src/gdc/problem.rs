@@ -163,34 +163,31 @@ impl DiffusionSystem {
             lens: Vec<u32>,
             cols: Vec<u32>,
         }
-        let k = graph.k;
         let (matrix, fixed) = Csr::build_with(free.nodes.len(), |u, row, fixed: &mut Fixed| {
             let m = free.nodes[u] as usize;
             let before = fixed.cols.len();
             let mut degree = 0usize;
-            let mut take = |j: u32| {
+            let mut take = |j: usize| {
                 degree += 1;
-                let c = free.index[j as usize];
+                let c = free.index[j];
                 if c != u32::MAX {
                     row.push((c, 1.0));
                 } else {
-                    fixed.cols.push(j);
+                    fixed.cols.push(j as u32);
                 }
             };
             // Out-edges, in-edges, extra edges: each directed k-NN edge
             // counts in both its end points' rows.
-            for &j in &graph.neighbours[m * k..(m + 1) * k] {
-                if j != u32::MAX {
-                    take(j);
-                }
-            }
+            graph.row(m).for_each(&mut take);
             let (a, b) = (
                 incoming.offsets[m] as usize,
                 incoming.offsets[m + 1] as usize,
             );
-            incoming.sources[a..b].iter().for_each(|&j| take(j));
+            incoming.sources[a..b]
+                .iter()
+                .for_each(|&j| take(j as usize));
             let (a, b) = (extra_start[m] as usize, extra_start[m + 1] as usize);
-            extra_adj[a..b].iter().for_each(|&j| take(j));
+            extra_adj[a..b].iter().for_each(|&j| take(j as usize));
             fixed.lens.push((fixed.cols.len() - before) as u32);
             degree as f64 * scale
         });
