@@ -508,8 +508,9 @@ impl<'a> Multigrid<'a> {
     /// matrix (which the multiplicative cycle needs twice): CG takes ~1.6x
     /// the iterations but each costs one fine product instead of three
     /// (measured on the reference frames: the solve is 25-30% faster).
-    /// The restriction is one sequential pass; the coarse correction, the
-    /// widening to f64 and `r . z` share one parallel pass.
+    /// The restriction is a parallel gather over aggregate members; the
+    /// coarse correction, the widening to f64 and `r . z` share one
+    /// parallel pass.
     pub fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
         let Some(level) = self.levels.first() else {
             self.solve_coarsest(r, z);
@@ -542,6 +543,8 @@ impl<'a> Multigrid<'a> {
         })
     }
 
+    /// One multiplicative V-cycle from zero on level `depth` (>= 1: the
+    /// finest level is handled additively by [`Self::precondition_dot`]).
     fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32], scratch: &mut [LevelScratch]) {
         let (Some(level), Some((work, deeper))) =
             (self.levels.get(depth), scratch.split_first_mut())
