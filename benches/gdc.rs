@@ -4,12 +4,19 @@
 //! `../shared/kitti/odometry`, depth maps from `PLPP_REFERENCE` or
 //! `../shared/reference/psmnet_depth`).
 
+use std::num::NonZeroUsize;
 use std::path::PathBuf;
+use std::time::Instant;
 
+use kiddo::dist::SquaredEuclidean;
+use kiddo::kd_tree::KdTree;
+use kiddo::leaf_strategy::FlatVec;
+use kiddo::stem_strategy::Eytzinger;
 use plpp::depth::DepthMap;
-use plpp::gdc::{correct, Diagnostics, GdcOptions, Mode};
+use plpp::gdc::{correct, kdtree, select, Diagnostics, GdcOptions, Mode};
 use plpp::kitti::{read_object_calib, read_scan, Dataset};
 use plpp::lidar::{project_to_depth, BeamFilter, ProjectionOptions};
+use rayon::prelude::*;
 
 struct Frame {
     depth: DepthMap,
@@ -174,8 +181,94 @@ fn main() {
             median(d.iter().map(|x| x.ms_total).collect())
         );
     }
+    knn_comparison(&frames, threads);
     println!(
         "\npeak resident memory of this process: {:.0} MB (all frames loaded)",
         peak_rss_mb()
     );
+}
+
+type KiddoTree = KdTree<f32, u32, Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>;
+
+/// The same all-points 10-NN by kiddo's per-query search (tree built
+/// once, queries in parallel), the way the graph was built before.
+fn kiddo_knn(xyz: &[[f32; 3]], k: usize) -> Vec<u32> {
+    let tree: KiddoTree = KdTree::new_from_slice(xyz).expect("finite points");
+    let want = NonZeroUsize::new(k + 1).unwrap_or(NonZeroUsize::MIN);
+    let mut out = vec![u32::MAX; xyz.len() * k];
+    out.par_chunks_mut(k).enumerate().for_each(|(i, row)| {
+        let found = tree
+            .query(&xyz[i])
+            .nearest_n::<SquaredEuclidean<f32>>(want)
+            .execute();
+        let mut near: Vec<(f32, u32)> = found
+            .iter()
+            .map(|nn| (nn.distance, nn.item))
+            .filter(|&(_, j)| j as usize != i)
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for (slot, (_, j)) in row.iter_mut().zip(near) {
+            *slot = j;
+        }
+    });
+    out
+}
+
+/// Exact k-NN alone on the clouds of the paper band with 0.1 m voxels:
+/// the leaf-batched search the graph uses against kiddo, both timed over
+/// all frames (median of 5 passes), one thread and all threads.
+fn knn_comparison(frames: &[Frame], threads: usize) {
+    let opts = GdcOptions {
+        band: Some([-0.1, 3.0]),
+        ..GdcOptions::default()
+    };
+    let clouds: Vec<Vec<[f32; 3]>> = frames
+        .iter()
+        .map(|f| select::select_nodes(&f.depth, &f.landmarks, &f.calib, &opts).xyz)
+        .collect();
+    let points: usize = clouds.iter().map(Vec::len).sum();
+    let mut agree = 0usize;
+    for c in &clouds {
+        let (a, b) = (kdtree::all_knn(c, 10), kiddo_knn(c, 10));
+        agree += a.iter().zip(&b).filter(|(x, y)| x == y).count();
+    }
+    println!(
+        "\nexact 10-NN alone, paper band + 0.1 m voxels ({} points a frame on average; slots equal to kiddo's: {:.4}%)",
+        points / clouds.len().max(1),
+        100.0 * agree as f64 / (10 * points).max(1) as f64
+    );
+    let time = |f: &dyn Fn(&[[f32; 3]]) -> Vec<u32>| {
+        let mut passes: Vec<f64> = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                for c in &clouds {
+                    std::hint::black_box(f(c));
+                }
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect();
+        passes.sort_by(f64::total_cmp);
+        passes[2]
+    };
+    for t in [1, threads] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .expect("thread pool");
+        let (ours, theirs) = pool.install(|| {
+            (
+                time(&|c| kdtree::all_knn(c, 10)),
+                time(&|c| kiddo_knn(c, 10)),
+            )
+        });
+        let per = |ms: f64| ms * 1e3 / points.max(1) as f64;
+        let frames = clouds.len().max(1) as f64;
+        println!(
+            "  {t} thread(s): leaf-batched {:.2} ms a frame ({:.3} us a point), kiddo {:.2} ms a frame ({:.3} us a point)",
+            ours / frames,
+            per(ours),
+            theirs / frames,
+            per(theirs)
+        );
+    }
 }

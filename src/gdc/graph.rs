@@ -1,15 +1,7 @@
 //! The directed k-NN graph on the pseudo-LiDAR points (stereo depth only),
 //! stored as fixed-width rows, and its connected components.
 
-use std::num::NonZeroUsize;
-
-use kiddo::dist::SquaredEuclidean;
-use kiddo::kd_tree::KdTree;
-use kiddo::leaf_strategy::FlatVec;
-use kiddo::stem_strategy::Eytzinger;
 use rayon::prelude::*;
-
-type Tree = KdTree<f32, u32, Eytzinger, FlatVec<f32, u32, 3, 32>, 3, 32>;
 
 /// `n` rows of `k` neighbour indices; row `i` never contains `i`. Rows may
 /// be shorter than `k` when there are fewer than `k + 1` points: the unused
@@ -39,41 +31,14 @@ impl KnnGraph {
     }
 }
 
-/// Exact k nearest neighbours of every point by a k-d tree, nearest first
-/// (equal distances by index). Each query is independent, so the graph does
-/// not depend on the thread count; among exactly equidistant candidates for
-/// the last slot the tree's choice stands.
+/// Exact k nearest neighbours of every point, nearest first, equal
+/// distances by index (see [`super::kdtree`]). The graph does not depend
+/// on the thread count.
 pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
-    let n = xyz.len();
-    let mut neighbours = vec![u32::MAX; n * k];
-    if n < 2 || k == 0 {
-        return KnnGraph { k, neighbours };
+    KnnGraph {
+        k,
+        neighbours: super::kdtree::all_knn(xyz, k),
     }
-    let tree: Tree = match KdTree::new_from_slice(xyz) {
-        Ok(t) => t,
-        Err(_) => return brute_force_graph(xyz, k),
-    };
-    let want = NonZeroUsize::new((k + 1).min(n)).unwrap_or(NonZeroUsize::MIN);
-    neighbours
-        .par_chunks_mut(k)
-        .enumerate()
-        .with_min_len(256)
-        .for_each(|(i, row)| {
-            let found = tree
-                .query(&xyz[i])
-                .nearest_n::<SquaredEuclidean<f32>>(want)
-                .execute();
-            let mut cand: Vec<(f32, u32)> = found
-                .iter()
-                .map(|nn| (nn.distance, nn.item))
-                .filter(|&(_, j)| j as usize != i)
-                .collect();
-            cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            for (slot, (_, j)) in row.iter_mut().zip(cand) {
-                *slot = j;
-            }
-        });
-    KnnGraph { k, neighbours }
 }
 
 /// Approximate k-NN for clouds where every node is its own pixel (no
@@ -298,18 +263,13 @@ mod tests {
 
     #[test]
     fn tree_graph_matches_brute_force() {
+        // Identical rows, ties included: the cloud has a duplicate, and
+        // equal distances are ordered by index in both.
         let pts = cloud(800);
-        let a = knn_graph(&pts, 10);
-        let b = brute_force_graph(&pts, 10);
-        // Same neighbour sets (distance ties could permute equal entries).
-        for i in 0..pts.len() {
-            // Same distances in the same order; ids may differ only among
-            // exactly equidistant points (the cloud has a duplicate).
-            let dist =
-                |g: &KnnGraph| -> Vec<f32> { g.row(i).map(|j| dist2(&pts[i], &pts[j])).collect() };
-            assert_eq!(dist(&a), dist(&b), "row {i}");
-            assert!(!a.row(i).any(|j| j == i));
-        }
+        assert_eq!(
+            knn_graph(&pts, 10).neighbours,
+            brute_force_graph(&pts, 10).neighbours
+        );
     }
 
     #[test]

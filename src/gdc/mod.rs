@@ -52,6 +52,7 @@
 
 pub mod eval;
 pub mod graph;
+pub mod kdtree;
 pub mod multigrid;
 pub mod options;
 pub mod problem;
