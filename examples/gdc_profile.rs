@@ -1,5 +1,5 @@
 //! Runs one GDC setting over the reference frames many times, for a
-//! profiler: `cargo run --release --example gdc_profile -- voxel|band|whole [reps]`.
+//! profiler: `cargo run --release --example gdc_profile -- voxel|band|whole [reps] [threads] [tolerance]`.
 
 use std::path::PathBuf;
 
@@ -31,6 +31,9 @@ fn main() {
         other => panic!("unknown setting {other}"),
     };
     opts.threads = threads;
+    if let Some(t) = args.get(4).and_then(|r| r.parse().ok()) {
+        opts.tolerance = t;
+    }
     let ds = Dataset::new(PathBuf::from("../shared/kitti/odometry"));
     let mut files: Vec<PathBuf> = std::fs::read_dir("../shared/reference/psmnet_depth")
         .expect("reference maps")

@@ -57,6 +57,7 @@ pub mod multigrid;
 pub mod options;
 pub mod problem;
 pub mod select;
+pub mod sell;
 pub mod solve;
 pub mod weights;
 
@@ -271,19 +272,22 @@ fn correct_in_pool(
                 })
                 .collect();
             let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
-            let (mg, (b, x0)) = rayon::join(
+            let (mg, (product, (b, x0))) = rayon::join(
                 || multigrid::Multigrid::new(&sys.matrix),
                 || {
                     let is_landmark: Vec<bool> =
                         nodes.landmark.iter().map(|l| l.is_some()).collect();
                     (
-                        sys.rhs(&fixed),
-                        sys.nearest_fixed_guess(&fixed, &is_landmark),
+                        sell::Sell::from_csr(&sys.matrix),
+                        (
+                            sys.rhs(&fixed),
+                            sys.nearest_fixed_guess(&fixed, &is_landmark),
+                        ),
                     )
                 },
             );
             let out = solve::conjugate_gradient(
-                &sys.matrix,
+                &product,
                 &b,
                 x0,
                 Some(&mg),

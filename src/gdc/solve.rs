@@ -6,6 +6,19 @@ use rayon::prelude::*;
 /// Chunk length of every reduction; fixed so the summation order is too.
 const CHUNK: usize = 4096;
 
+/// One chunk of `(x, r)` and `(p, Ap, z)` in the CG update.
+type UpdateChunk<'a> = (
+    (&'a mut [f64], &'a mut [f64]),
+    ((&'a [f64], &'a [f64]), &'a [f64]),
+);
+
+/// Vectors shorter than this are updated on the calling thread: a pass
+/// over them takes ~20 us, and handing chunks to rayon's other thread
+/// costs about as much again (a `join` round trip is ~17 us on the 2-core
+/// machine), so splitting them made CG slower, not faster. The chunks and
+/// their summation order are the same either way.
+pub const PARALLEL_MIN: usize = 65_536;
+
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
     let partial: Vec<f64> = if a.len() >= 8 * CHUNK {
@@ -136,29 +149,37 @@ pub fn conjugate_gradient(
         }
         let alpha = rz / pap;
         // x += alpha p and r -= alpha Ap, with r . r and r . z_old.
-        let sums: Vec<(f64, f64)> = x
-            .par_chunks_mut(CHUNK)
-            .zip(r.par_chunks_mut(CHUNK))
-            .zip(
-                p.par_chunks(CHUNK)
-                    .zip(ap.par_chunks(CHUNK))
-                    .zip(z.par_chunks(CHUNK)),
-            )
-            .map(|((xs, rs), ((ps, aps), zs))| {
-                let (mut rr, mut rz) = (0.0, 0.0);
-                for ((xi, ri), ((pi, api), zi)) in xs
-                    .iter_mut()
-                    .zip(rs.iter_mut())
-                    .zip(ps.iter().zip(aps).zip(zs))
-                {
-                    *xi += alpha * pi;
-                    *ri -= alpha * api;
-                    rr += *ri * *ri;
-                    rz += *ri * zi;
-                }
-                (rr, rz)
-            })
-            .collect();
+        let update = |((xs, rs), ((ps, aps), zs)): UpdateChunk| {
+            let (mut rr, mut rz) = (0.0, 0.0);
+            for ((xi, ri), ((pi, api), zi)) in xs
+                .iter_mut()
+                .zip(rs.iter_mut())
+                .zip(ps.iter().zip(aps).zip(zs))
+            {
+                *xi += alpha * pi;
+                *ri -= alpha * api;
+                rr += *ri * *ri;
+                rz += *ri * zi;
+            }
+            (rr, rz)
+        };
+        let sums: Vec<(f64, f64)> = if n >= PARALLEL_MIN {
+            x.par_chunks_mut(CHUNK)
+                .zip(r.par_chunks_mut(CHUNK))
+                .zip(
+                    p.par_chunks(CHUNK)
+                        .zip(ap.par_chunks(CHUNK))
+                        .zip(z.par_chunks(CHUNK)),
+                )
+                .map(update)
+                .collect()
+        } else {
+            x.chunks_mut(CHUNK)
+                .zip(r.chunks_mut(CHUNK))
+                .zip(p.chunks(CHUNK).zip(ap.chunks(CHUNK)).zip(z.chunks(CHUNK)))
+                .map(update)
+                .collect()
+        };
         rr = sums.iter().map(|s| s.0).sum();
         let r_z_old: f64 = sums.iter().map(|s| s.1).sum();
         iterations += 1;
@@ -169,10 +190,16 @@ pub fn conjugate_gradient(
         let rz_new = precondition(&r, &mut z, rr);
         let beta = ((rz_new - r_z_old) / rz).max(0.0);
         rz = rz_new;
-        p.par_iter_mut()
-            .zip(&z)
-            .with_min_len(CHUNK)
-            .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+        if n >= PARALLEL_MIN {
+            p.par_iter_mut()
+                .zip(&z)
+                .with_min_len(CHUNK)
+                .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+        } else {
+            p.iter_mut()
+                .zip(&z)
+                .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+        }
     }
     op.apply(&x, &mut ap);
     let true_res = ap
