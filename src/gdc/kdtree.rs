@@ -101,47 +101,57 @@ fn node_range(n: usize, level: u32, t: usize) -> (usize, usize) {
     (s, e)
 }
 
-fn build_order(idx: &mut [u32], xyz: &[[f32; 3]], levels: u32) {
-    if levels == 0 || idx.len() < 2 {
+/// A point and its index, partitioned in place while the tree is built
+/// (contiguous records, so the median selection touches no other array).
+#[derive(Clone, Copy)]
+struct Record {
+    p: [f32; 3],
+    id: u32,
+}
+
+fn build_order(rec: &mut [Record], levels: u32) {
+    if levels == 0 || rec.len() < 2 {
         return;
     }
     let mut b = Aabb::EMPTY;
-    for &i in idx.iter() {
-        b.grow(xyz[i as usize]);
+    for r in rec.iter() {
+        b.grow(r.p);
     }
     let axis = (0..3)
         .max_by(|&a, &c| (b.hi[a] - b.lo[a]).total_cmp(&(b.hi[c] - b.lo[c])))
         .unwrap_or(0);
-    let mid = idx.len() / 2;
-    idx.select_nth_unstable_by(mid, |&a, &c| {
-        xyz[a as usize][axis]
-            .total_cmp(&xyz[c as usize][axis])
-            .then(a.cmp(&c))
+    let mid = rec.len() / 2;
+    rec.select_nth_unstable_by(mid, |a, c| {
+        a.p[axis].total_cmp(&c.p[axis]).then(a.id.cmp(&c.id))
     });
-    let (left, right) = idx.split_at_mut(mid);
+    let (left, right) = rec.split_at_mut(mid);
     if left.len() > 4096 {
         rayon::join(
-            || build_order(left, xyz, levels - 1),
-            || build_order(right, xyz, levels - 1),
+            || build_order(left, levels - 1),
+            || build_order(right, levels - 1),
         );
     } else {
-        build_order(left, xyz, levels - 1);
-        build_order(right, xyz, levels - 1);
+        build_order(left, levels - 1);
+        build_order(right, levels - 1);
     }
 }
 
 impl Tree {
     fn new(xyz: &[[f32; 3]]) -> Tree {
-        let mut ids: Vec<u32> = (0..xyz.len() as u32)
-            .filter(|&i| xyz[i as usize].iter().all(|c| c.is_finite()))
+        let mut rec: Vec<Record> = xyz
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.iter().all(|c| c.is_finite()))
+            .map(|(i, &p)| Record { p, id: i as u32 })
             .collect();
-        let n = ids.len();
+        let n = rec.len();
         let mut depth = 0u32;
         while n.div_ceil(1 << depth) > LEAF {
             depth += 1;
         }
-        build_order(&mut ids, xyz, depth);
-        let coord = |a: usize| -> Vec<f32> { ids.iter().map(|&i| xyz[i as usize][a]).collect() };
+        build_order(&mut rec, depth);
+        let ids: Vec<u32> = rec.iter().map(|r| r.id).collect();
+        let coord = |a: usize| -> Vec<f32> { rec.iter().map(|r| r.p[a]).collect() };
         let (x, y, z) = (coord(0), coord(1), coord(2));
         let first_leaf = (1usize << depth) - 1;
         let mut boxes = vec![Aabb::EMPTY; first_leaf + (1 << depth)];

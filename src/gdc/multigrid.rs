@@ -25,7 +25,9 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
-use super::solve::{dot, fill_chunks_sum, Operator, Preconditioner};
+use super::solve::{
+    dot, fill_chunks_sum, fill_chunks_sum_seq_below, Operator, Preconditioner, PARALLEL_MIN,
+};
 
 /// Rows per parallel task in products and builds.
 const ROWS_PER_TASK: usize = 2048;
@@ -381,7 +383,7 @@ impl Members {
         let sum = |(g, o): (usize, &mut f32)| {
             *o = self.of(g).iter().fold(0.0, |s, &i| s + v(i as usize));
         };
-        if out.len() >= 2 * RESTRICT_PER_TASK {
+        if self.members.len() >= PARALLEL_MIN && out.len() >= 2 * RESTRICT_PER_TASK {
             out.par_iter_mut()
                 .enumerate()
                 .with_min_len(RESTRICT_PER_TASK)
@@ -531,7 +533,7 @@ impl<'a> Multigrid<'a> {
         level.members.restrict(rc, |i| r[i] as f32);
         self.cycle(1, rc, ec, deeper);
         let ec: &[f32] = ec;
-        fill_chunks_sum(z, |start, zs| {
+        fill_chunks_sum_seq_below(PARALLEL_MIN, z, |start, zs| {
             let mut s = 0.0;
             for (o, zi) in zs.iter_mut().enumerate() {
                 let i = start + o;

@@ -205,7 +205,13 @@ pub fn select_nodes(
         members: Vec::with_capacity(kept_total),
         ..Nodes::default()
     };
-    let mut voxels: HashMap<(i32, i32, i32), u32, FixedState> = HashMap::default();
+    // Sized for the worst case (every kept pixel its own voxel): growing
+    // the table rehashed it several times a frame.
+    let mut voxels: HashMap<(i32, i32, i32), u32, FixedState> = HashMap::with_capacity_and_hasher(
+        if opts.voxel.is_some() { kept_total } else { 0 },
+        FixedState::default(),
+    );
+    let mut last: Option<((i32, i32, i32), u32)> = None;
     for block in blocks {
         nodes.gated_out += block.gated_out;
         nodes.lidar_outside += block.lidar_outside;
@@ -224,7 +230,13 @@ pub fn select_nodes(
                     (p[2] / s).floor() as i32,
                 );
                 let next = nodes.xyz.len() as u32;
-                let n = *voxels.entry(key).or_insert(next);
+                // Neighbouring pixels of a row often share a voxel at short
+                // range: the previous pixel's voxel is checked first.
+                let n = match last {
+                    Some((k, n)) if k == key => n,
+                    _ => *voxels.entry(key).or_insert(next),
+                };
+                last = Some((key, n));
                 (n != next).then_some(n)
             });
             match existing {

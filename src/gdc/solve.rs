@@ -67,6 +67,23 @@ pub trait Preconditioner: Sync {
 /// there are several: `f(first index, chunk)` writes one chunk and returns
 /// a partial sum, and the partials are added in chunk order, so the total
 /// (like [`dot`]'s) does not depend on the thread count.
+pub fn fill_chunks_sum_seq_below(
+    min: usize,
+    out: &mut [f64],
+    f: impl Fn(usize, &mut [f64]) -> f64 + Sync,
+) -> f64 {
+    if out.len() < min {
+        out.chunks_mut(CHUNK)
+            .enumerate()
+            .map(|(c, o)| f(c * CHUNK, o))
+            .collect::<Vec<f64>>()
+            .iter()
+            .sum()
+    } else {
+        fill_chunks_sum(out, f)
+    }
+}
+
 pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
     let partial: Vec<f64> = if out.len() > CHUNK {
         out.par_chunks_mut(CHUNK)
