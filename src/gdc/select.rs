@@ -119,6 +119,63 @@ struct RowBlock {
     kept: Vec<Kept>,
     gated_out: usize,
     lidar_outside: usize,
+    /// With voxels: the block's voxels in order of their first pixel, and
+    /// the local voxel of each kept pixel.
+    voxels: Vec<LocalVoxel>,
+    voxel_of: Vec<u32>,
+}
+
+type VoxelKey = (i32, i32, i32);
+
+/// A voxel as one block of rows sees it (indices into the block's `kept`).
+struct LocalVoxel {
+    key: VoxelKey,
+    first: u32,
+    first_landmark: Option<u32>,
+}
+
+fn voxel_key(p: &[f64; 3], s: f64) -> VoxelKey {
+    (
+        (p[0] / s).floor() as i32,
+        (p[1] / s).floor() as i32,
+        (p[2] / s).floor() as i32,
+    )
+}
+
+/// Groups a block's kept pixels by voxel, in parallel with the other
+/// blocks; the merge then looks up each block's voxels once instead of
+/// every pixel.
+fn group_block(block: &mut RowBlock, s: f64) {
+    let mut local: HashMap<VoxelKey, u32, FixedState> =
+        HashMap::with_capacity_and_hasher(block.kept.len(), FixedState::default());
+    let mut last: Option<(VoxelKey, u32)> = None;
+    block.voxel_of.reserve(block.kept.len());
+    for (k, kept) in block.kept.iter().enumerate() {
+        let key = voxel_key(&kept.xyz, s);
+        // Neighbouring pixels of a row often share a voxel at short range:
+        // the previous pixel's voxel is checked first.
+        let v = match last {
+            Some((lk, v)) if lk == key => v,
+            _ => {
+                let next = block.voxels.len() as u32;
+                let v = *local.entry(key).or_insert(next);
+                if v == next {
+                    block.voxels.push(LocalVoxel {
+                        key,
+                        first: k as u32,
+                        first_landmark: None,
+                    });
+                }
+                v
+            }
+        };
+        last = Some((key, v));
+        let voxel = &mut block.voxels[v as usize];
+        if kept.landmark.is_some() && voxel.first_landmark.is_none() {
+            voxel.first_landmark = Some(k as u32);
+        }
+        block.voxel_of.push(v);
+    }
 }
 
 /// Rows per parallel task.
@@ -196,6 +253,9 @@ pub fn select_nodes(
                     });
                 }
             }
+            if let Some(s) = opts.voxel {
+                group_block(&mut block, s);
+            }
             block
         })
         .collect();
@@ -207,60 +267,59 @@ pub fn select_nodes(
     };
     // Sized for the worst case (every kept pixel its own voxel): growing
     // the table rehashed it several times a frame.
-    let mut voxels: HashMap<(i32, i32, i32), u32, FixedState> = HashMap::with_capacity_and_hasher(
+    let mut voxels: HashMap<VoxelKey, u32, FixedState> = HashMap::with_capacity_and_hasher(
         if opts.voxel.is_some() { kept_total } else { 0 },
         FixedState::default(),
     );
-    let mut last: Option<((i32, i32, i32), u32)> = None;
+    let push = |nodes: &mut Nodes, k: &Kept| {
+        nodes
+            .xyz
+            .push([k.xyz[0] as f32, k.xyz[1] as f32, k.xyz[2] as f32]);
+        nodes.depth.push(k.xyz[2]);
+        nodes.pixel.push(k.pixel);
+        nodes.landmark.push(k.landmark);
+        (nodes.xyz.len() - 1) as u32
+    };
+    let mut node_of_voxel = Vec::new();
     for block in blocks {
         nodes.gated_out += block.gated_out;
         nodes.lidar_outside += block.lidar_outside;
-        for Kept {
-            pixel,
-            xyz: p,
-            landmark,
-        } in block.kept
-        {
-            let xyz = [p[0] as f32, p[1] as f32, p[2] as f32];
-            let zf = p[2];
-            let existing = opts.voxel.and_then(|s| {
-                let key = (
-                    (p[0] / s).floor() as i32,
-                    (p[1] / s).floor() as i32,
-                    (p[2] / s).floor() as i32,
-                );
-                let next = nodes.xyz.len() as u32;
-                // Neighbouring pixels of a row often share a voxel at short
-                // range: the previous pixel's voxel is checked first.
-                let n = match last {
-                    Some((k, n)) if k == key => n,
-                    _ => *voxels.entry(key).or_insert(next),
-                };
-                last = Some((key, n));
-                (n != next).then_some(n)
-            });
-            match existing {
-                Some(n) => {
-                    let n_us = n as usize;
-                    // A landmark pixel takes over as representative so that
-                    // sub-sampling never discards LiDAR evidence.
-                    if landmark.is_some() && nodes.landmark[n_us].is_none() {
-                        nodes.xyz[n_us] = xyz;
-                        nodes.depth[n_us] = zf;
-                        nodes.pixel[n_us] = pixel;
-                        nodes.landmark[n_us] = landmark;
+        if opts.voxel.is_none() {
+            for k in &block.kept {
+                let n = push(&mut nodes, k);
+                nodes.members.push((k.pixel, n));
+            }
+            continue;
+        }
+        // Blocks in scan order and each block's voxels by first pixel: a
+        // voxel's node is numbered by its first pixel, and its first
+        // landmark pixel, if any, becomes its representative so that
+        // sub-sampling never discards LiDAR evidence.
+        node_of_voxel.clear();
+        for v in &block.voxels {
+            let n = match voxels.get(&v.key) {
+                Some(&n) => {
+                    let nu = n as usize;
+                    if let (Some(l), None) = (v.first_landmark, nodes.landmark[nu]) {
+                        let k = &block.kept[l as usize];
+                        nodes.xyz[nu] = [k.xyz[0] as f32, k.xyz[1] as f32, k.xyz[2] as f32];
+                        nodes.depth[nu] = k.xyz[2];
+                        nodes.pixel[nu] = k.pixel;
+                        nodes.landmark[nu] = k.landmark;
                     }
-                    nodes.members.push((pixel, n));
+                    n
                 }
                 None => {
-                    let n = nodes.xyz.len() as u32;
-                    nodes.xyz.push(xyz);
-                    nodes.depth.push(zf);
-                    nodes.pixel.push(pixel);
-                    nodes.landmark.push(landmark);
-                    nodes.members.push((pixel, n));
+                    let rep = v.first_landmark.unwrap_or(v.first);
+                    let n = push(&mut nodes, &block.kept[rep as usize]);
+                    voxels.insert(v.key, n);
+                    n
                 }
-            }
+            };
+            node_of_voxel.push(n);
+        }
+        for (k, &v) in block.kept.iter().zip(&block.voxel_of) {
+            nodes.members.push((k.pixel, node_of_voxel[v as usize]));
         }
     }
     nodes
