@@ -38,9 +38,9 @@
 //! CG (f64, flexible form, preconditioned by an aggregation multigrid
 //! cycle in f32, see [`multigrid`]) converges to the unique minimiser; the
 //! result no longer depends on when the solver stops beyond its tolerance
-//! (3e-3, 1e-3 and 1e-4 give the same pooled table to 0.1 percentage
-//! points with the default settings, 0.2 in the paper's band at full
-//! resolution). The decay term makes a
+//! (the default 1e-2 and 1e-4 give the same pooled table to 0.2
+//! percentage points with the default settings, 0.3 in the paper's band).
+//! The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the
 //! landmark corrections. The corrected depth is `1 / (1/Z + c)` (or `Z + c`).

@@ -95,12 +95,12 @@ pub struct GdcOptions {
     /// Paper mode: CG stops when `||r|| <= paper_tolerance * ||b||`
     /// (the published batch script: 5e-4).
     pub paper_tolerance: f64,
-    /// Diffuse mode: relative residual to converge to. The default 3e-3
-    /// gives the same pooled table as 1e-3 and 1e-4 to within 0.1
-    /// percentage points in every bin with the default settings, and
-    /// within 0.2 in the paper's band at full resolution (`plpp eval-gdc
-    /// --gdc-options '{"tolerance":1e-4}'`), with ~20% fewer iterations
-    /// than 1e-3.
+    /// Diffuse mode: relative residual to converge to. The default 1e-2
+    /// gives the pooled table of 1e-4 to within 0.2 percentage points in
+    /// every bin with the default settings and within 0.3 in the paper's
+    /// band (`plpp eval-gdc --gdc-options '{"tolerance":1e-4}'`), with
+    /// ~23% fewer CG iterations than 3e-3 (19 -> 15 in the paper's band
+    /// with voxels); set 1e-4 for the converged answer.
     pub tolerance: f64,
     pub max_iterations: usize,
     /// Step-1 regulariser (m^2) added to the centred neighbour variance.
@@ -129,7 +129,7 @@ impl Default for GdcOptions {
             lambda: 1e-4,
             domain: Domain::Inverse,
             paper_tolerance: 5e-4,
-            tolerance: 3e-3,
+            tolerance: 1e-2,
             max_iterations: 2000,
             weight_epsilon: 1e-12,
             threads: None,
