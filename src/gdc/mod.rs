@@ -171,10 +171,32 @@ fn correct_in_pool(
     diag.lidar_outside = nodes.lidar_outside;
 
     let t = Instant::now();
-    let mut node_of_pixel = vec![u32::MAX; depth.data.len()];
+    // Node of each pixel over the rows the kept pixels span: in the band
+    // that is a sixth of the image, and filling a whole-image map cost
+    // ~0.7 ms a frame.
+    let (lo, hi) = nodes
+        .members
+        .iter()
+        .fold((u32::MAX, 0), |(lo, hi), m| (lo.min(m.0), hi.max(m.0)));
+    let first_row = if lo == u32::MAX {
+        0
+    } else {
+        lo as usize / depth.width
+    };
+    let end_row = if lo == u32::MAX {
+        0
+    } else {
+        hi as usize / depth.width + 1
+    };
+    let offset = first_row * depth.width;
+    let mut node_of_pixel = vec![u32::MAX; (end_row - first_row) * depth.width];
     for &(pixel, node) in &nodes.members {
-        node_of_pixel[pixel as usize] = node;
+        node_of_pixel[pixel as usize - offset] = node;
     }
+    let pixel_in_span: Vec<u32> = match (opts.knn, opts.voxel) {
+        (KnnSearch::ImageWindow, None) => nodes.pixel.iter().map(|&p| p - offset as u32).collect(),
+        _ => Vec::new(),
+    };
     // Independent stages run side by side: several are sequential inside,
     // and each is deterministic, so joining them changes no result.
     let (graph, extra) = rayon::join(
@@ -182,7 +204,7 @@ fn correct_in_pool(
             (KnnSearch::ImageWindow, None) => graph::image_window_graph(
                 &node_of_pixel,
                 depth.width,
-                &nodes.pixel,
+                &pixel_in_span,
                 &nodes.xyz,
                 opts.k,
                 3,
