@@ -247,13 +247,8 @@ mod tests {
 
     fn cloud(n: usize) -> Vec<[f32; 3]> {
         // A deterministic pseudo-random cloud with some exact duplicates.
-        let mut s = 12345u64;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 33) as f32) / (1u64 << 31) as f32
-        };
+        let mut rng = crate::gdc::test_rng::Lcg::new(12345);
+        let mut next = || rng.f32();
         let mut pts: Vec<[f32; 3]> = (0..n)
             .map(|_| [next() * 10.0, next(), next() * 30.0])
             .collect();

@@ -422,13 +422,8 @@ mod tests {
     use crate::gdc::graph::brute_force_graph;
 
     fn lcg_cloud(n: usize, seed: u64) -> Vec<[f32; 3]> {
-        let mut s = seed;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 33) as f32) / (1u64 << 31) as f32
-        };
+        let mut rng = crate::gdc::test_rng::Lcg::new(seed);
+        let mut next = || rng.f32();
         (0..n)
             .map(|_| [next() * 10.0, next(), next() * 30.0])
             .collect()
@@ -500,13 +495,8 @@ mod tests {
         use kiddo::stem_strategy::Eytzinger;
         // 40k points on a noisy ground plane and a wall, the shape of a
         // pseudo-LiDAR cloud, too many for the brute force.
-        let mut s = 77u64;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 33) as f32) / (1u64 << 31) as f32
-        };
+        let mut rng = crate::gdc::test_rng::Lcg::new(77);
+        let mut next = || rng.f32();
         let pts: Vec<[f32; 3]> = (0..40_000)
             .map(|i| {
                 let (a, b, e) = (next() * 20.0 - 10.0, next() * 60.0, next() * 0.05);

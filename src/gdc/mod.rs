@@ -59,6 +59,8 @@ pub mod problem;
 pub mod select;
 pub mod sell;
 pub mod solve;
+#[cfg(test)]
+mod test_rng;
 pub mod weights;
 
 use std::time::Instant;

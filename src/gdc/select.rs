@@ -339,13 +339,8 @@ mod tests {
         skewed.p03 = -400.0;
         skewed.p13 = 30.0;
         skewed.p23 = 0.4;
-        let mut s = 7u64;
-        let mut next = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 11) as f64) / (1u64 << 53) as f64
-        };
+        let mut rng = crate::gdc::test_rng::Lcg::new(7);
+        let mut next = || rng.f64();
         let (width, height) = (1242usize, 375usize);
         for calib in [&kitti, &skewed] {
             for &(lo_deg, hi_deg, z_lo) in &[
