@@ -45,29 +45,77 @@ pub struct Csr {
     pub diag: Vec<f64>,
 }
 
+/// Where [`Csr::build`]'s `fill` puts one row's entries: duplicates are
+/// summed as they arrive (an `n`-long marker array holds each column's
+/// slot in the current row), so no row is buffered and sorted.
+pub struct RowSink<'a> {
+    row: u32,
+    row_start: usize,
+    pushed: usize,
+    cols: &'a mut Vec<u32>,
+    weights: &'a mut Vec<f32>,
+    /// `position[c]`: index in `cols` of column c in the current row (valid
+    /// when `>= row_start`).
+    position: &'a mut [u32],
+    /// Entries on the diagonal, subtracted from it in push order.
+    on_diagonal: &'a mut Vec<f32>,
+}
+
+impl RowSink<'_> {
+    #[inline]
+    pub fn push(&mut self, (c, w): (u32, f32)) {
+        self.pushed += 1;
+        if c == self.row {
+            self.on_diagonal.push(w);
+            return;
+        }
+        let pos = self.position[c as usize];
+        if pos != u32::MAX && pos as usize >= self.row_start {
+            self.weights[pos as usize] += w;
+        } else {
+            self.position[c as usize] = self.cols.len() as u32;
+            self.cols.push(c);
+            self.weights.push(w);
+        }
+    }
+
+    pub fn extend(&mut self, entries: impl IntoIterator<Item = (u32, f32)>) {
+        entries.into_iter().for_each(|e| self.push(e));
+    }
+
+    /// Entries pushed to this row so far, duplicates included.
+    pub fn len(&self) -> usize {
+        self.pushed
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pushed == 0
+    }
+}
+
 impl Csr {
     pub fn n(&self) -> usize {
         self.diag.len()
     }
 
-    /// Builds `n` rows; `fill(i, buf)` pushes row i's off-diagonal
+    /// Builds `n` rows; `fill(i, row)` pushes row i's off-diagonal
     /// `(col, weight)` entries in any order and returns the diagonal.
     /// Duplicates are summed in push order; an entry on the diagonal
     /// itself is subtracted from the returned diagonal (the Galerkin
     /// product of a within-aggregate edge). Columns keep first-seen order.
     /// Rows are built in parallel blocks and joined in order, so the
     /// result does not depend on the thread count.
-    pub fn build(n: usize, fill: impl Fn(usize, &mut Vec<(u32, f32)>) -> f64 + Sync) -> Self {
-        Self::build_with(n, |i, buf, _: &mut ()| fill(i, buf)).0
+    pub fn build(n: usize, fill: impl Fn(usize, &mut RowSink) -> f64 + Sync) -> Self {
+        Self::build_with(n, |i, row, _: &mut ()| fill(i, row)).0
     }
 
-    /// [`Csr::build`] with a side output: `fill(i, buf, side)` may also
+    /// [`Csr::build`] with a side output: `fill(i, row, side)` may also
     /// record anything about row i in its block's `side`, and the blocks'
     /// side outputs come back in row order (block boundaries depend only
     /// on `n` and the thread count, so callers must concatenate them).
     pub fn build_with<S: Default + Send + Sync>(
         n: usize,
-        fill: impl Fn(usize, &mut Vec<(u32, f32)>, &mut S) -> f64 + Sync,
+        fill: impl Fn(usize, &mut RowSink, &mut S) -> f64 + Sync,
     ) -> (Self, Vec<S>) {
         struct Block<S> {
             lens: Vec<u32>,
@@ -92,27 +140,22 @@ impl Csr {
                     diag: Vec::with_capacity(end - start),
                     side: S::default(),
                 };
-                let mut buf = Vec::new();
-                // position[c] = index in `block.cols` of column c in the
-                // current row (valid when >= the row's start).
                 let mut position = vec![u32::MAX; n];
+                let mut on_diagonal = Vec::new();
                 for i in start..end {
-                    buf.clear();
-                    let mut d = fill(i, &mut buf, &mut block.side);
                     let row_start = block.cols.len();
-                    for &(c, w) in &buf {
-                        if c as usize == i {
-                            d -= w as f64;
-                            continue;
-                        }
-                        let pos = position[c as usize];
-                        if pos != u32::MAX && pos as usize >= row_start {
-                            block.weights[pos as usize] += w;
-                        } else {
-                            position[c as usize] = block.cols.len() as u32;
-                            block.cols.push(c);
-                            block.weights.push(w);
-                        }
+                    let mut row = RowSink {
+                        row: i as u32,
+                        row_start,
+                        pushed: 0,
+                        cols: &mut block.cols,
+                        weights: &mut block.weights,
+                        position: &mut position,
+                        on_diagonal: &mut on_diagonal,
+                    };
+                    let mut d = fill(i, &mut row, &mut block.side);
+                    for w in on_diagonal.drain(..) {
+                        d -= w as f64;
                     }
                     block.lens.push((block.cols.len() - row_start) as u32);
                     block.diag.push(d);
