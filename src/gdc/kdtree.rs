@@ -259,10 +259,21 @@ pub fn all_knn(xyz: &[[f32; 3]], k: usize) -> Vec<u32> {
                 }
             },
         );
+    // Back to point order as a parallel gather (left-out points keep
+    // their empty rows).
+    let mut position = vec![u32::MAX; xyz.len()];
     for (p, &id) in tree.ids.iter().enumerate() {
-        let i = id as usize;
-        out[i * k..(i + 1) * k].copy_from_slice(&by_tree_order[p * k..(p + 1) * k]);
+        position[id as usize] = p as u32;
     }
+    out.par_chunks_mut(k)
+        .zip(&position)
+        .with_min_len(1024)
+        .for_each(|(row, &p)| {
+            if p != u32::MAX {
+                let p = p as usize;
+                row.copy_from_slice(&by_tree_order[p * k..(p + 1) * k]);
+            }
+        });
     out
 }
 
