@@ -1,5 +1,6 @@
 //! GDC speed on the reference frames: median over frames of the median of
-//! three runs per frame, time per stage, a scaling curve and peak memory.
+//! three runs per frame, time per stage, a scaling curve, the exact k-NN
+//! alone against kiddo, and peak memory.
 //! Run: `cargo bench --bench gdc` (frames from `PLPP_KITTI` or
 //! `../shared/kitti/odometry`, depth maps from `PLPP_REFERENCE` or
 //! `../shared/reference/psmnet_depth`).
