@@ -421,7 +421,8 @@ impl Members {
     }
 
     /// `out = P^T v`: each aggregate's sum over its members in increasing
-    /// order (the order a sequential scatter adds them in), in parallel.
+    /// order (the order a sequential scatter adds them in), in parallel
+    /// from [`PARALLEL_MIN`] fine nodes on.
     fn restrict(&self, out: &mut [f32], v: impl Fn(usize) -> f32 + Sync) {
         let sum = |(g, o): (usize, &mut f32)| {
             *o = self.of(g).iter().fold(0.0, |s, &i| s + v(i as usize));
@@ -553,9 +554,9 @@ impl<'a> Multigrid<'a> {
     /// matrix (which the multiplicative cycle needs twice): CG takes ~1.6x
     /// the iterations but each costs one fine product instead of three
     /// (measured on the reference frames: the solve is 25-30% faster).
-    /// The restriction is a parallel gather over aggregate members; the
-    /// coarse correction, the widening to f64 and `r . z` share one
-    /// parallel pass.
+    /// The restriction is a gather over aggregate members; the coarse
+    /// correction, the widening to f64 and `r . z` share one pass. Both
+    /// run in parallel only from [`PARALLEL_MIN`] unknowns on.
     pub fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
         let Some(level) = self.levels.first() else {
             self.solve_coarsest(r, z);

@@ -182,9 +182,10 @@ fn group_block(block: &mut RowBlock, s: f64) {
 const ROWS_PER_TASK: usize = 16;
 
 /// Selects the nodes of the graph. The per-pixel test (back-projection,
-/// region, band, gate) runs in parallel over rows; voxel assignment then
-/// runs once over the kept pixels in scan order, so node numbering (by
-/// first pixel) is the same for any thread count.
+/// region, band, gate) and the grouping of a block's pixels by voxel run
+/// in parallel over blocks of rows; a merge over the blocks in scan order
+/// then numbers the nodes by first pixel, so numbering and representatives
+/// are the same for any thread count.
 pub fn select_nodes(
     depth: &DepthMap,
     lidar: &DepthMap,

@@ -7,7 +7,7 @@
 //! length. Here rows are taken eight at a time and stored slot by slot, so
 //! one loop of fixed width runs the eight rows side by side with eight
 //! independent sums. Rows are sorted by length (longest first, then by
-//! index) within windows of [`WINDOW`] rows so a slice's rows have similar
+//! index) within windows of `WINDOW` rows so a slice's rows have similar
 //! lengths and little padding; windows never cross a parallel task, so
 //! each task writes only its own rows.
 

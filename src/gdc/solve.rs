@@ -63,10 +63,8 @@ pub trait Preconditioner: Sync {
     fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64;
 }
 
-/// Fills `out` by fixed chunks of [`CHUNK`] entries, in parallel when
-/// there are several: `f(first index, chunk)` writes one chunk and returns
-/// a partial sum, and the partials are added in chunk order, so the total
-/// (like [`dot`]'s) does not depend on the thread count.
+/// [`fill_chunks_sum`] on the calling thread when `out` is shorter than
+/// `min` (same chunks, same summation order, so the same result).
 pub fn fill_chunks_sum_seq_below(
     min: usize,
     out: &mut [f64],
@@ -84,6 +82,10 @@ pub fn fill_chunks_sum_seq_below(
     }
 }
 
+/// Fills `out` by fixed chunks of `CHUNK` entries, in parallel when
+/// there are several: `f(first index, chunk)` writes one chunk and returns
+/// a partial sum, and the partials are added in chunk order, so the total
+/// (like [`dot`]'s) does not depend on the thread count.
 pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
     let partial: Vec<f64> = if out.len() > CHUNK {
         out.par_chunks_mut(CHUNK)
