@@ -459,7 +459,13 @@ mod tests {
 
     #[test]
     fn equals_brute_force_including_ties() {
-        for (n, k, seed) in [(2000, 10, 1u64), (333, 10, 2), (50, 7, 3), (12, 10, 4)] {
+        for (n, k, seed) in [
+            (2000, 10, 1u64),
+            (333, 10, 2),
+            (50, 7, 3),
+            (12, 10, 4),
+            (500, 40, 5),
+        ] {
             let mut pts = lcg_cloud(n, seed);
             // Exact duplicates and equidistant points on a lattice make
             // ties that only the index can break.
