@@ -8,12 +8,10 @@ use plpp::kitti::read_object_calib;
 
 fn main() {
     let dir = std::path::Path::new("../shared/reference/psmnet_depth");
-    let Ok(rd) = std::fs::read_dir(dir) else {
+    let Ok(files) = plpp::gdc::eval::depth_maps(dir) else {
         println!("SKIPPED: {} not found", dir.display());
         return;
     };
-    let mut files: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    files.sort();
     for (hr, hc) in [(1, 3), (2, 5), (3, 7)] {
         let (mut same_rows, mut rows, mut shared, mut total) = (0usize, 0usize, 0usize, 0usize);
         for f in files.iter().step_by(3) {

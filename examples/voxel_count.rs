@@ -17,12 +17,10 @@ fn median(mut v: Vec<usize>) -> usize {
 
 fn main() {
     let dir = std::path::Path::new("../shared/reference/psmnet_depth");
-    let Ok(rd) = std::fs::read_dir(dir) else {
+    let Ok(files) = plpp::gdc::eval::depth_maps(dir) else {
         println!("SKIPPED: {} not found", dir.display());
         return;
     };
-    let mut files: Vec<_> = rd.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    files.sort();
     let opts = GdcOptions {
         band: Some([-0.1, 3.0]),
         ..GdcOptions::default()

@@ -31,6 +31,17 @@ pub struct EvalReport {
     pub frames: Vec<FrameResult>,
 }
 
+/// The depth maps (`.npy`, `.png`) of a folder, sorted by name.
+pub fn depth_maps(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut files: Vec<_> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| matches!(crate::depth::extension(p).as_str(), "npy" | "png"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
 /// Runs the protocol over every `<id>.npy` (or `.png`) in `depth_dir` that
 /// has a frame in `kitti`.
 pub fn evaluate(
@@ -40,12 +51,7 @@ pub fn evaluate(
     opts: &GdcOptions,
 ) -> Result<EvalReport> {
     let dataset = Dataset::new(kitti);
-    let rd = std::fs::read_dir(depth_dir).map_err(|e| Error::io(depth_dir, e))?;
-    let mut files: Vec<_> = rd
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| matches!(crate::depth::extension(p).as_str(), "npy" | "png"))
-        .collect();
-    files.sort();
+    let files = depth_maps(depth_dir)?;
     if files.is_empty() {
         return Err(Error::invalid(
             "depth-dir",
