@@ -180,15 +180,10 @@ fn correct_in_pool(
         .members
         .iter()
         .fold((u32::MAX, 0), |(lo, hi), m| (lo.min(m.0), hi.max(m.0)));
-    let first_row = if lo == u32::MAX {
-        0
+    let (first_row, end_row) = if lo == u32::MAX {
+        (0, 0)
     } else {
-        lo as usize / depth.width
-    };
-    let end_row = if lo == u32::MAX {
-        0
-    } else {
-        hi as usize / depth.width + 1
+        (lo as usize / depth.width, hi as usize / depth.width + 1)
     };
     let offset = first_row * depth.width;
     let mut node_of_pixel = vec![u32::MAX; (end_row - first_row) * depth.width];

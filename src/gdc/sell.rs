@@ -14,15 +14,15 @@
 use rayon::prelude::*;
 
 use super::multigrid::Csr;
-use super::solve::Operator;
+use super::solve::{fill_chunks_sum, Operator, CHUNK};
 
 /// Rows a slice runs side by side.
 const LANES: usize = 8;
 /// Rows sorted by length together.
 const WINDOW: usize = 256;
-/// Rows per parallel task (a multiple of `WINDOW`); the partial sums of
-/// `x . Ax` are per task, added in task order.
-const TASK: usize = 4096;
+// A product runs in the solver's fixed chunks of rows (partial sums of
+// `x . Ax` per chunk, added in order); windows must not cross them.
+const _: () = assert!(CHUNK % WINDOW == 0);
 
 /// One window's rows in slice order and the width of each slice.
 type Window = (Vec<u32>, Vec<u32>);
@@ -122,10 +122,10 @@ impl Sell {
         self.diag.len()
     }
 
-    /// Rows `task * TASK ..` into `out` (the task's rows), returning
-    /// `sum x_i (A x)_i` over them in slice order.
-    fn task(&self, task: usize, x: &[f64], out: &mut [f64]) -> f64 {
-        let lo = task * TASK;
+    /// Rows `lo .. lo + out.len()` (whole windows from `lo`, a multiple
+    /// of `WINDOW`) into `out`, returning `sum x_i (A x)_i` over them in
+    /// slice order.
+    fn rows_from(&self, lo: usize, x: &[f64], out: &mut [f64]) -> f64 {
         // Every window but the last is full, so window `w` starts at slice
         // `w * WINDOW / LANES`; the last task ends with the last slice.
         let per_window = WINDOW / LANES;
@@ -166,18 +166,7 @@ impl Operator for Sell {
     }
 
     fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
-        let partial: Vec<f64> = if out.len() > TASK {
-            out.par_chunks_mut(TASK)
-                .enumerate()
-                .map(|(t, o)| self.task(t, x, o))
-                .collect()
-        } else {
-            out.chunks_mut(TASK)
-                .enumerate()
-                .map(|(t, o)| self.task(t, x, o))
-                .collect()
-        };
-        partial.iter().sum()
+        fill_chunks_sum(out, |lo, o| self.rows_from(lo, x, o))
     }
 }
 

@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 /// Chunk length of every reduction; fixed so the summation order is too.
-const CHUNK: usize = 4096;
+pub(crate) const CHUNK: usize = 4096;
 
 /// One chunk of `(x, r)` and `(p, Ap, z)` in the CG update.
 type UpdateChunk<'a> = (
@@ -63,6 +63,14 @@ pub trait Preconditioner: Sync {
     fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64;
 }
 
+/// Fills `out` by fixed chunks of `CHUNK` entries, in parallel when
+/// there are several: `f(first index, chunk)` writes one chunk and returns
+/// a partial sum, and the partials are added in chunk order, so the total
+/// (like [`dot`]'s) does not depend on the thread count.
+pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
+    fill_chunks_sum_seq_below(CHUNK + 1, out, f)
+}
+
 /// [`fill_chunks_sum`] on the calling thread when `out` is shorter than
 /// `min` (same chunks, same summation order, so the same result).
 pub fn fill_chunks_sum_seq_below(
@@ -70,24 +78,7 @@ pub fn fill_chunks_sum_seq_below(
     out: &mut [f64],
     f: impl Fn(usize, &mut [f64]) -> f64 + Sync,
 ) -> f64 {
-    if out.len() < min {
-        out.chunks_mut(CHUNK)
-            .enumerate()
-            .map(|(c, o)| f(c * CHUNK, o))
-            .collect::<Vec<f64>>()
-            .iter()
-            .sum()
-    } else {
-        fill_chunks_sum(out, f)
-    }
-}
-
-/// Fills `out` by fixed chunks of `CHUNK` entries, in parallel when
-/// there are several: `f(first index, chunk)` writes one chunk and returns
-/// a partial sum, and the partials are added in chunk order, so the total
-/// (like [`dot`]'s) does not depend on the thread count.
-pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
-    let partial: Vec<f64> = if out.len() > CHUNK {
+    let partial: Vec<f64> = if out.len() >= min {
         out.par_chunks_mut(CHUNK)
             .enumerate()
             .map(|(c, o)| f(c * CHUNK, o))
