@@ -50,6 +50,7 @@
 //! thread count (exact k-NN with index tie-breaks, reductions in a fixed
 //! order).
 
+pub mod dense;
 pub mod eval;
 pub mod graph;
 pub mod kdtree;
@@ -129,13 +130,17 @@ pub fn correct(
         ));
     }
     match opts.threads {
-        None => Ok(correct_in_pool(depth, calib, lidar, opts)),
+        None => Ok(solve::with_standby_helper(|| {
+            correct_in_pool(depth, calib, lidar, opts)
+        })),
         Some(t) => {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(t)
                 .build()
                 .map_err(|e| Error::invalid("gdc.threads", e.to_string()))?;
-            Ok(pool.install(|| correct_in_pool(depth, calib, lidar, opts)))
+            Ok(pool.install(|| {
+                solve::with_standby_helper(|| correct_in_pool(depth, calib, lidar, opts))
+            }))
         }
     }
 }
@@ -305,14 +310,16 @@ fn correct_in_pool(
                     )
                 },
             );
-            let out = solve::conjugate_gradient(
-                &product,
-                &b,
-                x0,
-                Some(&mg),
-                opts.tolerance,
-                opts.max_iterations,
-            );
+            let out = solve::with_standby_helper(|| {
+                solve::conjugate_gradient(
+                    &product,
+                    &b,
+                    x0,
+                    Some(&mg),
+                    opts.tolerance,
+                    opts.max_iterations,
+                )
+            });
             diag.ms_solve = ms(t);
             diag.iterations = out.iterations;
             diag.true_relative_residual = out.true_relative_residual;

@@ -19,12 +19,11 @@
 //! of the smoothing products. Everything runs in a fixed order, so results
 //! do not depend on the thread count.
 
-use faer::linalg::solvers::Solve;
-use faer::{Mat, Side};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
 
+use super::dense::Cholesky;
 use super::solve::{
     dot, fill_chunks_sum, fill_chunks_sum_seq_below, Operator, Preconditioner, PARALLEL_MIN,
 };
@@ -335,6 +334,8 @@ pub struct Multigrid<'a> {
 #[derive(Default)]
 struct Scratch {
     levels: Vec<LevelScratch>,
+    /// The coarsest level's right-hand side and solution, in f64.
+    coarsest: Vec<f64>,
 }
 
 /// Per level: `A z`, the restricted residual and the coarse correction.
@@ -346,15 +347,17 @@ struct LevelScratch {
 }
 
 enum Coarsest {
-    Cholesky(faer::linalg::solvers::Llt<f64>),
+    Cholesky(Cholesky),
     /// Fallback when the coarsest matrix is not numerically SPD.
     Jacobi(Vec<f64>),
 }
 
 /// Jacobi weight for smoothing (the usual 2/3 for Laplacian-like matrices).
 const OMEGA: f32 = 2.0 / 3.0;
-/// Coarsen until at most this many unknowns remain, then solve directly.
-const COARSEST: usize = 400;
+/// Coarsen until at most this many unknowns remain, then solve directly
+/// (the dense factor costs `n^3 / 6` multiply-adds: ~0.15 ms at the 130-150
+/// unknowns KITTI frames end with, ~2 ms at 300).
+const COARSEST: usize = 200;
 
 /// Greedy aggregation: a node whose neighbours are all free starts an
 /// aggregate with them; leftovers join a neighbouring aggregate.
@@ -490,17 +493,17 @@ impl<'a> Multigrid<'a> {
         }
         let last = coarse.last().unwrap_or(fine);
         let n = last.n();
-        let mut dense = Mat::<f64>::zeros(n, n);
+        let mut dense = vec![0.0f64; n * n];
         for i in 0..n {
-            dense[(i, i)] = last.diag[i];
+            dense[i * n + i] = last.diag[i];
             let (c, w) = last.row(i);
             for (&j, &x) in c.iter().zip(w) {
-                dense[(i, j as usize)] -= x as f64;
+                dense[i * n + j as usize] -= x as f64;
             }
         }
-        let coarsest = match dense.llt(Side::Lower) {
-            Ok(llt) => Coarsest::Cholesky(llt),
-            Err(_) => Coarsest::Jacobi(
+        let coarsest = match Cholesky::factor(dense, n) {
+            Some(llt) => Coarsest::Cholesky(llt),
+            None => Coarsest::Jacobi(
                 last.diag
                     .iter()
                     .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
@@ -519,6 +522,7 @@ impl<'a> Multigrid<'a> {
                     ec: vec![0.0; sizes[l + 1]],
                 })
                 .collect(),
+            coarsest: vec![0.0; n],
         };
         Multigrid {
             fine,
@@ -569,13 +573,14 @@ impl<'a> Multigrid<'a> {
             .scratch
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let Some((first, deeper)) = guard.levels.split_first_mut() else {
+        let Scratch { levels, coarsest } = &mut *guard;
+        let Some((first, deeper)) = levels.split_first_mut() else {
             self.solve_coarsest(r, z);
             return dot(r, z);
         };
         let LevelScratch { rc, ec, .. } = first;
         level.members.restrict(rc, |i| r[i] as f32);
-        self.cycle(1, rc, ec, deeper);
+        self.cycle(1, rc, ec, deeper, coarsest);
         let ec: &[f32] = ec;
         fill_chunks_sum_seq_below(PARALLEL_MIN, z, |start, zs| {
             let mut s = 0.0;
@@ -591,14 +596,22 @@ impl<'a> Multigrid<'a> {
 
     /// One multiplicative V-cycle from zero on level `depth` (>= 1: the
     /// finest level is handled additively by [`Self::precondition_dot`]).
-    fn cycle(&self, depth: usize, r: &[f32], z: &mut [f32], scratch: &mut [LevelScratch]) {
+    fn cycle(
+        &self,
+        depth: usize,
+        r: &[f32],
+        z: &mut [f32],
+        scratch: &mut [LevelScratch],
+        coarsest: &mut [f64],
+    ) {
         let (Some(level), Some((work, deeper))) =
             (self.levels.get(depth), scratch.split_first_mut())
         else {
-            let r64: Vec<f64> = r.iter().map(|&x| x as f64).collect();
-            let mut z64 = vec![0.0; r.len()];
-            self.solve_coarsest(&r64, &mut z64);
-            z.iter_mut().zip(&z64).for_each(|(a, &b)| *a = b as f32);
+            coarsest.iter_mut().zip(r).for_each(|(c, &x)| *c = x as f64);
+            self.solve_coarsest_in_place(coarsest);
+            z.iter_mut()
+                .zip(coarsest.iter())
+                .for_each(|(a, &b)| *a = b as f32);
             return;
         };
         let a = self.matrix_of(depth);
@@ -613,7 +626,7 @@ impl<'a> Multigrid<'a> {
             let az: &[f32] = az;
             level.members.restrict(rc, |i| r[i] - az[i]);
         }
-        self.cycle(depth + 1, rc, ec, deeper);
+        self.cycle(depth + 1, rc, ec, deeper, coarsest);
         z.iter_mut()
             .zip(&level.agg)
             .for_each(|(zi, &g)| *zi += ec[g as usize]);
@@ -627,22 +640,24 @@ impl<'a> Multigrid<'a> {
     }
 
     fn solve_coarsest(&self, r: &[f64], z: &mut [f64]) {
+        z.copy_from_slice(r);
+        self.solve_coarsest_in_place(z);
+    }
+
+    /// Overwrites the right-hand side `x` with the coarsest level's
+    /// solution (approximate, for the Jacobi fallback).
+    fn solve_coarsest_in_place(&self, x: &mut [f64]) {
         match &self.coarsest {
-            Coarsest::Cholesky(llt) => {
-                let rhs = Mat::from_fn(r.len(), 1, |i, _| r[i]);
-                let x = llt.solve(&rhs);
-                for (i, zi) in z.iter_mut().enumerate() {
-                    *zi = x[(i, 0)];
-                }
-            }
+            Coarsest::Cholesky(llt) => llt.solve_in_place(x),
             Coarsest::Jacobi(inv) => {
                 let a = self.matrix_of(self.levels.len());
-                z.iter_mut().for_each(|v| *v = 0.0);
+                let r = x.to_vec();
+                x.iter_mut().for_each(|v| *v = 0.0);
                 let mut az = vec![0.0; r.len()];
                 for _ in 0..50 {
-                    a.apply(z, &mut az);
+                    a.apply(x, &mut az);
                     for i in 0..r.len() {
-                        z[i] += OMEGA as f64 * (r[i] - az[i]) * inv[i];
+                        x[i] += OMEGA as f64 * (r[i] - az[i]) * inv[i];
                     }
                 }
             }

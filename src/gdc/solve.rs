@@ -1,6 +1,10 @@
 //! Step 2 solvers: (preconditioned) conjugate gradients with sums in a
 //! fixed chunk order, so results are bit-identical for any thread count.
 
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
 use rayon::prelude::*;
 
 /// Chunk length of every reduction; fixed so the summation order is too.
@@ -17,7 +21,7 @@ type UpdateChunk<'a> = (
 /// costs about as much again (a `join` round trip is ~17 us on the 2-core
 /// machine), so splitting them made CG slower, not faster. The chunks and
 /// their summation order are the same either way.
-pub const PARALLEL_MIN: usize = 65_536;
+pub const PARALLEL_MIN: usize = 8_192;
 
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
 pub fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -90,6 +94,84 @@ pub fn fill_chunks_sum_seq_below(
             .collect()
     };
     partial.iter().sum()
+}
+
+/// Runs `f` while another thread of the pool, if one is free, stands by
+/// to take the parallel halves `f` posts the moment they appear.
+///
+/// CG posts a parallel product every ~0.3 ms and runs sequential vector
+/// work in between, long enough for an idle rayon worker to go to sleep;
+/// waking it cost more than the half product it would take (measured: the
+/// product took as long on two threads as on one). The helper task instead
+/// polls the pool with `rayon::yield_now` until `f` returns. It only ever
+/// runs pool work, so results are unchanged.
+///
+/// The helper must never hold up a thread that other work waits on: when
+/// several corrections share a pool (the service), a thread waiting inside
+/// one of them may steal another's helper, and two such threads could each
+/// spin in the other's helper forever. So the helper gives up at once on a
+/// thread that is running a `with_standby_helper` body itself, and on any
+/// thread after [`HELPER_IDLE`] without finding work (a deadlock of that
+/// kind leaves no work to find). When no thread takes the helper, `join`
+/// runs it after `f`, and it returns at once.
+pub fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_num_threads() < 2 {
+        return f();
+    }
+    let done = AtomicBool::new(false);
+    let (out, ()) = rayon::join(
+        || {
+            let out = {
+                let _body = RunningBody::enter();
+                f()
+            };
+            done.store(true, Ordering::Release);
+            out
+        },
+        || {
+            if RUNNING_BODY.with(|d| d.get()) > 0 {
+                return;
+            }
+            let mut idle_since = Instant::now();
+            while !done.load(Ordering::Acquire) {
+                if rayon::yield_now() == Some(rayon::Yield::Executed) {
+                    idle_since = Instant::now();
+                } else if idle_since.elapsed() > HELPER_IDLE {
+                    return;
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        },
+    );
+    out
+}
+
+/// How long a standby helper polls without finding work before it leaves:
+/// longer than any sequential stretch of a solve (a CG iteration is
+/// ~0.3 ms), short enough that a helper stolen where it cannot help costs
+/// little.
+const HELPER_IDLE: Duration = Duration::from_millis(2);
+
+thread_local! {
+    /// `with_standby_helper` bodies running on this thread.
+    static RUNNING_BODY: Cell<u32> = const { Cell::new(0) };
+}
+
+/// Counts a body in [`RUNNING_BODY`] while alive (also when `f` panics).
+struct RunningBody;
+
+impl RunningBody {
+    fn enter() -> RunningBody {
+        RUNNING_BODY.with(|d| d.set(d.get() + 1));
+        RunningBody
+    }
+}
+
+impl Drop for RunningBody {
+    fn drop(&mut self) {
+        RUNNING_BODY.with(|d| d.set(d.get() - 1));
+    }
 }
 
 /// Outcome of a CG run.
@@ -224,5 +306,76 @@ pub fn conjugate_gradient(
         iterations,
         true_relative_residual: true_res,
         converged,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::mpsc;
+    use std::time::Duration;
+
+    /// A body that posts many short parallel sums, as CG does.
+    fn body(seed: u64) -> f64 {
+        let v: Vec<f64> = (0..20_000)
+            .map(|i| ((i as u64 * seed) % 97) as f64)
+            .collect();
+        let mut out = vec![0.0; v.len()];
+        (0..50)
+            .map(|r| {
+                fill_chunks_sum_seq_below(1, &mut out, |s, o| {
+                    o.iter_mut()
+                        .enumerate()
+                        .map(|(i, x)| {
+                            *x = v[s + i] * r as f64;
+                            *x
+                        })
+                        .sum()
+                })
+            })
+            .sum()
+    }
+
+    #[test]
+    fn standby_helper_returns_the_body_result() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let expect = body(7);
+        assert_eq!(pool.install(|| with_standby_helper(|| body(7))), expect);
+        let single = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        assert_eq!(single.install(|| with_standby_helper(|| body(7))), expect);
+    }
+
+    #[test]
+    fn concurrent_bodies_in_one_pool_all_finish() {
+        // The service runs several corrections in one pool: threads
+        // waiting inside one may steal another's helper. Every body must
+        // still finish (a watchdog turns a hang into a failure).
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap();
+            let results: Vec<f64> = pool.install(|| {
+                use rayon::prelude::*;
+                (1..=48u64)
+                    .into_par_iter()
+                    .map(|s| with_standby_helper(|| with_standby_helper(|| body(s))))
+                    .collect()
+            });
+            let _ = tx.send(results);
+        });
+        let results = rx
+            .recv_timeout(Duration::from_secs(60))
+            .expect("bodies sharing a pool did not finish within 60 s");
+        for (s, r) in (1..=48u64).zip(results) {
+            assert_eq!(r, body(s));
+        }
     }
 }
