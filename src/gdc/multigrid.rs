@@ -92,6 +92,27 @@ impl RowSink<'_> {
     }
 }
 
+/// Consecutive rows of a matrix being built: row lengths, entries, and
+/// the diagonal.
+#[derive(Default)]
+pub struct RowBlock {
+    pub lens: Vec<u32>,
+    pub cols: Vec<u32>,
+    pub weights: Vec<f32>,
+    pub diag: Vec<f64>,
+}
+
+impl RowBlock {
+    pub fn with_capacity(rows: usize, entries: usize) -> RowBlock {
+        RowBlock {
+            lens: Vec::with_capacity(rows),
+            cols: Vec::with_capacity(entries),
+            weights: Vec::with_capacity(entries),
+            diag: Vec::with_capacity(rows),
+        }
+    }
+}
+
 impl Csr {
     pub fn n(&self) -> usize {
         self.diag.len()
@@ -116,29 +137,17 @@ impl Csr {
         n: usize,
         fill: impl Fn(usize, &mut RowSink, &mut S) -> f64 + Sync,
     ) -> (Self, Vec<S>) {
-        struct Block<S> {
-            lens: Vec<u32>,
-            cols: Vec<u32>,
-            weights: Vec<f32>,
-            diag: Vec<f64>,
-            side: S,
-        }
         // A few blocks per thread, at least 64 rows (coarse rows are long):
         // each needs an n-long marker array, and fresh large allocations
         // cost page faults.
         let block = n.div_ceil(4 * rayon::current_num_threads()).max(64);
         let starts: Vec<usize> = (0..n).step_by(block).collect();
-        let blocks: Vec<Block<S>> = starts
+        let blocks: Vec<(RowBlock, S)> = starts
             .par_iter()
             .map(|&start| {
                 let end = (start + block).min(n);
-                let mut block = Block {
-                    lens: Vec::with_capacity(end - start),
-                    cols: Vec::with_capacity(16 * (end - start)),
-                    weights: Vec::with_capacity(16 * (end - start)),
-                    diag: Vec::with_capacity(end - start),
-                    side: S::default(),
-                };
+                let mut block = RowBlock::with_capacity(end - start, 16 * (end - start));
+                let mut side = S::default();
                 let mut position = vec![u32::MAX; n];
                 let mut on_diagonal = Vec::new();
                 for i in start..end {
@@ -152,16 +161,24 @@ impl Csr {
                         position: &mut position,
                         on_diagonal: &mut on_diagonal,
                     };
-                    let mut d = fill(i, &mut row, &mut block.side);
+                    let mut d = fill(i, &mut row, &mut side);
                     for w in on_diagonal.drain(..) {
                         d -= w as f64;
                     }
                     block.lens.push((block.cols.len() - row_start) as u32);
                     block.diag.push(d);
                 }
-                block
+                (block, side)
             })
             .collect();
+        let (blocks, sides): (Vec<RowBlock>, Vec<S>) = blocks.into_iter().unzip();
+        (Csr::from_blocks(blocks), sides)
+    }
+
+    /// Joins blocks of consecutive rows into one matrix, copying each
+    /// block's entries to its own range in parallel.
+    pub fn from_blocks(blocks: Vec<RowBlock>) -> Csr {
+        let n = blocks.iter().map(|b| b.diag.len()).sum();
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0u32);
         for b in &blocks {
@@ -191,20 +208,15 @@ impl Csr {
                 w.copy_from_slice(&b.weights);
             });
         let mut diag = Vec::with_capacity(n);
-        let mut sides = Vec::with_capacity(blocks.len());
         for b in blocks {
             diag.extend(b.diag);
-            sides.push(b.side);
         }
-        (
-            Csr {
-                offsets,
-                cols,
-                weights,
-                diag,
-            },
-            sides,
-        )
+        Csr {
+            offsets,
+            cols,
+            weights,
+            diag,
+        }
     }
 
     #[inline]

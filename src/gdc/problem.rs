@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::graph::{Incoming, KnnGraph};
-use super::multigrid::Csr;
+use super::multigrid::{Csr, RowBlock};
 
 /// Free nodes and the map back to all nodes.
 pub struct FreeSet {
@@ -156,51 +156,85 @@ impl DiffusionSystem {
             fill[b as usize] += 1;
         }
         let scale = 1.0 + lambda;
+        let nf = free.nodes.len();
         // One pass over each free node's neighbours: free ones become
-        // matrix entries, fixed ones go to the node's right-hand-side list.
+        // matrix entries (duplicates summed: a mutual k-NN pair is two
+        // edges), fixed ones go to the node's right-hand-side list. Written
+        // out by hand rather than through `Csr::build`'s per-entry sink,
+        // which took ~2x as long here (the hottest build of a frame).
         #[derive(Default)]
-        struct Fixed {
-            lens: Vec<u32>,
-            cols: Vec<u32>,
+        struct Part {
+            rows: RowBlock,
+            fixed_lens: Vec<u32>,
+            fixed_cols: Vec<u32>,
         }
-        let (matrix, fixed) = Csr::build_with(free.nodes.len(), |u, row, fixed: &mut Fixed| {
-            let m = free.nodes[u] as usize;
-            let before = fixed.cols.len();
-            let mut degree = 0usize;
-            let mut take = |j: usize| {
-                degree += 1;
-                let c = free.index[j];
-                if c != u32::MAX {
-                    row.push((c, 1.0));
-                } else {
-                    fixed.cols.push(j as u32);
+        let block = nf.div_ceil(4 * rayon::current_num_threads()).max(1024);
+        let starts: Vec<usize> = (0..nf).step_by(block).collect();
+        let parts: Vec<Part> = starts
+            .par_iter()
+            .map(|&start| {
+                let end = (start + block).min(nf);
+                let mut part = Part {
+                    rows: RowBlock::with_capacity(end - start, 16 * (end - start)),
+                    ..Part::default()
+                };
+                let Part {
+                    rows,
+                    fixed_lens,
+                    fixed_cols,
+                } = &mut part;
+                // `position[c]`: slot of column c in the current row when
+                // at or after `row_start`.
+                let mut position = vec![u32::MAX; nf];
+                for u in start..end {
+                    let m = free.nodes[u] as usize;
+                    let (row_start, fixed_start) = (rows.cols.len(), fixed_cols.len());
+                    let out = &graph.neighbours[m * graph.k..(m + 1) * graph.k];
+                    let ins = &incoming.sources
+                        [incoming.offsets[m] as usize..incoming.offsets[m + 1] as usize];
+                    let extras = &extra_adj[extra_start[m] as usize..extra_start[m + 1] as usize];
+                    let mut degree = ins.len() + extras.len();
+                    let mut on_diagonal = 0u32;
+                    let out = out.iter().filter(|&&j| j != u32::MAX);
+                    for &j in out.clone().chain(ins).chain(extras) {
+                        let c = free.index[j as usize];
+                        if c == u32::MAX {
+                            fixed_cols.push(j);
+                        } else if c as usize == u {
+                            on_diagonal += 1;
+                        } else {
+                            let pos = position[c as usize];
+                            if pos != u32::MAX && pos as usize >= row_start {
+                                rows.weights[pos as usize] += 1.0;
+                            } else {
+                                position[c as usize] = rows.cols.len() as u32;
+                                rows.cols.push(c);
+                                rows.weights.push(1.0);
+                            }
+                        }
+                    }
+                    degree += out.count();
+                    rows.lens.push((rows.cols.len() - row_start) as u32);
+                    rows.diag
+                        .push(degree as f64 * scale - f64::from(on_diagonal));
+                    fixed_lens.push((fixed_cols.len() - fixed_start) as u32);
                 }
-            };
-            // Out-edges, in-edges, extra edges: each directed k-NN edge
-            // counts in both its end points' rows.
-            graph.row(m).for_each(&mut take);
-            let (a, b) = (
-                incoming.offsets[m] as usize,
-                incoming.offsets[m + 1] as usize,
-            );
-            incoming.sources[a..b]
-                .iter()
-                .for_each(|&j| take(j as usize));
-            let (a, b) = (extra_start[m] as usize, extra_start[m + 1] as usize);
-            extra_adj[a..b].iter().for_each(|&j| take(j as usize));
-            fixed.lens.push((fixed.cols.len() - before) as u32);
-            degree as f64 * scale
-        });
-        let mut fixed_offsets = Vec::with_capacity(free.nodes.len() + 1);
+                part
+            })
+            .collect();
+        let mut fixed_offsets = Vec::with_capacity(nf + 1);
         fixed_offsets.push(0);
-        let mut fixed_cols = Vec::with_capacity(fixed.iter().map(|f| f.cols.len()).sum());
-        for f in fixed {
-            for len in f.lens {
+        let mut fixed_cols = Vec::with_capacity(parts.iter().map(|p| p.fixed_cols.len()).sum());
+        let mut blocks = Vec::with_capacity(parts.len());
+        for p in parts {
+            for len in p.fixed_lens {
                 let last = *fixed_offsets.last().unwrap_or(&0);
                 fixed_offsets.push(last + len);
             }
-            fixed_cols.extend(f.cols);
+            fixed_cols.extend(p.fixed_cols);
+            blocks.push(p.rows);
         }
+        let matrix = Csr::from_blocks(blocks);
         DiffusionSystem {
             matrix,
             fixed_offsets,
