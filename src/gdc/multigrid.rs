@@ -456,17 +456,48 @@ impl Members {
 /// Aggregates per parallel task of a restriction.
 const RESTRICT_PER_TASK: usize = 512;
 
-/// `P^T A P` for piecewise-constant `P` given by `agg`.
+/// `P^T A P` for piecewise-constant `P` given by `agg`: coarse row g sums
+/// the rows of g's members with columns mapped to aggregates; entries
+/// within g leave the matrix and are subtracted from the diagonal (in
+/// entry order, after the members' diagonals are summed). Written out
+/// rather than through [`Csr::build`]'s sink, which cost ~2x as long.
 fn galerkin(a: &Csr, agg: &[u32], members: &Members, nc: usize) -> Csr {
-    Csr::build(nc, |g, buf| {
-        let mut d = 0.0;
-        for &i in members.of(g) {
-            let (c, w) = a.row(i as usize);
-            buf.extend(c.iter().zip(w).map(|(&j, &x)| (agg[j as usize], x)));
-            d += a.diag[i as usize];
-        }
-        d
-    })
+    let block = nc.div_ceil(4 * rayon::current_num_threads()).max(64);
+    let starts: Vec<usize> = (0..nc).step_by(block).collect();
+    let blocks: Vec<RowBlock> = starts
+        .par_iter()
+        .map(|&start| {
+            let end = (start + block).min(nc);
+            let mut rows = RowBlock::with_capacity(end - start, 32 * (end - start));
+            let mut position = vec![u32::MAX; nc];
+            for g in start..end {
+                let row_start = rows.cols.len();
+                let mut d: f64 = members.of(g).iter().map(|&i| a.diag[i as usize]).sum();
+                for &i in members.of(g) {
+                    let (c, w) = a.row(i as usize);
+                    for (&j, &x) in c.iter().zip(w) {
+                        let h = agg[j as usize];
+                        if h as usize == g {
+                            d -= x as f64;
+                            continue;
+                        }
+                        let pos = position[h as usize];
+                        if pos != u32::MAX && pos as usize >= row_start {
+                            rows.weights[pos as usize] += x;
+                        } else {
+                            position[h as usize] = rows.cols.len() as u32;
+                            rows.cols.push(h);
+                            rows.weights.push(x);
+                        }
+                    }
+                }
+                rows.lens.push((rows.cols.len() - row_start) as u32);
+                rows.diag.push(d);
+            }
+            rows
+        })
+        .collect();
+    Csr::from_blocks(blocks)
 }
 
 impl<'a> Multigrid<'a> {
