@@ -38,8 +38,9 @@
 //! CG (f64, flexible form, preconditioned by an aggregation multigrid
 //! cycle in f32, see [`multigrid`]) converges to the unique minimiser; the
 //! result no longer depends on when the solver stops beyond its tolerance
-//! (the default 1e-2 and 1e-4 give the same pooled table to 0.2
-//! percentage points with the default settings, 0.3 in the paper's band).
+//! (CG starts from zero corrections; the default 1e-2 gives the pooled
+//! table of 1e-4 to 0.7 percentage points with the default settings, 0.3
+//! in the paper's band).
 //! The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the
@@ -296,20 +297,17 @@ fn correct_in_pool(
                 })
                 .collect();
             let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
-            let (mg, (product, (b, x0))) = rayon::join(
+            let (mg, (product, b)) = rayon::join(
                 || multigrid::Multigrid::new(&sys.matrix),
-                || {
-                    let is_landmark: Vec<bool> =
-                        nodes.landmark.iter().map(|l| l.is_some()).collect();
-                    (
-                        sell::Sell::from_csr(&sys.matrix),
-                        (
-                            sys.rhs(&fixed),
-                            sys.nearest_fixed_guess(&fixed, &is_landmark),
-                        ),
-                    )
-                },
+                || (sell::Sell::from_csr(&sys.matrix), sys.rhs(&fixed)),
             );
+            // CG starts from zero corrections. Starting from each node's
+            // nearest landmark correction (a breadth-first search) took
+            // ~3.5 more iterations to the same relative residual at every
+            // tolerance from 1e-2 to 3e-3 (14.8 against 11.4 at 1e-2, on
+            // the reference frames) and its table was no closer to the
+            // converged one.
+            let x0 = vec![0.0; b.len()];
             let out = solve::with_standby_helper(|| {
                 solve::conjugate_gradient(
                     &product,

@@ -262,43 +262,4 @@ impl DiffusionSystem {
             })
             .collect()
     }
-
-    /// A starting guess: each free node takes the correction of the fixed
-    /// node nearest to it in hops (multi-source breadth-first search, ties
-    /// to the first reached in index order). The harmonic solution is
-    /// close to this away from edges, so CG starts near its target.
-    pub fn nearest_fixed_guess(&self, fixed: &[f64], is_source: &[bool]) -> Vec<f64> {
-        let nf = self.matrix.n();
-        let mut guess = vec![0.0; nf];
-        let mut seen = vec![false; nf];
-        let mut frontier: Vec<u32> = Vec::new();
-        for u in 0..nf {
-            let (a, b) = (
-                self.fixed_offsets[u] as usize,
-                self.fixed_offsets[u + 1] as usize,
-            );
-            if let Some(&j) = self.fixed_cols[a..b]
-                .iter()
-                .find(|&&j| is_source[j as usize])
-            {
-                guess[u] = fixed[j as usize];
-                seen[u] = true;
-                frontier.push(u as u32);
-            }
-        }
-        while !frontier.is_empty() {
-            let mut next = Vec::new();
-            for &u in &frontier {
-                for &c in self.matrix.row(u as usize).0 {
-                    if !seen[c as usize] {
-                        seen[c as usize] = true;
-                        guess[c as usize] = guess[u as usize];
-                        next.push(c);
-                    }
-                }
-            }
-            frontier = next;
-        }
-        guess
-    }
 }
