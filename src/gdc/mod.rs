@@ -308,6 +308,8 @@ fn correct_in_pool(
             // the reference frames) and its table was no closer to the
             // converged one.
             let x0 = vec![0.0; b.len()];
+            // The correction's own helper leaves after 2 ms without work
+            // (a long sequential stage on a large cloud): CG asks again.
             let out = solve::with_standby_helper(|| {
                 solve::conjugate_gradient(
                     &product,

@@ -92,6 +92,17 @@ impl RowSink<'_> {
     }
 }
 
+/// The row ranges `(start, end)` a matrix of `n` rows is built in: a few
+/// blocks per thread, at least `min_rows` rows each (each block needs an
+/// `n`-long marker array, and fresh large allocations cost page faults).
+pub fn row_blocks(n: usize, min_rows: usize) -> Vec<(usize, usize)> {
+    let block = n.div_ceil(4 * rayon::current_num_threads()).max(min_rows);
+    (0..n)
+        .step_by(block)
+        .map(|s| (s, (s + block).min(n)))
+        .collect()
+}
+
 /// Consecutive rows of a matrix being built: row lengths, entries, and
 /// the diagonal.
 #[derive(Default)]
@@ -126,28 +137,10 @@ impl Csr {
     /// Rows are built in parallel blocks and joined in order, so the
     /// result does not depend on the thread count.
     pub fn build(n: usize, fill: impl Fn(usize, &mut RowSink) -> f64 + Sync) -> Self {
-        Self::build_with(n, |i, row, _: &mut ()| fill(i, row)).0
-    }
-
-    /// [`Csr::build`] with a side output: `fill(i, row, side)` may also
-    /// record anything about row i in its block's `side`, and the blocks'
-    /// side outputs come back in row order (block boundaries depend only
-    /// on `n` and the thread count, so callers must concatenate them).
-    pub fn build_with<S: Default + Send + Sync>(
-        n: usize,
-        fill: impl Fn(usize, &mut RowSink, &mut S) -> f64 + Sync,
-    ) -> (Self, Vec<S>) {
-        // A few blocks per thread, at least 64 rows (coarse rows are long):
-        // each needs an n-long marker array, and fresh large allocations
-        // cost page faults.
-        let block = n.div_ceil(4 * rayon::current_num_threads()).max(64);
-        let starts: Vec<usize> = (0..n).step_by(block).collect();
-        let blocks: Vec<(RowBlock, S)> = starts
-            .par_iter()
-            .map(|&start| {
-                let end = (start + block).min(n);
+        let blocks: Vec<RowBlock> = row_blocks(n, 64)
+            .into_par_iter()
+            .map(|(start, end)| {
                 let mut block = RowBlock::with_capacity(end - start, 16 * (end - start));
-                let mut side = S::default();
                 let mut position = vec![u32::MAX; n];
                 let mut on_diagonal = Vec::new();
                 for i in start..end {
@@ -161,18 +154,17 @@ impl Csr {
                         position: &mut position,
                         on_diagonal: &mut on_diagonal,
                     };
-                    let mut d = fill(i, &mut row, &mut side);
+                    let mut d = fill(i, &mut row);
                     for w in on_diagonal.drain(..) {
                         d -= w as f64;
                     }
                     block.lens.push((block.cols.len() - row_start) as u32);
                     block.diag.push(d);
                 }
-                (block, side)
+                block
             })
             .collect();
-        let (blocks, sides): (Vec<RowBlock>, Vec<S>) = blocks.into_iter().unzip();
-        (Csr::from_blocks(blocks), sides)
+        Csr::from_blocks(blocks)
     }
 
     /// Joins blocks of consecutive rows into one matrix, copying each
@@ -462,12 +454,9 @@ const RESTRICT_PER_TASK: usize = 512;
 /// entry order, after the members' diagonals are summed). Written out
 /// rather than through [`Csr::build`]'s sink, which cost ~2x as long.
 fn galerkin(a: &Csr, agg: &[u32], members: &Members, nc: usize) -> Csr {
-    let block = nc.div_ceil(4 * rayon::current_num_threads()).max(64);
-    let starts: Vec<usize> = (0..nc).step_by(block).collect();
-    let blocks: Vec<RowBlock> = starts
-        .par_iter()
-        .map(|&start| {
-            let end = (start + block).min(nc);
+    let blocks: Vec<RowBlock> = row_blocks(nc, 64)
+        .into_par_iter()
+        .map(|(start, end)| {
             let mut rows = RowBlock::with_capacity(end - start, 32 * (end - start));
             let mut position = vec![u32::MAX; nc];
             for g in start..end {

@@ -4,7 +4,7 @@
 use rayon::prelude::*;
 
 use super::graph::{Incoming, KnnGraph};
-use super::multigrid::{Csr, RowBlock};
+use super::multigrid::{row_blocks, Csr, RowBlock};
 
 /// Free nodes and the map back to all nodes.
 pub struct FreeSet {
@@ -157,9 +157,11 @@ impl DiffusionSystem {
         }
         let scale = 1.0 + lambda;
         let nf = free.nodes.len();
-        // One pass over each free node's neighbours: free ones become
-        // matrix entries (duplicates summed: a mutual k-NN pair is two
-        // edges), fixed ones go to the node's right-hand-side list. Written
+        // One pass over each free node's neighbours (out-edges, in-edges,
+        // extra edges: each directed k-NN edge counts in both its end
+        // points' rows): free ones become matrix entries (duplicates
+        // summed: a mutual k-NN pair is two edges), fixed ones go to the
+        // node's right-hand-side list. Written
         // out by hand rather than through `Csr::build`'s per-entry sink,
         // which took ~2x as long here (the hottest build of a frame).
         #[derive(Default)]
@@ -168,12 +170,9 @@ impl DiffusionSystem {
             fixed_lens: Vec<u32>,
             fixed_cols: Vec<u32>,
         }
-        let block = nf.div_ceil(4 * rayon::current_num_threads()).max(1024);
-        let starts: Vec<usize> = (0..nf).step_by(block).collect();
-        let parts: Vec<Part> = starts
-            .par_iter()
-            .map(|&start| {
-                let end = (start + block).min(nf);
+        let parts: Vec<Part> = row_blocks(nf, 1024)
+            .into_par_iter()
+            .map(|(start, end)| {
                 let mut part = Part {
                     rows: RowBlock::with_capacity(end - start, 16 * (end - start)),
                     ..Part::default()

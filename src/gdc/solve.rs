@@ -16,11 +16,13 @@ type UpdateChunk<'a> = (
     ((&'a [f64], &'a [f64]), &'a [f64]),
 );
 
-/// Vectors shorter than this are updated on the calling thread: a pass
-/// over them takes ~20 us, and handing chunks to rayon's other thread
-/// costs about as much again (a `join` round trip is ~17 us on the 2-core
-/// machine), so splitting them made CG slower, not faster. The chunks and
-/// their summation order are the same either way.
+/// Vectors shorter than this are updated on the calling thread. A pass
+/// over 10^4 entries takes ~10 us: handing half of it to a sleeping rayon
+/// worker cost about as much (a `join` round trip is ~17 us on the 2-core
+/// machine), but a correction runs with a standby helper
+/// ([`with_standby_helper`]) that takes posted work at once, so passes are
+/// split from here on. The chunks and their summation order are the same
+/// either way.
 pub const PARALLEL_MIN: usize = 8_192;
 
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
@@ -111,7 +113,7 @@ pub fn fill_chunks_sum_seq_below(
 /// one of them may steal another's helper, and two such threads could each
 /// spin in the other's helper forever. So the helper gives up at once on a
 /// thread that is running a `with_standby_helper` body itself, and on any
-/// thread after [`HELPER_IDLE`] without finding work (a deadlock of that
+/// thread after 2 ms (`HELPER_IDLE`) without finding work (a deadlock of that
 /// kind leaves no work to find). When no thread takes the helper, `join`
 /// runs it after `f`, and it returns at once.
 pub fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
