@@ -61,10 +61,6 @@ impl Cholesky {
         Some(Cholesky { n, l: a })
     }
 
-    pub fn n(&self) -> usize {
-        self.n
-    }
-
     /// Overwrites `x` (the right-hand side) with `A^-1 x`.
     pub fn solve_in_place(&self, x: &mut [f64]) {
         let n = self.n;

@@ -51,10 +51,8 @@ pub struct RowSink<'a> {
     row: u32,
     row_start: usize,
     pushed: usize,
-    cols: &'a mut Vec<u32>,
-    weights: &'a mut Vec<f32>,
-    /// `position[c]`: index in `cols` of column c in the current row (valid
-    /// when `>= row_start`).
+    block: &'a mut RowBlock,
+    /// See [`RowBlock::add`].
     position: &'a mut [u32],
     /// Entries on the diagonal, subtracted from it in push order.
     on_diagonal: &'a mut Vec<f32>,
@@ -68,14 +66,7 @@ impl RowSink<'_> {
             self.on_diagonal.push(w);
             return;
         }
-        let pos = self.position[c as usize];
-        if pos != u32::MAX && pos as usize >= self.row_start {
-            self.weights[pos as usize] += w;
-        } else {
-            self.position[c as usize] = self.cols.len() as u32;
-            self.cols.push(c);
-            self.weights.push(w);
-        }
+        self.block.add(self.position, self.row_start, c, w);
     }
 
     pub fn extend(&mut self, entries: impl IntoIterator<Item = (u32, f32)>) {
@@ -122,6 +113,23 @@ impl RowBlock {
             diag: Vec::with_capacity(rows),
         }
     }
+
+    /// Adds `w` at column `c` of the row being built, which starts at entry
+    /// `row_start`: to the column's entry if the row has one, else as a new
+    /// entry. `position[c]` holds the index of column c's latest entry (a
+    /// `u32::MAX`-filled marker array, one per block, never reset: an index
+    /// before `row_start` belongs to an earlier row).
+    #[inline(always)]
+    pub fn add(&mut self, position: &mut [u32], row_start: usize, c: u32, w: f32) {
+        let pos = position[c as usize];
+        if pos != u32::MAX && pos as usize >= row_start {
+            self.weights[pos as usize] += w;
+        } else {
+            position[c as usize] = self.cols.len() as u32;
+            self.cols.push(c);
+            self.weights.push(w);
+        }
+    }
 }
 
 impl Csr {
@@ -149,8 +157,7 @@ impl Csr {
                         row: i as u32,
                         row_start,
                         pushed: 0,
-                        cols: &mut block.cols,
-                        weights: &mut block.weights,
+                        block: &mut block,
                         position: &mut position,
                         on_diagonal: &mut on_diagonal,
                     };
@@ -468,15 +475,8 @@ fn galerkin(a: &Csr, agg: &[u32], members: &Members, nc: usize) -> Csr {
                         let h = agg[j as usize];
                         if h as usize == g {
                             d -= x as f64;
-                            continue;
-                        }
-                        let pos = position[h as usize];
-                        if pos != u32::MAX && pos as usize >= row_start {
-                            rows.weights[pos as usize] += x;
                         } else {
-                            position[h as usize] = rows.cols.len() as u32;
-                            rows.cols.push(h);
-                            rows.weights.push(x);
+                            rows.add(&mut position, row_start, h, x);
                         }
                     }
                 }

@@ -182,8 +182,7 @@ impl DiffusionSystem {
                     fixed_lens,
                     fixed_cols,
                 } = &mut part;
-                // `position[c]`: slot of column c in the current row when
-                // at or after `row_start`.
+                // See `RowBlock::add`.
                 let mut position = vec![u32::MAX; nf];
                 for u in start..end {
                     let m = free.nodes[u] as usize;
@@ -202,14 +201,7 @@ impl DiffusionSystem {
                         } else if c as usize == u {
                             on_diagonal += 1;
                         } else {
-                            let pos = position[c as usize];
-                            if pos != u32::MAX && pos as usize >= row_start {
-                                rows.weights[pos as usize] += 1.0;
-                            } else {
-                                position[c as usize] = rows.cols.len() as u32;
-                                rows.cols.push(c);
-                                rows.weights.push(1.0);
-                            }
+                            rows.add(&mut position, row_start, c, 1.0);
                         }
                     }
                     degree += out.count();
