@@ -30,7 +30,6 @@ fn main() {
         },
         other => panic!("unknown setting {other}"),
     };
-    opts.threads = threads;
     if let Some(t) = args.get(4).and_then(|r| r.parse().ok()) {
         opts.tolerance = t;
     }
@@ -58,10 +57,15 @@ fn main() {
             (depth, calib, lm)
         })
         .collect();
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(t) = threads {
+        pool = pool.num_threads(t);
+    }
+    let pool = pool.build().expect("thread pool");
     let mut sums = [0.0f64; 5];
     for _ in 0..reps {
         for (d, c, l) in &frames {
-            let r = correct(d, c, l, &opts).unwrap().diagnostics;
+            let r = pool.install(|| correct(d, c, l, &opts).unwrap().diagnostics);
             sums[0] += r.ms_select;
             sums[1] += r.ms_graph;
             sums[2] += r.ms_solve;

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use plpp::api::proto as pb;
-use plpp::service::Config;
+use plpp::server::Config;
 
 #[derive(Parser)]
 struct Args {
@@ -117,8 +117,8 @@ async fn main() {
         c.max_queue_delay_ms = delay;
         c.intra_op_threads = a.threads;
         c.queue_capacity = 64;
-        let server = plpp::service::start(&c).await.expect("server");
-        while !server.pipeline.batcher.is_ready() {
+        let server = plpp::server::start(&c).await.expect("server");
+        while !server.engine.batcher.is_ready() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
         let url = format!("http://{}", server.grpc_addr);

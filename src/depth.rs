@@ -129,29 +129,13 @@ impl DepthMap {
         out
     }
 
-    /// Decodes a 2-D `.npy` array of float32 or float64.
+    /// Decodes a 2-D `.npy` array of float32 or float64 (C or Fortran
+    /// order). The header is checked against the bytes received before
+    /// anything is allocated (see [`crate::npy`]).
     pub fn from_npy(field: &str, bytes: &[u8]) -> Result<Self> {
-        use ndarray_npy::ReadNpyExt;
-        let cursor = std::io::Cursor::new(bytes);
-        match ndarray::Array2::<f32>::read_npy(cursor) {
-            Ok(a) => Self::from_array(field, a),
-            Err(_) => {
-                let a =
-                    ndarray::Array2::<f64>::read_npy(std::io::Cursor::new(bytes)).map_err(|e| {
-                        Error::invalid(field, format!("not a 2-D float32/float64 .npy: {e}"))
-                    })?;
-                Self::from_array(field, a.mapv(|v| v as f32))
-            }
-        }
-    }
-
-    fn from_array(field: &str, a: ndarray::Array2<f32>) -> Result<Self> {
-        let (h, w) = a.dim();
-        if h == 0 || w == 0 {
-            return Err(Error::invalid(field, "empty array"));
-        }
-        let data = a.as_standard_layout().iter().copied().collect();
-        DepthMap::from_vec(w, h, data)
+        let a = crate::npy::parse(field, bytes)?;
+        let (h, w) = a.shape;
+        DepthMap::from_vec(w, h, a.to_f32_row_major())
     }
 
     /// Reads `.npy` or 16-bit `.png` by extension.

@@ -26,6 +26,10 @@ pub enum Error {
     /// The stereo model failed to load or run.
     #[error("model: {0}")]
     Model(String),
+    /// A failure that is neither the caller's nor the model's: a worker
+    /// that panicked or stopped, a server that could not start.
+    #[error("internal: {0}")]
+    Internal(String),
 }
 
 impl Error {

@@ -63,6 +63,17 @@ impl RgbImage {
         Self::decode(&path.display().to_string(), &bytes)
     }
 
+    /// Encodes as an 8-bit RGB PNG.
+    pub fn to_png(&self) -> Result<Vec<u8>> {
+        let img =
+            image::RgbImage::from_raw(self.width as u32, self.height as u32, self.data.clone())
+                .ok_or_else(|| Error::invalid("image", "data does not fill width x height x 3"))?;
+        let mut out = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut out), image::ImageFormat::Png)
+            .map_err(|e| Error::invalid("image", format!("PNG encoding failed: {e}")))?;
+        Ok(out)
+    }
+
     /// The colour of pixel (u, v).
     #[inline]
     pub fn pixel(&self, u: usize, v: usize) -> [u8; 3] {

@@ -5,7 +5,9 @@
 
 use std::path::Path;
 
+use crate::depth::DepthMap;
 use crate::error::{Error, Result};
+use crate::rgb::RgbImage;
 
 /// The scene, in the rectified camera frame (x right, y down, z forward).
 const CAMERA_HEIGHT: f64 = 1.65;
@@ -88,33 +90,45 @@ fn render(
     (img, depth)
 }
 
-/// Writes frame `000000` of the scene into `dir` (image_2, image_3,
-/// velodyne, calib) and returns the true depth of the left image.
-pub fn write_sample(dir: &Path, width: usize, height: usize) -> Result<Vec<f32>> {
-    if !(320..=4096).contains(&width) || !(256..=2048).contains(&height) {
+/// One rendered frame of the scene, in memory.
+pub struct SyntheticFrame {
+    /// Left (camera 2) and right (camera 3) views, RGB8.
+    pub left: RgbImage,
+    pub right: RgbImage,
+    /// True depth of every left pixel (0: sky).
+    pub truth: DepthMap,
+    /// The 64-beam scan, LiDAR frame: x, y, z, reflectance.
+    pub scan: Vec<[f32; 4]>,
+    /// KITTI object-format calibration text.
+    pub calib: String,
+}
+
+impl SyntheticFrame {
+    /// The scan as KITTI `.bin` bytes.
+    pub fn scan_bytes(&self) -> Vec<u8> {
+        self.scan
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect()
+    }
+}
+
+/// Renders the scene at `width x height` (width 64..4096, height 64..2048).
+pub fn render_frame(width: usize, height: usize) -> Result<SyntheticFrame> {
+    if !(64..=4096).contains(&width) || !(64..=2048).contains(&height) {
         return Err(Error::invalid(
             "size",
-            format!("{width}x{height}: width 320..4096, height 256..2048"),
+            format!("{width}x{height}: width 64..4096, height 64..2048"),
         ));
     }
     let (cu, cv) = (width as f64 / 2.0, height as f64 * 0.46);
     // Camera 2 at the rectified origin, camera 3 one baseline to its right.
     let (left, truth) = render(width, height, cu, cv, 0.0);
     let (right, _) = render(width, height, cu, cv, BASELINE);
-    for sub in ["image_2", "image_3", "velodyne", "calib"] {
-        let p = dir.join(sub);
-        std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
-    }
-    let save = |img: &image::RgbImage, sub: &str| {
-        let p = dir.join(sub).join("000000.png");
-        img.save(&p)
-            .map_err(|e| Error::invalid(p.display().to_string(), e.to_string()))
-    };
-    save(&left, "image_2")?;
-    save(&right, "image_3")?;
     // LiDAR at the camera origin, x forward, y left, z up: HDL-64E-like
     // beams every 0.4 degrees from -24.8 to +2 degrees, 0.16 degree steps.
-    let mut points = Vec::new();
+    let mut scan = Vec::new();
     for beam in 0..64 {
         let e = (2.0 - 0.4 * beam as f64 - 0.2).to_radians();
         for step in 0..1125 {
@@ -123,7 +137,7 @@ pub fn write_sample(dir: &Path, width: usize, height: usize) -> Result<Vec<f32>>
             let cam = [-velo[1], -velo[2], velo[0]];
             if let Some((t, _)) = hit([0.0, 0.0, 0.0], cam) {
                 if t < 120.0 {
-                    points.push([
+                    scan.push([
                         (t * velo[0]) as f32,
                         (t * velo[1]) as f32,
                         (t * velo[2]) as f32,
@@ -133,7 +147,6 @@ pub fn write_sample(dir: &Path, width: usize, height: usize) -> Result<Vec<f32>>
             }
         }
     }
-    crate::kitti::write_scan(&dir.join("velodyne").join("000000.bin"), &points)?;
     let p = |tx: f64| {
         format!(
             "{FOCAL:e} 0 {cu:e} {:e} 0 {FOCAL:e} {cv:e} 0 0 0 1 0",
@@ -147,15 +160,47 @@ pub fn write_sample(dir: &Path, width: usize, height: usize) -> Result<Vec<f32>>
         p(0.0),
         p(BASELINE)
     );
+    let rgb = |img: image::RgbImage| RgbImage {
+        width,
+        height,
+        data: img.into_raw(),
+    };
+    Ok(SyntheticFrame {
+        left: rgb(left),
+        right: rgb(right),
+        truth: DepthMap::from_vec(width, height, truth)?,
+        scan,
+        calib,
+    })
+}
+
+/// Writes frame `000000` of the scene into `dir` (image_2, image_3,
+/// velodyne, calib) and returns the true depth of the left image.
+pub fn write_sample(dir: &Path, width: usize, height: usize) -> Result<Vec<f32>> {
+    if !(320..=4096).contains(&width) || !(256..=2048).contains(&height) {
+        return Err(Error::invalid(
+            "size",
+            format!("{width}x{height}: width 320..4096, height 256..2048"),
+        ));
+    }
+    let f = render_frame(width, height)?;
+    for sub in ["image_2", "image_3", "velodyne", "calib"] {
+        let p = dir.join(sub);
+        std::fs::create_dir_all(&p).map_err(|e| Error::io(&p, e))?;
+    }
+    for (img, sub) in [(&f.left, "image_2"), (&f.right, "image_3")] {
+        let p = dir.join(sub).join("000000.png");
+        std::fs::write(&p, img.to_png()?).map_err(|e| Error::io(&p, e))?;
+    }
+    crate::kitti::write_scan(&dir.join("velodyne").join("000000.bin"), &f.scan)?;
     let cp = dir.join("calib").join("000000.txt");
-    std::fs::write(&cp, calib).map_err(|e| Error::io(&cp, e))?;
-    Ok(truth)
+    std::fs::write(&cp, &f.calib).map_err(|e| Error::io(&cp, e))?;
+    Ok(f.truth.data)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::depth::DepthMap;
     use crate::kitti::{read_object_calib, read_scan};
     use crate::lidar::{project_to_depth, ProjectionOptions};
 

@@ -9,9 +9,9 @@ use plpp::gdc::eval::{evaluate, EvalReport};
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
 
-fn run(opts: &GdcOptions) -> Option<EvalReport> {
-    let kitti = support::kitti_root()?;
-    let reference = support::reference_root()?;
+fn run(test: &str, opts: &GdcOptions) -> Option<EvalReport> {
+    let kitti = support::kitti(test)?;
+    let reference = support::reference(test)?;
     Some(
         evaluate(
             &kitti.join("odometry"),
@@ -33,13 +33,13 @@ fn change(r: &EvalReport, bin: usize) -> f64 {
 
 #[test]
 fn paper_mode_reproduces_the_published_code() {
-    let Some(report) = run(&GdcOptions::paper()) else {
-        return support::skip(
-            "paper_mode_reproduces_the_published_code",
-            "KITTI frames or reference maps",
-        );
+    let Some(report) = run(
+        "paper_mode_reproduces_the_published_code",
+        &GdcOptions::paper(),
+    ) else {
+        return;
     };
-    let reference = support::reference_root()
+    let reference = support::reference("paper_mode_reproduces_the_published_code")
         .unwrap()
         .join("reference_gdc_pooled.json");
     let published: serde_json::Value =
@@ -67,11 +67,11 @@ fn paper_mode_reproduces_the_published_code() {
 
 #[test]
 fn default_mode_meets_the_accuracy_targets() {
-    let Some(report) = run(&GdcOptions::default()) else {
-        return support::skip(
-            "default_mode_meets_the_accuracy_targets",
-            "KITTI frames or reference maps",
-        );
+    let Some(report) = run(
+        "default_mode_meets_the_accuracy_targets",
+        &GdcOptions::default(),
+    ) else {
+        return;
     };
     eprintln!("{report}");
     for (bin, target) in [(1, -6.0), (2, -20.0), (3, -6.0), (4, -3.0)] {

@@ -8,8 +8,8 @@ use plpp::lidar::{elevation_deg, project_to_depth, BeamFilter, ProjectionOptions
 use plpp::rgb::RgbImage;
 use plpp::stats::{range_stats, DEFAULT_EDGES};
 
-fn frames() -> Option<Vec<plpp::kitti::FramePaths>> {
-    let root = support::kitti_root()?;
+fn frames(test: &str) -> Option<Vec<plpp::kitti::FramePaths>> {
+    let root = support::kitti(test)?;
     let mut out = Vec::new();
     for sub in ["object", "odometry"] {
         let ds = Dataset::new(root.join(sub));
@@ -22,11 +22,8 @@ fn frames() -> Option<Vec<plpp::kitti::FramePaths>> {
 
 #[test]
 fn calibrations_parse_with_the_documented_baselines() {
-    let Some(frames) = frames() else {
-        return support::skip(
-            "calibrations_parse_with_the_documented_baselines",
-            "KITTI frames",
-        );
+    let Some(frames) = frames("calibrations_parse_with_the_documented_baselines") else {
+        return;
     };
     assert_eq!(frames.len(), 41);
     for f in &frames {
@@ -47,11 +44,8 @@ fn calibrations_parse_with_the_documented_baselines() {
 
 #[test]
 fn four_beam_scan_has_points_in_exactly_four_bands() {
-    let Some(frames) = frames() else {
-        return support::skip(
-            "four_beam_scan_has_points_in_exactly_four_bands",
-            "KITTI frames",
-        );
+    let Some(frames) = frames("four_beam_scan_has_points_in_exactly_four_bands") else {
+        return;
     };
     for f in frames.iter().step_by(4) {
         let scan = read_scan(&f.velodyne).unwrap();
@@ -76,11 +70,8 @@ fn grey(img: &RgbImage, u: usize, v: usize) -> f32 {
 
 #[test]
 fn projected_lidar_agrees_with_stereo_block_matching() {
-    let Some(frames) = frames() else {
-        return support::skip(
-            "projected_lidar_agrees_with_stereo_block_matching",
-            "KITTI frames",
-        );
+    let Some(frames) = frames("projected_lidar_agrees_with_stereo_block_matching") else {
+        return;
     };
     let mut pooled = Vec::new();
     for f in frames.iter().step_by(10) {
@@ -176,11 +167,9 @@ fn projected_lidar_agrees_with_stereo_block_matching() {
 
 #[test]
 fn statistics_match_a_straightforward_computation() {
-    let (Some(kitti), Some(reference)) = (support::kitti_root(), support::reference_root()) else {
-        return support::skip(
-            "statistics_match_a_straightforward_computation",
-            "KITTI frames or reference maps",
-        );
+    let test = "statistics_match_a_straightforward_computation";
+    let (Some(kitti), Some(reference)) = (support::kitti(test), support::reference(test)) else {
+        return;
     };
     let ds = Dataset::new(kitti.join("odometry"));
     for id in ["000000", "050004"] {

@@ -16,28 +16,28 @@
 //! * the depth agrees with the projected LiDAR within PSMNet's known error;
 //! * with 4-beam LiDAR, GDC beats the stereo depth at 20-50 m.
 
-mod common;
+mod support;
 
 use plpp::api::proto as pb;
 
 #[tokio::test]
 async fn psmnet_on_one_frame_matches_reference_and_lidar() {
     let test = "psmnet_on_one_frame_matches_reference_and_lidar";
-    let (Some(k), Some(refdir)) = (common::kitti(test), common::reference(test)) else {
+    let (Some(k), Some(refdir)) = (support::kitti(test), support::reference(test)) else {
         return;
     };
-    if !common::ort(test) {
+    if !support::ort(test) {
         return;
     }
-    let s = common::start_tiny(|c| {
+    let s = support::start_tiny(|c| {
         c.model = None; // the built-in default model
         c.no_warmup = true;
         c.intra_op_threads = 0;
         c.gdc_workers = 2;
     })
     .await;
-    let f = common::frame(&k, "000000");
-    let mut req = common::estimate_request(&f, true);
+    let f = support::kitti_frame(&k, "000000");
+    let mut req = support::estimate_request(&f, true);
     req.ground_truth_points = f.velodyne.clone();
     req.options = Some(pb::Options {
         simulate_beams: 4,
@@ -47,7 +47,7 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
         }),
         ..Default::default()
     });
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let r = client.estimate(req).await.expect("estimate").into_inner();
     assert_eq!(r.model_name, "psmnet-kitti2015");
     eprintln!("timings: {:?}", r.timings);
@@ -74,7 +74,7 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
         e
     };
     // same model file, Python pre-/post-processing
-    let e = rel_diffs(&common::root().join("models/reference/000000.npy"));
+    let e = rel_diffs(&support::root().join("models/reference/000000.npy"));
     let worst = e.last().copied().unwrap_or(f64::INFINITY);
     eprintln!(
         "vs models/reference (this model, Python): max relative difference {worst:.3e} over {} pixels",
@@ -85,7 +85,7 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
         "max relative difference {worst}"
     );
     // the official maxdisp-192 network (see the module comment)
-    let e = rel_diffs(&refdir.join("000000.npy"));
+    let e = rel_diffs(&refdir.join("psmnet_depth/000000.npy"));
     let median = e[e.len() / 2];
     let far = e.iter().filter(|x| **x > 0.1).count() as f64 / e.len() as f64;
     eprintln!(

@@ -3,7 +3,7 @@
 //! `max_queue_delay` holds requests in the queue long enough to act on them
 //! with the fast tiny model.
 
-mod common;
+mod support;
 
 use std::time::Duration;
 
@@ -11,24 +11,21 @@ use serde_json::Value;
 
 #[tokio::test]
 async fn concurrent_requests_are_batched() {
-    let Some(k) = common::kitti("concurrent_requests_are_batched") else {
-        return;
-    };
-    if !common::ort("concurrent_requests_are_batched") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 4;
         c.max_queue_delay_ms = 400;
     })
     .await;
     // two frame sizes in one batch: 1241x376 and 1226x370
-    let frames = [common::frame(&k, "000000"), common::frame(&k, "040004")];
+    let frames = [
+        support::synthetic_frame(),
+        support::synthetic_frame_sized(1226, 370),
+    ];
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let mut tasks = Vec::new();
     for i in 0..4 {
-        let form = common::form(&frames[i % 2], false, None);
+        let form = support::form(&frames[i % 2], false, None);
         let (http, url) = (http.clone(), url.clone());
         tasks.push(tokio::spawn(async move {
             let r = http.post(url).multipart(form).send().await.unwrap();
@@ -41,9 +38,9 @@ async fn concurrent_requests_are_batched() {
         let j = t.await.unwrap();
         sizes.push(j["timings"]["batch_size"].as_u64().unwrap());
     }
-    let m = common::metrics(s.http_addr).await;
-    let runs = common::metric(&m, "plpp_batch_size_count");
-    let singles = common::metric(&m, r#"plpp_batch_size_bucket{le="1"}"#);
+    let m = support::metrics(s.http_addr).await;
+    let runs = support::metric(&m, "plpp_batch_size_count");
+    let singles = support::metric(&m, r#"plpp_batch_size_bucket{le="1"}"#);
     assert!(
         runs < 4.0 && singles < runs,
         "batches: {runs} runs, {singles} of size 1; {sizes:?}"
@@ -55,24 +52,18 @@ async fn concurrent_requests_are_batched() {
 
 #[tokio::test]
 async fn full_queue_refuses_at_once_with_retry_after() {
-    let Some(k) = common::kitti("full_queue_refuses") else {
-        return;
-    };
-    if !common::ort("full_queue_refuses") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 8;
         c.max_queue_delay_ms = 1500;
         c.queue_capacity = 2;
     })
     .await;
-    let f = common::frame(&k, "000000");
+    let f = support::synthetic_frame();
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let mut waiting = Vec::new();
     for _ in 0..2 {
-        let (http, url, form) = (http.clone(), url.clone(), common::form(&f, false, None));
+        let (http, url, form) = (http.clone(), url.clone(), support::form(&f, false, None));
         waiting.push(tokio::spawn(async move {
             http.post(url)
                 .multipart(form)
@@ -83,12 +74,12 @@ async fn full_queue_refuses_at_once_with_retry_after() {
         }));
     }
     let depth =
-        common::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
+        support::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
     assert_eq!(depth, 2.0);
     let t0 = std::time::Instant::now();
     let r = http
         .post(&url)
-        .multipart(common::form(&f, false, None))
+        .multipart(support::form(&f, false, None))
         .send()
         .await
         .unwrap();
@@ -102,9 +93,9 @@ async fn full_queue_refuses_at_once_with_retry_after() {
         t0.elapsed()
     );
     // gRPC says the same
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let e = client
-        .estimate(common::estimate_request(&f, false))
+        .estimate(support::estimate_request(&f, false))
         .await
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::ResourceExhausted);
@@ -112,9 +103,9 @@ async fn full_queue_refuses_at_once_with_retry_after() {
     for w in waiting {
         assert_eq!(w.await.unwrap(), 200);
     }
-    let m = common::metrics(s.http_addr).await;
+    let m = support::metrics(s.http_addr).await;
     assert_eq!(
-        common::metric(&m, r#"plpp_dropped_total{reason="queue_full"}"#),
+        support::metric(&m, r#"plpp_dropped_total{reason="queue_full"}"#),
         2.0
     );
     s.shutdown();
@@ -123,22 +114,16 @@ async fn full_queue_refuses_at_once_with_retry_after() {
 
 #[tokio::test]
 async fn passed_deadline_is_dropped_before_the_model() {
-    let Some(k) = common::kitti("passed_deadline_is_dropped") else {
-        return;
-    };
-    if !common::ort("passed_deadline_is_dropped") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 8;
         c.max_queue_delay_ms = 600;
     })
     .await;
-    let f = common::frame(&k, "000000");
+    let f = support::synthetic_frame();
     let r = reqwest::Client::new()
         .post(format!("http://{}/v1/estimate", s.http_addr))
         .header("x-request-timeout-ms", "150")
-        .multipart(common::form(&f, false, None))
+        .multipart(support::form(&f, false, None))
         .send()
         .await
         .unwrap();
@@ -147,14 +132,14 @@ async fn passed_deadline_is_dropped_before_the_model() {
     assert_eq!(j["error"]["code"], "DEADLINE_EXCEEDED");
     // gRPC: the grpc-timeout header as a client sends it (set here by hand,
     // so that the client does not race the server with its own timer)
-    let mut client = common::grpc_client(s.grpc_addr).await;
-    let mut req = tonic::Request::new(common::estimate_request(&f, false));
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let mut req = tonic::Request::new(support::estimate_request(&f, false));
     req.metadata_mut()
         .insert("grpc-timeout", "150m".parse().unwrap());
     let e = client.estimate(req).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
     // when the batch window closes, both are dropped, not run
-    let dropped = common::wait_metric(
+    let dropped = support::wait_metric(
         s.http_addr,
         r#"plpp_dropped_total{reason="deadline"}"#,
         2.0,
@@ -162,34 +147,28 @@ async fn passed_deadline_is_dropped_before_the_model() {
     )
     .await;
     assert_eq!(dropped, 2.0);
-    let m = common::metrics(s.http_addr).await;
+    let m = support::metrics(s.http_addr).await;
     // only the warm-up ran the model (it is not a batch)
-    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    assert_eq!(support::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
     s.shutdown();
     s.wait().await.unwrap();
 }
 
 #[tokio::test]
 async fn cancelled_call_removes_its_queued_work() {
-    let Some(k) = common::kitti("cancelled_call_removes_work") else {
-        return;
-    };
-    if !common::ort("cancelled_call_removes_work") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 8;
         c.max_queue_delay_ms = 600;
     })
     .await;
-    let f = common::frame(&k, "000000");
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let f = support::synthetic_frame();
+    let mut client = support::grpc_client(s.grpc_addr).await;
     // no deadline sent: the client gives up by dropping the call (RST_STREAM)
-    let call = client.estimate(common::estimate_request(&f, false));
+    let call = client.estimate(support::estimate_request(&f, false));
     assert!(tokio::time::timeout(Duration::from_millis(200), call)
         .await
         .is_err());
-    let n = common::wait_metric(
+    let n = support::wait_metric(
         s.http_addr,
         r#"plpp_dropped_total{reason="cancelled"}"#,
         1.0,
@@ -197,29 +176,23 @@ async fn cancelled_call_removes_its_queued_work() {
     )
     .await;
     assert_eq!(n, 1.0);
-    let m = common::metrics(s.http_addr).await;
-    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
-    assert_eq!(common::metric(&m, "plpp_queue_depth"), 0.0);
+    let m = support::metrics(s.http_addr).await;
+    assert_eq!(support::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    assert_eq!(support::metric(&m, "plpp_queue_depth"), 0.0);
     s.shutdown();
     s.wait().await.unwrap();
 }
 
 #[tokio::test]
 async fn shutdown_drains_in_flight_work_and_stops_accepting() {
-    let Some(k) = common::kitti("shutdown_drains") else {
-        return;
-    };
-    if !common::ort("shutdown_drains") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 8;
         c.max_queue_delay_ms = 500;
     })
     .await;
-    let f = common::frame(&k, "000000");
+    let f = support::synthetic_frame();
     let url = format!("http://{}/v1/estimate", s.http_addr);
-    let form = common::form(&f, false, None);
+    let form = support::form(&f, false, None);
     let inflight = tokio::spawn(async move {
         reqwest::Client::new()
             .post(url)
@@ -230,7 +203,7 @@ async fn shutdown_drains_in_flight_work_and_stops_accepting() {
             .status()
     });
     let depth =
-        common::wait_metric(s.http_addr, "plpp_queue_depth", 1.0, Duration::from_secs(5)).await;
+        support::wait_metric(s.http_addr, "plpp_queue_depth", 1.0, Duration::from_secs(5)).await;
     assert_eq!(depth, 1.0);
     let http_addr = s.http_addr;
     s.shutdown();
@@ -251,29 +224,23 @@ async fn shutdown_drains_in_flight_work_and_stops_accepting() {
 
 #[tokio::test]
 async fn rest_client_that_hangs_up_removes_its_queued_work() {
-    let Some(k) = common::kitti("rest_client_hangs_up") else {
-        return;
-    };
-    if !common::ort("rest_client_hangs_up") {
-        return;
-    }
-    let s = common::start_tiny(|c| {
+    let s = support::start_fake(Default::default(), |c| {
         c.max_batch_size = 8;
         c.max_queue_delay_ms = 600;
     })
     .await;
-    let f = common::frame(&k, "000000");
+    let f = support::synthetic_frame();
     // the client gives up after 200 ms and closes the connection
     let r = reqwest::Client::builder()
         .timeout(Duration::from_millis(200))
         .build()
         .unwrap()
         .post(format!("http://{}/v1/estimate", s.http_addr))
-        .multipart(common::form(&f, false, None))
+        .multipart(support::form(&f, false, None))
         .send()
         .await;
     assert!(r.is_err());
-    let n = common::wait_metric(
+    let n = support::wait_metric(
         s.http_addr,
         r#"plpp_dropped_total{reason="cancelled"}"#,
         1.0,
@@ -281,8 +248,8 @@ async fn rest_client_that_hangs_up_removes_its_queued_work() {
     )
     .await;
     assert_eq!(n, 1.0);
-    let m = common::metrics(s.http_addr).await;
-    assert_eq!(common::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
+    let m = support::metrics(s.http_addr).await;
+    assert_eq!(support::metric(&m, "plpp_batch_size_count"), 0.0, "{m}");
     s.shutdown();
     s.wait().await.unwrap();
 }

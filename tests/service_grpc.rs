@@ -1,22 +1,18 @@
-//! gRPC end to end against an in-process server on loopback (tiny model):
-//! Estimate, EstimateStream, Correct, GetModelInfo, health, bad input.
+//! gRPC end to end against an in-process server on loopback, on the fake
+//! stereo backend and synthetic frames (hermetic; one accuracy test uses
+//! the KITTI data): Estimate, EstimateStream, Correct, GetModelInfo,
+//! health, bad input.
 
-mod common;
+mod support;
 
 use plpp::api::proto as pb;
 use plpp::kitti::parse_object_calib;
 
 #[tokio::test]
 async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
-    let Some(k) = common::kitti("estimate_returns_depth_and_cloud") else {
-        return;
-    };
-    if !common::ort("estimate_returns_depth_and_cloud") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
-    let mut req = common::estimate_request(&f, true);
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
+    let mut req = support::estimate_request(&f, true);
     req.request_id = "frame-000000".into();
     req.options = Some(pb::Options {
         simulate_beams: 4,
@@ -27,10 +23,10 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
         }),
         ..Default::default()
     });
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let r = client.estimate(req).await.expect("estimate").into_inner();
     assert_eq!(r.request_id, "frame-000000");
-    assert_eq!(r.model_name, "tiny-random");
+    assert_eq!(r.model_name, "fake-disparity");
     let d = r.depth.expect("depth");
     assert_eq!((d.width, d.height), (1241, 376));
     assert_eq!(d.data.len(), 1241 * 376 * 4);
@@ -39,6 +35,12 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
         .chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect();
+    // Every pixel is the fake backend's closed-form depth for this fb.
+    let fb = parse_object_calib("calib", &f.calib).unwrap().fb() as f32;
+    for (i, &z) in depth.iter().enumerate() {
+        let want = plpp::stereo::fake::depth_at(i % 1241, i / 1241, 1241, 376, fb, 1.0, 80.0);
+        assert_eq!(z, want, "pixel {i}");
+    }
     let t = r.timings.expect("timings");
     assert!(
         t.model_ms > 0.0 && t.total_ms >= t.model_ms && t.batch_size == 1,
@@ -100,18 +102,15 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
 #[tokio::test]
 async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
     let test = "correct_with_4_beams_beats_stereo_at_20_to_50_m";
-    let (Some(k), Some(refdir)) = (common::kitti(test), common::reference(test)) else {
+    let (Some(k), Some(refdir)) = (support::kitti(test), support::reference(test)) else {
         return;
     };
-    if !common::ort(test) {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::kitti_frame(&k, "000000");
     let req = pb::CorrectRequest {
         request_id: "c1".into(),
         depth: Some(pb::DepthMap {
-            data: std::fs::read(refdir.join("000000.npy")).unwrap(),
+            data: std::fs::read(refdir.join("psmnet_depth/000000.npy")).unwrap(),
             ..Default::default()
         }),
         calib: Some(pb::Calibration {
@@ -127,7 +126,7 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
         }),
         left: None,
     };
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let r = client.correct(req).await.expect("correct").into_inner();
     assert!(r.corrected_depth.is_some(), "warnings: {:?}", r.warnings);
     let st = r.stats.unwrap();
@@ -164,17 +163,11 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
 
 #[tokio::test]
 async fn stream_answers_in_order_with_ids_and_in_band_errors() {
-    let Some(k) = common::kitti("stream_answers_in_order") else {
-        return;
-    };
-    if !common::ort("stream_answers_in_order") {
-        return;
-    }
-    let s = common::start_tiny(|c| c.max_queue_delay_ms = 50).await;
-    let f = common::frame(&k, "000000");
+    let s = support::start_fake(Default::default(), |c| c.max_queue_delay_ms = 50).await;
+    let f = support::synthetic_frame();
     let mut reqs = Vec::new();
     for i in 0..4 {
-        let mut r = common::estimate_request(&f, false);
+        let mut r = support::estimate_request(&f, false);
         r.request_id = format!("r{i}");
         if i == 2 {
             r.left = Some(pb::Image {
@@ -183,7 +176,7 @@ async fn stream_answers_in_order_with_ids_and_in_band_errors() {
         }
         reqs.push(r);
     }
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let mut out = client
         .estimate_stream(tokio_stream::iter(reqs))
         .await
@@ -211,20 +204,25 @@ async fn stream_answers_in_order_with_ids_and_in_band_errors() {
 
 #[tokio::test]
 async fn model_info_and_health() {
-    if !common::ort("model_info_and_health") {
-        return;
-    }
-    let s = common::start_tiny(|c| c.max_batch_size = 3).await;
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let s = support::start_fake(Default::default(), |c| c.max_batch_size = 3).await;
+    let mut client = support::grpc_client(s.grpc_addr).await;
     // the x-request-id metadata names a request that has no request_id
-    if let Some(k) = common::kitti("model_info_and_health") {
-        let f = common::frame(&k, "000000");
-        let mut req = tonic::Request::new(common::estimate_request(&f, false));
-        req.metadata_mut()
-            .insert("x-request-id", "from-metadata".parse().unwrap());
-        let r = client.estimate(req).await.unwrap().into_inner();
-        assert_eq!(r.request_id, "from-metadata");
-    }
+    let f = support::synthetic_frame();
+    let mut req = tonic::Request::new(support::estimate_request(&f, false));
+    req.metadata_mut()
+        .insert("x-request-id", "from-metadata".parse().unwrap());
+    let r = client.estimate(req).await.unwrap().into_inner();
+    assert_eq!(r.request_id, "from-metadata");
+    // ... and wins over the body's own id (the documented precedence)
+    let mut body = support::estimate_request(&f, false);
+    body.request_id = "from-body".into();
+    let mut req = tonic::Request::new(body.clone());
+    req.metadata_mut()
+        .insert("x-request-id", "from-metadata".parse().unwrap());
+    let r = client.estimate(req).await.unwrap().into_inner();
+    assert_eq!(r.request_id, "from-metadata");
+    let r = client.estimate(body).await.unwrap().into_inner();
+    assert_eq!(r.request_id, "from-body");
     let i = client
         .get_model_info(pb::GetModelInfoRequest {})
         .await
@@ -232,11 +230,15 @@ async fn model_info_and_health() {
         .into_inner();
     assert_eq!(
         (i.name.as_str(), i.kind.as_str()),
-        ("tiny-random", "psmnet")
+        ("fake-disparity", "psmnet")
+    );
+    assert_eq!(
+        (i.backend.as_str(), i.device.as_str(), i.precision.as_str()),
+        ("fake", "cpu", "fp32")
     );
     assert_eq!(
         (i.input_width, i.input_height, i.max_batch_size),
-        (1248, 384, 3)
+        (512, 256, 3)
     );
     assert_eq!(i.max_message_bytes, 64 << 20);
     let channel = tonic::transport::Channel::from_shared(format!("http://{}", s.grpc_addr))
@@ -270,16 +272,10 @@ async fn model_info_and_health() {
 
 #[tokio::test]
 async fn bad_input_gets_invalid_argument_naming_the_field() {
-    let Some(k) = common::kitti("bad_input_grpc") else {
-        return;
-    };
-    if !common::ort("bad_input_grpc") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
-    let f2 = common::frame(&k, "040004"); // 1226x370
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
+    let f2 = support::synthetic_frame_sized(1226, 370); // 1226x370
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let enc = |b: Vec<u8>| {
         Some(pb::Image {
             kind: Some(pb::image::Kind::Encoded(b)),
@@ -337,13 +333,13 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
         ),
     ];
     for (field, edit) in cases {
-        let mut req = common::estimate_request(&f, true);
+        let mut req = support::estimate_request(&f, true);
         edit(&mut req);
         let e = client.estimate(req).await.expect_err(field);
         assert_eq!(e.code(), tonic::Code::InvalidArgument, "{field}: {e:?}");
         assert!(e.message().contains(field), "{field}: {}", e.message());
     }
-    let mut req = common::estimate_request(&f, false);
+    let mut req = support::estimate_request(&f, false);
     req.calib = None;
     let e = client.estimate(req).await.unwrap_err();
     assert!(

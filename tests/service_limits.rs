@@ -1,23 +1,17 @@
 //! Message size limits: over the configured limit is a clear error on both
 //! front ends (here with a 3 MiB limit; the default is 64 MiB).
 
-mod common;
+mod support;
 
 use serde_json::Value;
 
 #[tokio::test]
 async fn over_the_message_limit_is_a_clear_error() {
-    let Some(k) = common::kitti("over_the_message_limit") else {
-        return;
-    };
-    if !common::ort("over_the_message_limit") {
-        return;
-    }
-    let s = common::start_tiny(|c| c.max_message_mb = 3).await;
-    let f = common::frame(&k, "000000"); // 2 x 0.8 MB of PNGs + a 1.9 MB scan: 3.5 MB
-    let mut client = common::grpc_client(s.grpc_addr).await;
+    let s = support::start_fake(Default::default(), |c| c.max_message_mb = 3).await;
+    let f = support::synthetic_frame(); // 2 x 0.8 MB of PNGs + a 1.9 MB scan: 3.5 MB
+    let mut client = support::grpc_client(s.grpc_addr).await;
     let e = client
-        .estimate(common::estimate_request(&f, true))
+        .estimate(support::estimate_request(&f, true))
         .await
         .unwrap_err();
     assert!(
@@ -28,7 +22,7 @@ async fn over_the_message_limit_is_a_clear_error() {
     );
     let r = reqwest::Client::new()
         .post(format!("http://{}/v1/estimate", s.http_addr))
-        .multipart(common::form(&f, true, None))
+        .multipart(support::form(&f, true, None))
         .send()
         .await
         .unwrap();
@@ -46,7 +40,7 @@ async fn over_the_message_limit_is_a_clear_error() {
     // under the limit the same server answers
     let r = reqwest::Client::new()
         .post(format!("http://{}/v1/estimate", s.http_addr))
-        .multipart(common::form(&f, false, None))
+        .multipart(support::form(&f, false, None))
         .send()
         .await
         .unwrap();

@@ -1,27 +1,22 @@
 //! REST end to end (reqwest, multipart exactly as `curl -F` sends it, and
-//! JSON) against an in-process server on loopback, tiny model.
+//! JSON) against an in-process server on loopback, on the fake backend and
+//! synthetic frames.
 
-mod common;
+mod support;
 
 use base64::Engine;
 use serde_json::Value;
 
 #[tokio::test]
 async fn multipart_estimate_returns_statistics_timings_and_payloads() {
-    let Some(k) = common::kitti("multipart_estimate") else {
-        return;
-    };
-    if !common::ort("multipart_estimate") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let r = http
         .post(&url)
         .header("x-request-id", "curl-1")
-        .multipart(common::form(
+        .multipart(support::form(
             &f,
             true,
             Some(r#"{"simulate_beams": 4, "gdc": false}"#),
@@ -33,7 +28,7 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
     assert_eq!(r.headers()["x-request-id"], "curl-1");
     let j: Value = r.json().await.unwrap();
     assert_eq!(j["request_id"], "curl-1");
-    assert_eq!(j["model_name"], "tiny-random");
+    assert_eq!(j["model_name"], "fake-disparity");
     let bins = j["stats"]["stereo_vs_lidar"]["bins"].as_array().unwrap();
     assert_eq!(bins.len(), 8);
     assert!(
@@ -65,7 +60,7 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
     ] {
         let r = http
             .post(format!("{url}?output={output}"))
-            .multipart(common::form(&f, false, None))
+            .multipart(support::form(&f, false, None))
             .send()
             .await
             .unwrap();
@@ -79,14 +74,8 @@ async fn multipart_estimate_returns_statistics_timings_and_payloads() {
 
 #[tokio::test]
 async fn json_estimate_with_base64_and_a_point_cloud_cap() {
-    let Some(k) = common::kitti("json_estimate") else {
-        return;
-    };
-    if !common::ort("json_estimate") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
     let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
     let body = serde_json::json!({
         "request_id": "json-1",
@@ -115,48 +104,42 @@ async fn json_estimate_with_base64_and_a_point_cloud_cap() {
 
 #[tokio::test]
 async fn bad_input_gets_400_with_the_field_named() {
-    let Some(k) = common::kitti("bad_input_rest") else {
-        return;
-    };
-    if !common::ort("bad_input_rest") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
-    let f = common::frame(&k, "000000");
-    let other = common::frame(&k, "040004");
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
+    let other = support::synthetic_frame_sized(1226, 370);
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
-    let corrupt = common::Frame {
+    let corrupt = support::Frame {
         left: b"GIF89a not really".to_vec(),
-        ..common::frame(&k, "000000")
+        ..support::synthetic_frame()
     };
-    let mismatch = common::Frame {
+    let mismatch = support::Frame {
         right: other.right.clone(),
-        ..common::frame(&k, "000000")
+        ..support::synthetic_frame()
     };
-    let bad_calib = common::Frame {
+    let bad_calib = support::Frame {
         calib: "P2: 1 0 0".into(),
-        ..common::frame(&k, "000000")
+        ..support::synthetic_frame()
     };
-    let bad_lidar = common::Frame {
+    let bad_lidar = support::Frame {
         velodyne: vec![1; 30],
-        ..common::frame(&k, "000000")
+        ..support::synthetic_frame()
     };
     let cases = [
-        (common::form(&corrupt, false, None), "left"),
-        (common::form(&mismatch, false, None), "right"),
-        (common::form(&bad_calib, false, None), "calib"),
-        (common::form(&bad_lidar, true, None), "lidar"),
+        (support::form(&corrupt, false, None), "left"),
+        (support::form(&mismatch, false, None), "right"),
+        (support::form(&bad_calib, false, None), "calib"),
+        (support::form(&bad_lidar, true, None), "lidar"),
         (
-            common::form(&f, true, Some(r#"{"simulate_beams": 5}"#)),
+            support::form(&f, true, Some(r#"{"simulate_beams": 5}"#)),
             "options.simulate_beams",
         ),
         (
-            common::form(&f, false, Some(r#"{"outputs": {"max_depth": 0}}"#)),
+            support::form(&f, false, Some(r#"{"outputs": {"max_depth": 0}}"#)),
             "options.outputs.max_depth",
         ),
         (
-            common::form(&f, false, Some(r#"{"simulate_beem": 4}"#)),
+            support::form(&f, false, Some(r#"{"simulate_beem": 4}"#)),
             "options",
         ),
     ];
@@ -177,7 +160,7 @@ async fn bad_input_gets_400_with_the_field_named() {
     }
     let r = http
         .post(format!("{url}?output=points_xyz"))
-        .multipart(common::form(&f, false, None))
+        .multipart(support::form(&f, false, None))
         .send()
         .await
         .unwrap();
@@ -190,10 +173,7 @@ async fn bad_input_gets_400_with_the_field_named() {
 
 #[tokio::test]
 async fn health_ready_metrics_and_openapi() {
-    if !common::ort("health_ready_metrics_and_openapi") {
-        return;
-    }
-    let s = common::start_tiny(|_| {}).await;
+    let s = support::start_fake(Default::default(), |_| {}).await;
     let base = format!("http://{}", s.http_addr);
     assert_eq!(
         reqwest::get(format!("{base}/healthz"))
@@ -243,7 +223,8 @@ async fn health_ready_metrics_and_openapi() {
         .json()
         .await
         .unwrap();
-    assert_eq!(model["name"], "tiny-random");
+    assert_eq!(model["name"], "fake-disparity");
+    assert_eq!(model["backend"], "fake");
     s.shutdown();
     s.wait().await.unwrap();
 }

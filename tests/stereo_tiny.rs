@@ -1,10 +1,10 @@
 //! The stereo session with the tiny committed model: contract check at load,
 //! batches of different image sizes, batching does not change results.
 
-mod common;
+mod support;
 
 use plpp::rgb::RgbImage;
-use plpp::stereo::{SessionConfig, StereoModel, StereoPair};
+use plpp::stereo::{OrtBackend, SessionConfig, StereoBackend, StereoPair};
 
 fn config() -> SessionConfig {
     SessionConfig {
@@ -22,11 +22,11 @@ fn textured(w: usize, h: usize, seed: u32) -> RgbImage {
 
 #[test]
 fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
-    if !common::ort("refuses_a_model_without_its_contract") {
+    if !support::ort("refuses_a_model_without_its_contract") {
         return;
     }
-    let path = common::root().join("tests/data/tiny_missing_metadata.onnx");
-    let e = StereoModel::load(&path, &config())
+    let path = support::root().join("tests/data/tiny_missing_metadata.onnx");
+    let e = OrtBackend::load(&path, &config())
         .err()
         .expect("refused")
         .to_string();
@@ -35,7 +35,7 @@ fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
         !e.contains("depth_max"),
         "only the missing keys are named: {e}"
     );
-    let e = StereoModel::load(&common::root().join("models/none.onnx"), &config())
+    let e = OrtBackend::load(&support::root().join("models/none.onnx"), &config())
         .err()
         .expect("refused")
         .to_string();
@@ -44,10 +44,10 @@ fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
 
 #[test]
 fn batch_of_two_sizes_matches_single_runs() {
-    if !common::ort("batch_of_two_sizes_matches_single_runs") {
+    if !support::ort("batch_of_two_sizes_matches_single_runs") {
         return;
     }
-    let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
+    let mut model = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
     assert_eq!(model.info().name, "tiny-random");
     let (a, b) = (textured(1241, 376, 1), textured(1226, 370, 2));
     let pa = StereoPair {
@@ -93,10 +93,10 @@ fn batch_of_two_sizes_matches_single_runs() {
 
 #[test]
 fn mismatched_pair_is_refused_naming_right() {
-    if !common::ort("mismatched_pair_is_refused_naming_right") {
+    if !support::ort("mismatched_pair_is_refused_naming_right") {
         return;
     }
-    let mut model = StereoModel::load(&common::tiny_model(), &config()).unwrap();
+    let mut model = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
     let (a, b) = (textured(640, 300, 1), textured(600, 300, 2));
     let e = model
         .infer(&[StereoPair {
@@ -111,10 +111,10 @@ fn mismatched_pair_is_refused_naming_right() {
 
 #[test]
 fn estimate_cli_writes_npy_and_png_of_the_image_size() {
-    let Some(k) = common::kitti("estimate_cli") else {
+    let Some(k) = support::kitti("estimate_cli") else {
         return;
     };
-    if !common::ort("estimate_cli") {
+    if !support::ort("estimate_cli") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -131,7 +131,7 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
             .arg("--out")
             .arg(&out)
             .arg("--model")
-            .arg(common::tiny_model())
+            .arg(support::tiny_model())
             .args(["--intra-op-threads", "1"])
             .status()
             .unwrap();
@@ -154,7 +154,7 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
         .arg("--out")
         .arg(dir.path().join("x.npy"))
         .arg("--model")
-        .arg(common::tiny_model())
+        .arg(support::tiny_model())
         .output()
         .unwrap();
     assert!(!out.status.success());

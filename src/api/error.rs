@@ -30,7 +30,7 @@ impl ErrorBody {
             Error::Invalid { field, .. } => ("INVALID_ARGUMENT", field.clone()),
             Error::Overloaded(_) => ("RESOURCE_EXHAUSTED", String::new()),
             Error::DeadlineExceeded(_) => ("DEADLINE_EXCEEDED", String::new()),
-            Error::Io { .. } | Error::Model(_) => ("INTERNAL", String::new()),
+            Error::Io { .. } | Error::Model(_) | Error::Internal(_) => ("INTERNAL", String::new()),
         };
         ErrorBody {
             code,
@@ -52,7 +52,9 @@ pub fn grpc_status(e: &Error) -> tonic::Status {
             s
         }
         Error::DeadlineExceeded(_) => tonic::Status::new(Code::DeadlineExceeded, msg),
-        Error::Io { .. } | Error::Model(_) => tonic::Status::new(Code::Internal, msg),
+        Error::Io { .. } | Error::Model(_) | Error::Internal(_) => {
+            tonic::Status::new(Code::Internal, msg)
+        }
     }
 }
 
@@ -82,7 +84,9 @@ impl IntoResponse for ApiError {
             Error::Invalid { .. } => StatusCode::BAD_REQUEST,
             Error::Overloaded(_) => StatusCode::TOO_MANY_REQUESTS,
             Error::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
-            Error::Io { .. } | Error::Model(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            Error::Io { .. } | Error::Model(_) | Error::Internal(_) => {
+                StatusCode::INTERNAL_SERVER_ERROR
+            }
         };
         let body = Envelope {
             error: ErrorBody::from_error(&self.0),

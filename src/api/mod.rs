@@ -1,48 +1,46 @@
-//! The front ends: gRPC (tonic) and REST (axum). They translate requests
-//! into `service::request` values, call the pipeline, and translate results
-//! and errors back; errors are mapped in exactly one place each
-//! ([`error::grpc_status`], [`error::ApiError`]).
+//! The front ends: gRPC (tonic) and REST (axum). Everything wire-shaped
+//! lives here: protobuf and JSON conversions, base64, multipart, OpenAPI
+//! schemas, artefact selection, model-info rendering. Both front ends run
+//! every request through one wrapper ([`call`]) and map errors in one place
+//! each ([`error::grpc_status`], [`error::ApiError`]).
 
+pub mod artefact;
+pub mod call;
 pub mod error;
 pub mod grpc;
+pub mod grpc_convert;
+pub mod model_info;
 pub mod openapi;
 pub mod proto;
 pub mod rest;
+pub mod rest_body;
+pub mod rest_json;
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::service::pipeline::Pipeline;
-use crate::service::Config;
+use crate::service::Engine;
+
+/// What the front ends need from the server's configuration.
+#[derive(Clone, Copy, Debug)]
+pub struct ApiSettings {
+    /// Largest request and response, each way (bytes).
+    pub max_message_bytes: usize,
+    /// Requests of one EstimateStream in flight at once.
+    pub stream_window: usize,
+}
 
 /// What both front ends share.
 #[derive(Clone)]
 pub struct State {
-    pub pipeline: Arc<Pipeline>,
-    pub config: Arc<Config>,
+    pub engine: Arc<Engine>,
+    pub settings: ApiSettings,
 }
 
 impl State {
-    pub fn new(pipeline: Arc<Pipeline>, config: Arc<Config>) -> Self {
-        State { pipeline, config }
+    pub fn new(engine: Arc<Engine>, settings: ApiSettings) -> Self {
+        State { engine, settings }
     }
-}
-
-static NEXT_ID: AtomicU64 = AtomicU64::new(1);
-
-/// The caller's request id, or a new one (`<process start hex>-<counter>`).
-pub fn request_id(given: &str) -> String {
-    if !given.is_empty() {
-        return given.chars().take(128).collect();
-    }
-    static EPOCH: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
-    let epoch = *EPOCH.get_or_init(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_secs())
-    });
-    format!("{epoch:x}-{}", NEXT_ID.fetch_add(1, Ordering::Relaxed))
 }
 
 /// Parses a gRPC `grpc-timeout` value (`<digits><unit>`, unit one of
@@ -76,7 +74,5 @@ mod tests {
         assert_eq!(grpc_deadline("3S", now), Some(now + Duration::from_secs(3)));
         assert_eq!(grpc_deadline("", now), None);
         assert_eq!(grpc_deadline("5x", now), None);
-        assert!(request_id("").contains('-'));
-        assert_eq!(request_id("abc"), "abc");
     }
 }

@@ -1,10 +1,15 @@
-//! The OpenAPI document served at `/openapi.json` (utoipa).
+//! The OpenAPI document served at `/openapi.json` (utoipa). The request
+//! options' schemas are derived from their serialised defaults, so the
+//! document lists every option, with its default, without a second copy of
+//! the option types.
 
+use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
+use utoipa::openapi::{RefOr, SchemaFormat};
 use utoipa::OpenApi;
 
 use super::error::ErrorBody;
-use super::rest::{CorrectJson, EstimateJson, ImageJson};
-use crate::service::request::{Options, OutputOptions};
+use super::rest_body::{CorrectJson, EstimateJson, ImageJson};
+use crate::service::{Options, OutputOptions};
 
 /// `{"error": {...}}`.
 #[derive(utoipa::ToSchema)]
@@ -27,18 +32,50 @@ pub struct ErrorEnvelope {
         super::rest::readyz,
         super::rest::metrics
     ),
-    components(schemas(
-        EstimateJson,
-        CorrectJson,
-        ImageJson,
-        Options,
-        OutputOptions,
-        ErrorBody,
-        ErrorEnvelope
-    ))
+    components(schemas(EstimateJson, CorrectJson, ImageJson, ErrorBody, ErrorEnvelope))
 )]
 struct ApiDoc;
 
+/// A schema for a JSON value: its type and, for leaves, its default.
+fn schema_of(v: &serde_json::Value) -> Schema {
+    use serde_json::Value as V;
+    let b = ObjectBuilder::new();
+    let b = match v {
+        V::Null => b.description(Some("optional; absent by default")),
+        V::Bool(_) => b.schema_type(Type::Boolean).default(Some(v.clone())),
+        V::Number(n) if n.is_f64() => b
+            .schema_type(Type::Number)
+            .format(Some(SchemaFormat::Custom("double".into())))
+            .default(Some(v.clone())),
+        V::Number(_) => b.schema_type(Type::Integer).default(Some(v.clone())),
+        V::String(_) => b.schema_type(Type::String).default(Some(v.clone())),
+        V::Array(_) => b.schema_type(Type::Array).default(Some(v.clone())),
+        V::Object(map) => {
+            let mut b = b.schema_type(Type::Object);
+            for (k, child) in map {
+                b = b.property(k, RefOr::T(schema_of(child)));
+            }
+            b
+        }
+    };
+    Schema::Object(b.build())
+}
+
 pub fn document() -> utoipa::openapi::OpenApi {
-    ApiDoc::openapi()
+    let mut doc = ApiDoc::openapi();
+    let components = doc.components.get_or_insert_with(Default::default);
+    for (name, value) in [
+        ("Options", serde_json::to_value(Options::default())),
+        (
+            "OutputOptions",
+            serde_json::to_value(OutputOptions::default()),
+        ),
+    ] {
+        if let Ok(v) = value {
+            components
+                .schemas
+                .insert(name.to_string(), RefOr::T(schema_of(&v)));
+        }
+    }
+    doc
 }

@@ -42,7 +42,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         depth.height,
         ProjectionOptions::default(),
     );
-    let out = correct(&depth, &calib, &sparse, &opts)?;
+    let out = a.gdc.run(|| correct(&depth, &calib, &sparse, &opts))??;
     out.depth.write(&a.out)?;
     eprintln!("{}", serde_json::to_string_pretty(&out.diagnostics)?);
     println!("corrected depth -> {}", a.out.display());

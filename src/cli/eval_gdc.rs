@@ -26,7 +26,9 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     let opts = a.gdc.options()?;
     let beams: BeamFilter = a.beams.parse()?;
-    let report = evaluate(&a.kitti, &a.depth_dir, &beams, &opts)?;
+    let report = a
+        .gdc
+        .run(|| evaluate(&a.kitti, &a.depth_dir, &beams, &opts))??;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

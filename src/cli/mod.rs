@@ -38,7 +38,7 @@ pub enum Command {
     /// Stereo pair -> depth map (.png or .npy) with the stereo model.
     Estimate(plpp::stereo::cli::EstimateArgs),
     /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
-    Serve(plpp::service::Config),
+    Serve(plpp::server::Config),
 }
 
 /// Runs the parsed command.
@@ -51,7 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::EvalGdc(a) => eval_gdc::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Estimate(a) => Ok(a.run()?),
-        Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::service::serve(c))?),
+        Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::server::serve(c))?),
     }
 }
 
@@ -89,12 +89,22 @@ impl GdcFlags {
                 b.extend(over);
             }
         }
-        let mut opts: plpp::gdc::GdcOptions =
+        let opts: plpp::gdc::GdcOptions =
             serde_json::from_value(base).map_err(|e| anyhow::anyhow!("--gdc-options: {e}"))?;
-        if self.threads.is_some() {
-            opts.threads = self.threads;
-        }
         opts.validate()?;
         Ok(opts)
+    }
+
+    /// Runs `f` on a pool of `--threads` threads (the global pool without
+    /// the flag).
+    pub fn run<T: Send>(&self, f: impl FnOnce() -> T + Send) -> anyhow::Result<T> {
+        match self.threads {
+            None => Ok(f()),
+            Some(0) => anyhow::bail!("--threads must be at least 1"),
+            Some(t) => Ok(rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build()?
+                .install(f)),
+        }
     }
 }

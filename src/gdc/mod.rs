@@ -113,7 +113,8 @@ pub struct Corrected {
 }
 
 /// Corrects `depth` with the sparse LiDAR depth map `lidar` (same size,
-/// 0 = no LiDAR).
+/// 0 = no LiDAR), on the current rayon pool: the caller chooses the threads
+/// (`pool.install`), and the result does not depend on how many.
 pub fn correct(
     depth: &DepthMap,
     calib: &Calibration,
@@ -130,20 +131,9 @@ pub fn correct(
             ),
         ));
     }
-    match opts.threads {
-        None => Ok(solve::with_standby_helper(|| {
-            correct_in_pool(depth, calib, lidar, opts)
-        })),
-        Some(t) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(t)
-                .build()
-                .map_err(|e| Error::invalid("gdc.threads", e.to_string()))?;
-            Ok(pool.install(|| {
-                solve::with_standby_helper(|| correct_in_pool(depth, calib, lidar, opts))
-            }))
-        }
-    }
+    Ok(solve::with_standby_helper(|| {
+        correct_in_pool(depth, calib, lidar, opts)
+    }))
 }
 
 /// Image-adjacent nodes are joined when their distance is under this

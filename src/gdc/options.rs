@@ -107,9 +107,6 @@ pub struct GdcOptions {
     pub max_iterations: usize,
     /// Step-1 regulariser (m^2) added to the centred neighbour variance.
     pub weight_epsilon: f64,
-    /// Worker threads; `None` uses the global pool. Results do not depend
-    /// on it.
-    pub threads: Option<usize>,
 }
 
 impl Default for GdcOptions {
@@ -134,7 +131,6 @@ impl Default for GdcOptions {
             tolerance: 1e-2,
             max_iterations: 2000,
             weight_epsilon: 1e-12,
-            threads: None,
         }
     }
 }
@@ -209,11 +205,6 @@ impl GdcOptions {
                 "max_iterations",
                 format!("{} not in 1..=1000000", self.max_iterations),
             );
-        }
-        if let Some(t) = self.threads {
-            if t == 0 || t > 256 {
-                return bad("threads", format!("{t} not in 1..=256"));
-            }
         }
         Ok(())
     }

@@ -356,10 +356,13 @@ fn bit_identical_for_any_thread_count_and_voxels_carry_corrections() {
                 band: None,
                 gate: 10.0,
                 voxel,
-                threads: Some(threads),
                 ..GdcOptions::default()
             };
-            results.push(correct(&stereo, &c, &lidar, &opts).unwrap());
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            results.push(pool.install(|| correct(&stereo, &c, &lidar, &opts).unwrap()));
         }
         for r in &results[1..] {
             assert!(r

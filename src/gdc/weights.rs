@@ -92,8 +92,15 @@ mod tests {
         let g = knn_graph(&pts, 10);
         let w = reconstruction_weights(&g, &depth, 1e-12);
         assert!(w.iter().all(|v| v.is_finite()));
-        let row0 = &w[0..10];
-        assert!(row0.iter().all(|&v| (v - 0.1).abs() < 1e-12) || g.row(0).any(|j| j == 7));
+        // Point 29's ten neighbours are points 19..=28, all at depth 5 like
+        // itself: every reconstruction is exact, and the minimum-norm one
+        // is uniform.
+        assert!(g.row(29).all(|j| (19..=28).contains(&j)));
+        let row = &w[29 * 10..30 * 10];
+        assert!(row.iter().all(|&v| (v - 0.1).abs() < 1e-12), "{row:?}");
+        // Point 0 sees the odd depth at point 7: weights still sum to 1.
+        assert!(g.row(0).any(|j| j == 7));
+        assert!((w[0..10].iter().sum::<f64>() - 1.0).abs() < 1e-9);
     }
 
     proptest! {

@@ -9,21 +9,22 @@
 //! Before a batch runs, a request whose caller has gone (its reply channel
 //! closed: cancelled call) is removed, and one whose deadline has passed is
 //! answered `DeadlineExceeded` without running. `capacity` bounds how many
-//! requests wait (collected or not); beyond it `submit` refuses at once.
+//! requests wait: each queued job carries one permit of a semaphore of that
+//! size, released when the model thread takes the job into a batch; with
+//! no permit left `submit` refuses at once.
 
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tokio::sync::oneshot;
+use tokio::sync::{oneshot, watch, OwnedSemaphorePermit, Semaphore};
 use tracing::{debug, info_span, warn};
 
 use super::metrics::Metrics;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::rgb::RgbImage;
-use crate::stereo::{ModelInfo, StereoModel, StereoPair};
+use crate::stereo::{BackendInfo, ModelInfo, StereoBackend, StereoPair};
 
 /// Batching settings.
 #[derive(Clone, Copy, Debug)]
@@ -50,6 +51,8 @@ struct Job {
     enqueued: Instant,
     reply: oneshot::Sender<Result<ModelOutput>>,
     span: tracing::Span,
+    /// The job's place in the queue; released when a batch takes it.
+    permit: Option<OwnedSemaphorePermit>,
 }
 
 /// The submitting side; cheap to clone. The model thread ends (after
@@ -57,19 +60,20 @@ struct Job {
 #[derive(Clone)]
 pub struct Batcher {
     tx: SyncSender<Job>,
-    pending: Arc<AtomicUsize>,
-    ready: Arc<AtomicBool>,
+    permits: Arc<Semaphore>,
+    ready: watch::Receiver<bool>,
     info: Arc<ModelInfo>,
+    backend: Arc<BackendInfo>,
     settings: BatchSettings,
     metrics: Arc<Metrics>,
 }
 
 impl Batcher {
-    /// Starts the model thread. With `warmup`, one model-size batch runs
-    /// first (the first run of a session is slow: allocations, kernel
-    /// choices); `is_ready` turns true after it.
+    /// Starts the model thread, which owns `model`. With `warmup`, one
+    /// model-size batch runs first (the first run of a session is slow:
+    /// allocations, kernel choices); readiness turns true after it.
     pub fn start(
-        model: StereoModel,
+        model: Box<dyn StereoBackend>,
         settings: BatchSettings,
         warmup: bool,
         metrics: Arc<Metrics>,
@@ -79,35 +83,42 @@ impl Batcher {
             capacity: settings.capacity.max(1),
             ..settings
         };
+        // The channel holds at most `capacity` jobs because every job holds
+        // one of `capacity` permits while it is in the channel.
         let (tx, rx) = mpsc::sync_channel(settings.capacity);
+        let (ready_tx, ready) = watch::channel(false);
         let batcher = Batcher {
             tx,
-            pending: Arc::new(AtomicUsize::new(0)),
-            ready: Arc::new(AtomicBool::new(false)),
+            permits: Arc::new(Semaphore::new(settings.capacity)),
+            ready,
             info: Arc::new(model.info().clone()),
+            backend: Arc::new(model.backend().clone()),
             settings,
             metrics,
         };
         let worker = Worker {
             model,
             settings,
-            pending: batcher.pending.clone(),
+            permits: batcher.permits.clone(),
             metrics: batcher.metrics.clone(),
         };
         // Publish the gauges at zero, so that a scrape before the first
         // request shows them.
         batcher.metrics.queue_depth(0);
         batcher.metrics.gdc_busy(0);
-        let ready = batcher.ready.clone();
         let handle = std::thread::Builder::new()
             .name("plpp-model".into())
-            .spawn(move || worker.run(rx, warmup, ready))
-            .map_err(|e| Error::Model(format!("cannot start the model thread: {e}")))?;
+            .spawn(move || worker.run(rx, warmup, ready_tx))
+            .map_err(|e| Error::Internal(format!("cannot start the model thread: {e}")))?;
         Ok((batcher, handle))
     }
 
     pub fn info(&self) -> &ModelInfo {
         &self.info
+    }
+
+    pub fn backend(&self) -> &BackendInfo {
+        &self.backend
     }
 
     pub fn settings(&self) -> BatchSettings {
@@ -116,25 +127,34 @@ impl Batcher {
 
     /// Model loaded and warmed up.
     pub fn is_ready(&self) -> bool {
-        self.ready.load(Ordering::Acquire)
+        *self.ready.borrow()
+    }
+
+    /// Turns true once, when the model thread is ready.
+    pub fn readiness(&self) -> watch::Receiver<bool> {
+        self.ready.clone()
     }
 
     /// Requests waiting for the model.
     pub fn pending(&self) -> usize {
-        self.pending.load(Ordering::Acquire)
+        self.settings.capacity - self.permits.available_permits()
     }
 
     /// Refuses early, before a request is decoded, when the queue is full
     /// (`submit` checks again: this is only to save the decoding work).
     pub fn check_capacity(&self) -> Result<()> {
-        if self.pending() >= self.settings.capacity {
+        if self.permits.available_permits() == 0 {
             self.metrics.dropped("queue_full");
-            return Err(Error::Overloaded(format!(
-                "{} requests already wait for the model",
-                self.settings.capacity
-            )));
+            return Err(self.overloaded());
         }
         Ok(())
+    }
+
+    fn overloaded(&self) -> Error {
+        Error::Overloaded(format!(
+            "{} requests already wait for the model",
+            self.settings.capacity
+        ))
     }
 
     /// Queues one pair and waits for its depth. Refuses at once with
@@ -150,18 +170,10 @@ impl Batcher {
         // one bad image would fail the whole batch.
         crate::rgb::check_pair(&left, &right)?;
         self.info.padded_size(&[(left.width, left.height)])?;
-        let cap = self.settings.capacity;
-        let reserved = self
-            .pending
-            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
-                (n < cap).then_some(n + 1)
-            });
-        if reserved.is_err() {
+        let Ok(permit) = self.permits.clone().try_acquire_owned() else {
             self.metrics.dropped("queue_full");
-            return Err(Error::Overloaded(format!(
-                "{cap} requests already wait for the model"
-            )));
-        }
+            return Err(self.overloaded());
+        };
         self.metrics.queue_depth(self.pending());
         let (reply, rx) = oneshot::channel();
         let job = Job {
@@ -172,31 +184,31 @@ impl Batcher {
             enqueued: Instant::now(),
             reply,
             span: tracing::Span::current(),
+            permit: Some(permit),
         };
         if let Err(e) = self.tx.try_send(job) {
-            self.pending.fetch_sub(1, Ordering::AcqRel);
             return Err(match e {
-                // Cannot happen while `pending` <= capacity, kept for safety.
-                TrySendError::Full(_) => Error::Overloaded("model queue full".into()),
+                // Cannot happen while each queued job holds a permit.
+                TrySendError::Full(_) => self.overloaded(),
                 TrySendError::Disconnected(_) => {
-                    Error::Model("the model thread has stopped".into())
+                    Error::Internal("the model thread has stopped".into())
                 }
             });
         }
         rx.await
-            .map_err(|_| Error::Model("the model thread dropped the request".into()))?
+            .map_err(|_| Error::Internal("the model thread dropped the request".into()))?
     }
 }
 
 struct Worker {
-    model: StereoModel,
+    model: Box<dyn StereoBackend>,
     settings: BatchSettings,
-    pending: Arc<AtomicUsize>,
+    permits: Arc<Semaphore>,
     metrics: Arc<Metrics>,
 }
 
 impl Worker {
-    fn run(mut self, rx: mpsc::Receiver<Job>, warmup: bool, ready: Arc<AtomicBool>) {
+    fn run(mut self, rx: mpsc::Receiver<Job>, warmup: bool, ready: watch::Sender<bool>) {
         if warmup {
             let info = self.model.info().clone();
             let blank = RgbImage {
@@ -215,7 +227,7 @@ impl Worker {
                 Err(e) => warn!(error = %e, "model warm-up failed"),
             }
         }
-        ready.store(true, Ordering::Release);
+        ready.send_replace(true);
         // recv fails only when every Batcher is gone and the queue is empty:
         // queued work is always finished first (graceful shutdown drains).
         while let Ok(first) = rx.recv() {
@@ -228,9 +240,11 @@ impl Worker {
                     Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => break,
                 }
             }
-            self.pending.fetch_sub(batch.len(), Ordering::AcqRel);
+            for job in &mut batch {
+                drop(job.permit.take());
+            }
             self.metrics
-                .queue_depth(self.pending.load(Ordering::Acquire));
+                .queue_depth(self.settings.capacity - self.permits.available_permits());
             self.run_batch(batch);
         }
         debug!("model thread: queue closed, exiting");

@@ -25,7 +25,7 @@ impl GdcPool {
             .num_threads(size)
             .thread_name(|i| format!("plpp-gdc-{i}"))
             .build()
-            .map_err(|e| Error::Model(format!("cannot start the GDC pool: {e}")))?;
+            .map_err(|e| Error::Internal(format!("cannot start the GDC pool: {e}")))?;
         Ok(GdcPool {
             pool,
             busy: Arc::new(AtomicUsize::new(0)),
@@ -56,10 +56,10 @@ impl GdcPool {
             let out = span.in_scope(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
             let n = busy.fetch_sub(1, Ordering::AcqRel) - 1;
             metrics.gdc_busy(n);
-            let _ =
-                tx.send(out.unwrap_or_else(|_| Err(Error::Model("a GDC worker panicked".into()))));
+            let _ = tx
+                .send(out.unwrap_or_else(|_| Err(Error::Internal("a GDC worker panicked".into()))));
         });
         rx.await
-            .map_err(|_| Error::Model("the GDC pool dropped the work".into()))?
+            .map_err(|_| Error::Internal("the GDC pool dropped the work".into()))?
     }
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::{resolve_model_path, OptLevel, SessionConfig, StereoModel, StereoPair};
+use super::{load_backend, resolve_model_path, OptLevel, SessionConfig, StereoPair};
 use crate::error::Result;
 use crate::rgb::RgbImage;
 
@@ -41,7 +41,7 @@ impl EstimateArgs {
             optimization: OptLevel::All,
             ..SessionConfig::default()
         };
-        let mut model = StereoModel::load(&resolve_model_path(self.model.clone()), &config)?;
+        let mut model = load_backend(&resolve_model_path(self.model.clone()), &config)?;
         let t0 = std::time::Instant::now();
         let pair = StereoPair {
             left: &left,

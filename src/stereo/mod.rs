@@ -1,22 +1,27 @@
-//! Stereo depth: an ONNX stereo model (PSMNet or SDN) run through ONNX Runtime.
+//! Stereo depth: an ONNX stereo model (PSMNet or SDN) behind a backend trait.
 //!
+//! * [`backend`] - the `StereoBackend` trait the service's model thread owns;
 //! * [`contract`] - the model contract (ONNX metadata), checked at load;
+//! * [`onnxruntime`] - the ONNX Runtime backend;
+//! * [`fake`] - a deterministic backend for tests (depth from a closed-form disparity);
 //! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
-//! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop);
-//! * [`session`] - the session wrapper that runs a batch.
+//! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop).
 
+pub mod backend;
 pub mod cli;
 pub mod contract;
+pub mod fake;
+pub mod onnxruntime;
 pub mod pad;
 pub mod runtime;
-pub mod session;
 
 use std::path::PathBuf;
 
+pub use backend::{BackendInfo, StereoBackend};
 pub use contract::{ModelInfo, PadConvention};
+pub use onnxruntime::OrtBackend;
 pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
 pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
-pub use session::StereoModel;
 
 /// The built-in default model, relative to the crate root.
 pub const DEFAULT_MODEL: &str = "models/psmnet_kitti2015.onnx";
@@ -29,4 +34,12 @@ pub fn resolve_model_path(explicit: Option<PathBuf>) -> PathBuf {
     explicit
         .or_else(|| std::env::var_os("PLPP_MODEL").map(PathBuf::from))
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL))
+}
+
+/// Loads the backend for `path` with `config`: today ONNX Runtime.
+pub fn load_backend(
+    path: &std::path::Path,
+    config: &SessionConfig,
+) -> crate::Result<Box<dyn StereoBackend>> {
+    Ok(Box::new(OrtBackend::load(path, config)?))
 }

@@ -40,12 +40,17 @@ pub fn dylib_path() -> Result<PathBuf> {
 
 /// `${PLPP_CACHE:-$HOME/.cache/plpp}/ort/libonnxruntime.so.<version>`.
 pub fn cache_dylib_path() -> PathBuf {
-    let cache = std::env::var_os("PLPP_CACHE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(std::env::var_os("HOME").unwrap_or_else(|| "/root".into()))
-                .join(".cache/plpp")
-        });
+    cache_dylib_path_from(std::env::var_os("PLPP_CACHE"), std::env::var_os("HOME"))
+}
+
+/// [`cache_dylib_path`] for given values of `PLPP_CACHE` and `HOME`.
+fn cache_dylib_path_from(
+    plpp_cache: Option<std::ffi::OsString>,
+    home: Option<std::ffi::OsString>,
+) -> PathBuf {
+    let cache = plpp_cache.map(PathBuf::from).unwrap_or_else(|| {
+        PathBuf::from(home.unwrap_or_else(|| "/root".into())).join(".cache/plpp")
+    });
     cache
         .join("ort")
         .join(format!("libonnxruntime.so.{ORT_VERSION}"))
@@ -129,13 +134,15 @@ mod tests {
 
     #[test]
     fn cache_path_follows_plpp_cache() {
-        // Only reads the variable's effect through a pure path join; the
-        // variable itself is process-wide, so the test does not set it.
-        let p = cache_dylib_path();
-        assert!(
-            p.ends_with("ort/libonnxruntime.so.1.32.0"),
-            "{}",
-            p.display()
+        // The variables are process-wide, so the test passes values in.
+        let lib = format!("ort/libonnxruntime.so.{ORT_VERSION}");
+        assert_eq!(
+            cache_dylib_path_from(Some("/x/cache".into()), Some("/home/u".into())),
+            PathBuf::from("/x/cache").join(&lib)
+        );
+        assert_eq!(
+            cache_dylib_path_from(None, Some("/home/u".into())),
+            PathBuf::from("/home/u/.cache/plpp").join(&lib)
         );
     }
 }

@@ -1,27 +1,255 @@
-//! Test support: finds the KITTI sample frames and says clearly when a test
-//! skips for lack of them.
-
+//! The one test-support module of the integration tests: where the data
+//! is (KITTI frames and the reference maps, for the accuracy tests only),
+//! synthetic frames for everything else, in-process servers on loopback
+//! ports (the fake backend, or the tiny ONNX model), metrics parsing.
+//!
+//! Data rule: a test that needs `../shared` prints `SKIPPED <test>: ...`
+//! and returns when it is absent, except in CI (`CI` set), where its
+//! absence fails the test: CI always has the data, so a skip there would
+//! hide a broken path.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Duration;
 
-/// `$PLPP_KITTI` or `../shared/kitti` beside the checkout, if present.
-pub fn kitti_root() -> Option<PathBuf> {
-    let root = std::env::var("PLPP_KITTI")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/kitti"));
-    root.join("odometry").is_dir().then_some(root)
+use plpp::server::{Config, RunningServer};
+use plpp::stereo::fake::{FakeBackend, FakeSettings};
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `$PLPP_REFERENCE` or `../shared/reference`, if present.
-pub fn reference_root() -> Option<PathBuf> {
-    let root = std::env::var("PLPP_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference"));
-    root.join("psmnet_depth").is_dir().then_some(root)
+fn in_ci() -> bool {
+    std::env::var_os("CI").is_some_and(|v| !v.is_empty() && v != "false")
 }
 
-/// Prints why a test skipped.
-pub fn skip(test: &str, what: &str) {
-    eprintln!("SKIPPED {test}: {what} not found (set PLPP_KITTI / PLPP_REFERENCE)");
+/// A missing data folder: a skip that says why, or in CI a failure.
+fn absent(test: &str, what: &str, path: &Path, var: &str) {
+    let msg = format!("{what} not found at {} (set {var})", path.display());
+    if in_ci() {
+        panic!("{test}: {msg}; CI must have ../shared");
+    }
+    eprintln!("SKIPPED {test}: {msg}");
+}
+
+/// `$PLPP_KITTI` or `../shared/kitti` beside the checkout.
+pub fn kitti(test: &str) -> Option<PathBuf> {
+    let p = std::env::var_os("PLPP_KITTI")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/kitti"));
+    if p.join("odometry/image_2/000000.png").is_file() {
+        Some(p)
+    } else {
+        absent(test, "KITTI frames", &p, "PLPP_KITTI");
+        None
+    }
+}
+
+/// `$PLPP_REFERENCE` or `../shared/reference` beside the checkout.
+pub fn reference(test: &str) -> Option<PathBuf> {
+    let p = std::env::var_os("PLPP_REFERENCE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("../shared/reference"));
+    if p.join("psmnet_depth/000000.npy").is_file() {
+        Some(p)
+    } else {
+        absent(test, "reference depth maps", &p, "PLPP_REFERENCE");
+        None
+    }
+}
+
+/// Whether ONNX Runtime can be loaded. Outside CI a test without it skips
+/// (saying so); in CI its absence is a failure, because the README's test
+/// command runs scripts/setup-ort.sh first.
+pub fn ort(test: &str) -> bool {
+    match plpp::stereo::runtime::dylib_path() {
+        Ok(_) => true,
+        Err(e) if in_ci() => panic!("{test}: {e}"),
+        Err(e) => {
+            eprintln!("SKIPPED {test}: {e}");
+            false
+        }
+    }
+}
+
+pub fn tiny_model() -> PathBuf {
+    root().join("models/tiny_random.onnx")
+}
+
+fn test_config(tweak: impl FnOnce(&mut Config)) -> Config {
+    let mut c = Config::from_env();
+    c.grpc_addr = "127.0.0.1:0".parse().unwrap();
+    c.http_addr = "127.0.0.1:0".parse().unwrap();
+    c.intra_op_threads = 1;
+    c.gdc_workers = 1;
+    c.shutdown_grace_s = 10;
+    tweak(&mut c);
+    c
+}
+
+async fn ready(s: RunningServer) -> RunningServer {
+    let mut r = s.engine.batcher.readiness();
+    tokio::time::timeout(Duration::from_secs(30), r.wait_for(|r| *r))
+        .await
+        .expect("ready within 30 s")
+        .expect("model thread alive");
+    s
+}
+
+/// A server on the fake backend (no model file, no runtime library), on
+/// free loopback ports; the settings handle changes the fake's behaviour.
+pub async fn start_fake(fake: FakeSettings, tweak: impl FnOnce(&mut Config)) -> RunningServer {
+    let c = test_config(tweak);
+    let s = plpp::server::start_with(&c, Box::new(FakeBackend::new(fake)))
+        .await
+        .expect("server starts");
+    ready(s).await
+}
+
+/// A server with the tiny ONNX model on free loopback ports.
+pub async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
+    let c = test_config(|c| {
+        c.model = Some(tiny_model());
+        tweak(c)
+    });
+    let s = plpp::server::start(&c).await.expect("server starts");
+    ready(s).await
+}
+
+/// One frame's files, as bytes.
+#[derive(Clone)]
+pub struct Frame {
+    pub left: Vec<u8>,
+    pub right: Vec<u8>,
+    pub calib: String,
+    pub velodyne: Vec<u8>,
+}
+
+/// A KITTI frame of `../shared/kitti/odometry`.
+pub fn kitti_frame(kitti: &Path, id: &str) -> Frame {
+    let d = kitti.join("odometry");
+    Frame {
+        left: std::fs::read(d.join(format!("image_2/{id}.png"))).unwrap(),
+        right: std::fs::read(d.join(format!("image_3/{id}.png"))).unwrap(),
+        calib: std::fs::read_to_string(d.join(format!("calib/{id}.txt"))).unwrap(),
+        velodyne: std::fs::read(d.join(format!("velodyne/{id}.bin"))).unwrap(),
+    }
+}
+
+/// The synthetic scene (`plpp::synthetic`) at a KITTI-like size.
+pub fn synthetic_frame_sized(width: usize, height: usize) -> Frame {
+    let f = plpp::synthetic::render_frame(width, height).unwrap();
+    Frame {
+        left: f.left.to_png().unwrap(),
+        right: f.right.to_png().unwrap(),
+        calib: f.calib.clone(),
+        velodyne: f.scan_bytes(),
+    }
+}
+
+/// The synthetic scene at 1241x376 (KITTI odometry 00-02), made once.
+pub fn synthetic_frame() -> Frame {
+    static FRAME: OnceLock<Frame> = OnceLock::new();
+    FRAME
+        .get_or_init(|| synthetic_frame_sized(1241, 376))
+        .clone()
+}
+
+/// The value of one sample line (`name{labels}` exactly as rendered), or 0.
+pub fn metric(text: &str, series: &str) -> f64 {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| {
+            let (k, v) = l.rsplit_once(' ')?;
+            (k == series).then(|| v.parse().ok())?
+        })
+        .unwrap_or(0.0)
+}
+
+pub async fn metrics(http: std::net::SocketAddr) -> String {
+    reqwest::get(format!("http://{http}/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
+/// Polls the metrics until `series` reaches `value` (or `timeout` passes).
+pub async fn wait_metric(
+    http: std::net::SocketAddr,
+    series: &str,
+    value: f64,
+    timeout: Duration,
+) -> f64 {
+    let t0 = std::time::Instant::now();
+    loop {
+        let v = metric(&metrics(http).await, series);
+        if v >= value || t0.elapsed() > timeout {
+            return v;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+pub async fn grpc_client(
+    addr: std::net::SocketAddr,
+) -> plpp::api::proto::plpp_client::PlppClient<tonic::transport::Channel> {
+    plpp::api::proto::plpp_client::PlppClient::connect(format!("http://{addr}"))
+        .await
+        .unwrap()
+        .max_decoding_message_size(64 << 20)
+        .max_encoding_message_size(64 << 20)
+}
+
+/// The Estimate request for a frame, optionally with its scan as LiDAR.
+pub fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::EstimateRequest {
+    use plpp::api::proto as pb;
+    pb::EstimateRequest {
+        request_id: String::new(),
+        left: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(f.left.clone())),
+        }),
+        right: Some(pb::Image {
+            kind: Some(pb::image::Kind::Encoded(f.right.clone())),
+        }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+        }),
+        lidar: with_lidar.then(|| pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+        }),
+        ground_truth_points: Vec::new(),
+        options: None,
+    }
+}
+
+/// A multipart form as `curl -F left=@... -F right=@... -F calib=@...` sends it.
+pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart::Form {
+    use reqwest::multipart::{Form, Part};
+    let file = |b: &[u8], name: &str, mime: &str| {
+        Part::bytes(b.to_vec())
+            .file_name(name.to_string())
+            .mime_str(mime)
+            .unwrap()
+    };
+    let mut form = Form::new()
+        .part("left", file(&f.left, "000000.png", "image/png"))
+        .part("right", file(&f.right, "000000.png", "image/png"))
+        .part(
+            "calib",
+            file(f.calib.as_bytes(), "000000.txt", "text/plain"),
+        );
+    if lidar {
+        form = form.part(
+            "lidar",
+            file(&f.velodyne, "000000.bin", "application/octet-stream"),
+        );
+    }
+    if let Some(o) = options {
+        // curl -F 'options={...}' sends a plain text part without a file name
+        form = form.text("options", o.to_string());
+    }
+    form
 }

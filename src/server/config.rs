@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser};
 
+use crate::api::ApiSettings;
 use crate::stereo::{ExecutionProvider, OptLevel, SessionConfig};
 
 #[derive(Args, Clone, Debug)]
@@ -89,6 +90,14 @@ impl Config {
         match self.stream_window {
             0 => self.max_batch_size.max(1),
             n => n,
+        }
+    }
+
+    /// What the front ends need to know.
+    pub fn api_settings(&self) -> ApiSettings {
+        ApiSettings {
+            max_message_bytes: self.max_message_bytes(),
+            stream_window: self.stream_window(),
         }
     }
 

@@ -1,5 +1,6 @@
-//! Starting, serving and stopping: the model thread, the GDC pool, the gRPC
-//! server (with health and reflection) and the REST server.
+//! The composition root: configuration, start-up (backend, model thread,
+//! GDC pool, both listeners), serving and shutdown. Dependencies run one
+//! way: server -> api -> service -> numerics.
 //!
 //! Shutdown: both listeners stop accepting, in-flight requests finish (the
 //! model thread drains its queue before it exits), bounded by
@@ -13,20 +14,23 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tracing::{info, warn};
 
-use super::batcher::{BatchSettings, Batcher};
-use super::config::Config;
-use super::metrics::Metrics;
-use super::pipeline::Pipeline;
-use super::pool::GdcPool;
+pub mod config;
+
+pub use config::Config;
+
 use crate::api;
 use crate::error::{Error, Result};
-use crate::stereo::{resolve_model_path, StereoModel};
+use crate::service::batcher::{BatchSettings, Batcher};
+use crate::service::metrics::Metrics;
+use crate::service::pool::GdcPool;
+use crate::service::Engine;
+use crate::stereo::{load_backend, resolve_model_path, StereoBackend};
 
 /// A started server.
 pub struct RunningServer {
     pub grpc_addr: SocketAddr,
     pub http_addr: SocketAddr,
-    pub pipeline: Arc<Pipeline>,
+    pub engine: Arc<Engine>,
     shutdown: watch::Sender<bool>,
     task: JoinHandle<Result<()>>,
     grace: Duration,
@@ -44,15 +48,15 @@ impl RunningServer {
         let grace = self.grace;
         let mut rx = self.shutdown.subscribe();
         let task = self.task;
-        // Keep the pipeline alive only through the servers.
-        drop(self.pipeline);
+        // Keep the engine alive only through the servers.
+        drop(self.engine);
         tokio::pin!(task);
         tokio::select! {
-            r = &mut task => return r.map_err(|e| Error::Model(format!("server task: {e}")))?,
+            r = &mut task => return r.map_err(|e| Error::Internal(format!("server task: {e}")))?,
             _ = rx.wait_for(|s| *s) => {}
         }
         match tokio::time::timeout(grace, task).await {
-            Ok(r) => r.map_err(|e| Error::Model(format!("server task: {e}")))?,
+            Ok(r) => r.map_err(|e| Error::Internal(format!("server task: {e}")))?,
             Err(_) => {
                 warn!(
                     grace_s = grace.as_secs(),
@@ -68,25 +72,30 @@ fn bind_err(addr: SocketAddr, e: std::io::Error) -> Error {
     Error::invalid("listen address", format!("cannot bind {addr}: {e}"))
 }
 
-/// Loads the model, starts the workers and both servers. Port 0 picks free
-/// ports (see `grpc_addr`, `http_addr`).
+/// Loads the configured model, starts the workers and both servers. Port 0
+/// picks free ports (see `grpc_addr`, `http_addr`).
 pub async fn start(config: &Config) -> Result<RunningServer> {
-    let config = Arc::new(config.clone());
-    let metrics = Arc::new(Metrics::new());
     let path = resolve_model_path(config.model.clone());
     let session = config.session();
-    let model = tokio::task::spawn_blocking(move || StereoModel::load(&path, &session))
+    let backend = tokio::task::spawn_blocking(move || load_backend(&path, &session))
         .await
-        .map_err(|e| Error::Model(format!("model loading task: {e}")))??;
+        .map_err(|e| Error::Internal(format!("model loading task: {e}")))??;
+    start_with(config, backend).await
+}
+
+/// Starts the workers and both servers around an already loaded backend
+/// (tests pass the fake one).
+pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Result<RunningServer> {
+    let metrics = Arc::new(Metrics::new());
     let settings = BatchSettings {
         max_batch_size: config.max_batch_size,
         max_queue_delay: config.max_queue_delay(),
         capacity: config.queue_capacity,
     };
     let (batcher, model_thread) =
-        Batcher::start(model, settings, !config.no_warmup, metrics.clone())?;
+        Batcher::start(backend, settings, !config.no_warmup, metrics.clone())?;
     let gdc = GdcPool::new(config.gdc_workers(), metrics.clone())?;
-    let pipeline = Arc::new(Pipeline {
+    let engine = Arc::new(Engine {
         batcher,
         gdc,
         metrics,
@@ -106,13 +115,13 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
         .map_err(|e| bind_err(config.http_addr, e))?;
     let (shutdown, _) = watch::channel(false);
 
-    let state = api::State::new(pipeline.clone(), config.clone());
+    let state = api::State::new(engine.clone(), config.api_settings());
     let grpc = api::grpc::serve(state.clone(), grpc_listener, stopped(&shutdown))?;
     let http = api::rest::serve(state, http_listener, stopped(&shutdown));
     info!(%grpc_addr, %http_addr, "plpp serving");
     let task = tokio::spawn(async move {
         let (g, h) = tokio::join!(grpc, http);
-        // The servers have dropped the pipeline: the model thread finishes
+        // The servers have dropped the engine: the model thread finishes
         // what is queued and exits.
         let _ = tokio::task::spawn_blocking(move || model_thread.join()).await;
         info!("plpp stopped");
@@ -121,7 +130,7 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
     Ok(RunningServer {
         grpc_addr,
         http_addr,
-        pipeline,
+        engine,
         shutdown,
         task,
         grace: Duration::from_secs(config.shutdown_grace_s),

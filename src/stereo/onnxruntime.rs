@@ -1,4 +1,5 @@
-//! The ONNX Runtime session over a stereo model with the plpp contract.
+//! The ONNX Runtime backend: one session over a stereo model with the plpp
+//! contract.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -7,6 +8,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 use tracing::{debug, info};
 
+use super::backend::{BackendInfo, StereoBackend};
 use super::contract::ModelInfo;
 use super::pad::{crop_batch, pad_batch, StereoPair};
 use super::runtime::{environment, ExecutionProvider, SessionConfig};
@@ -16,9 +18,10 @@ use crate::error::{Error, Result};
 /// A loaded, contract-checked stereo model. `infer` takes `&mut self`: one
 /// session runs one batch at a time, which is what the service's single
 /// model thread does anyway.
-pub struct StereoModel {
+pub struct OrtBackend {
     session: Session,
     info: ModelInfo,
+    backend: BackendInfo,
     path: PathBuf,
 }
 
@@ -26,7 +29,7 @@ fn model_err(path: &Path, what: &str, e: impl std::fmt::Display) -> Error {
     Error::Model(format!("{}: {what}: {e}", path.display()))
 }
 
-impl StereoModel {
+impl OrtBackend {
     /// Loads `path`, checks its contract metadata and its input and output
     /// names, and builds the session with `config`.
     pub fn load(path: &Path, config: &SessionConfig) -> Result<Self> {
@@ -85,24 +88,39 @@ impl StereoModel {
         }
         info!(model = %info.name, version = %info.version, path = %source,
               threads = config.intra_op_threads, provider = ?config.provider, "stereo model loaded");
-        Ok(StereoModel {
+        let device = match config.provider {
+            ExecutionProvider::Cpu => "cpu",
+            ExecutionProvider::Cuda => "cuda",
+        };
+        Ok(OrtBackend {
             session,
             info,
+            backend: BackendInfo {
+                backend: "ort".into(),
+                device: device.into(),
+                precision: "fp32".into(),
+            },
             path: path.to_path_buf(),
         })
-    }
-
-    pub fn info(&self) -> &ModelInfo {
-        &self.info
     }
 
     pub fn path(&self) -> &Path {
         &self.path
     }
+}
+
+impl StereoBackend for OrtBackend {
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    fn backend(&self) -> &BackendInfo {
+        &self.backend
+    }
 
     /// Runs one batch: pads every pair to the batch's common size, runs the
     /// model once, crops each depth map back to its pair's size.
-    pub fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.info)?;
         let shape = [batch.n, 3, batch.height, batch.width];

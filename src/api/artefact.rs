@@ -1,0 +1,59 @@
+//! REST's `?output=`: one binary artefact instead of the JSON body.
+
+use crate::cloud::{to_kitti_bin, to_ply};
+use crate::error::{Error, Result};
+use crate::service::encode;
+use crate::service::Outcome;
+
+/// One binary output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ArtefactKind {
+    DepthPng,
+    PointsBin,
+    PointsPly,
+}
+
+impl ArtefactKind {
+    /// The `output` query value: `None` for JSON.
+    pub fn from_query(value: Option<&str>) -> Result<Option<Self>> {
+        match value {
+            None | Some("json") => Ok(None),
+            Some("depth_png") => Ok(Some(ArtefactKind::DepthPng)),
+            Some("points_bin") => Ok(Some(ArtefactKind::PointsBin)),
+            Some("points_ply") => Ok(Some(ArtefactKind::PointsPly)),
+            Some(s) => Err(Error::invalid(
+                "output",
+                format!("'{s}': use depth_png, points_bin or points_ply"),
+            )),
+        }
+    }
+
+    pub fn content_type(self) -> &'static str {
+        match self {
+            ArtefactKind::DepthPng => "image/png",
+            ArtefactKind::PointsBin | ArtefactKind::PointsPly => "application/octet-stream",
+        }
+    }
+
+    pub fn file_name(self) -> &'static str {
+        match self {
+            ArtefactKind::DepthPng => "depth.png",
+            ArtefactKind::PointsBin => "points.bin",
+            ArtefactKind::PointsPly => "points.ply",
+        }
+    }
+
+    /// The artefact's bytes, from the best depth of the run (cloud settings
+    /// from the run's output options).
+    pub fn render(self, outcome: &Outcome) -> Result<Vec<u8>> {
+        let (best, o) = (outcome.best_depth(), &outcome.outputs);
+        Ok(match self {
+            ArtefactKind::DepthPng => best.to_png16()?,
+            ArtefactKind::PointsBin => to_kitti_bin(&encode::cloud(best, &outcome.calib, o)?),
+            ArtefactKind::PointsPly => to_ply(
+                &encode::cloud(best, &outcome.calib, o)?,
+                encode::colour(outcome),
+            ),
+        })
+    }
+}

@@ -1,0 +1,141 @@
+//! The one request wrapper both front ends use: request id, deadline,
+//! tracing span, the engine run, payload encoding on the blocking pool,
+//! the log line and the request metrics.
+//!
+//! Request-id precedence, the same for both protocols: the `x-request-id`
+//! header (gRPC metadata) wins over the body's `request_id` field, as
+//! proxies and meshes set the header; with neither, the server makes one
+//! (`<process start hex>-<counter>`). Ids are cut to 128 characters.
+
+use std::future::Future;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
+
+use tracing::{info, info_span, Instrument};
+
+use super::error::status_label;
+use super::State;
+use crate::error::{Error, Result};
+use crate::service::engine::blocking;
+use crate::service::{Job, Outcome};
+
+static NEXT_ID: AtomicU64 = AtomicU64::new(1);
+
+/// The id of a request: `header` when given, else `body`, else a new one.
+pub fn request_id(header: &str, body: &str) -> String {
+    let given = if header.is_empty() { body } else { header };
+    if !given.is_empty() {
+        return given.chars().take(128).collect();
+    }
+    static EPOCH: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    let epoch = *EPOCH.get_or_init(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs())
+    });
+    format!("{epoch:x}-{}", NEXT_ID.fetch_add(1, Ordering::Relaxed))
+}
+
+/// A parsed request: the body's own id and the job.
+pub struct Parsed {
+    pub body_id: String,
+    pub job: Job,
+}
+
+/// One call of `method` that arrived at `started`.
+pub struct Call {
+    pub method: &'static str,
+    pub header_id: String,
+    pub started: Instant,
+}
+
+impl Call {
+    pub fn new(method: &'static str, header_id: String) -> Self {
+        Call {
+            method,
+            header_id,
+            started: Instant::now(),
+        }
+    }
+
+    /// Parses, runs the job within `deadline`, encodes its payload with
+    /// `encode` on the blocking pool, and builds the response with
+    /// `respond`. Returns the request id with the result, so the front end
+    /// can echo the id on errors too.
+    pub async fn run<P, T>(
+        self,
+        state: &State,
+        deadline: Result<Option<Instant>>,
+        parse: impl Future<Output = Result<Parsed>>,
+        encode: impl FnOnce(&Outcome) -> Result<P> + Send + 'static,
+        respond: impl FnOnce(&str, Outcome, P) -> T,
+    ) -> (String, Result<T>)
+    where
+        P: Send + 'static,
+    {
+        let parsed = match deadline {
+            Ok(d) => parse.await.map(|p| (d, p)),
+            Err(e) => Err(e),
+        };
+        let body_id = parsed.as_ref().map_or("", |(_, p)| p.body_id.as_str());
+        let id = request_id(&self.header_id, body_id);
+        let method = self.method;
+        let span = info_span!("request", id = %id, method);
+        let engine = state.engine.clone();
+        let work = async move {
+            let (deadline, Parsed { mut job, .. }) = parsed?;
+            job.deadline = deadline;
+            let run = async {
+                let mut outcome = engine.run(job).await?;
+                let t_enc = Instant::now();
+                let (outcome_back, payload) = blocking(move || {
+                    let p = encode(&outcome)?;
+                    Ok((outcome, p))
+                })
+                .await?;
+                outcome = outcome_back;
+                let encode_s = t_enc.elapsed().as_secs_f64();
+                engine.metrics.stage("encode", encode_s);
+                outcome.timings.encode_ms = encode_s * 1e3;
+                Ok::<_, Error>((outcome, payload))
+            };
+            match deadline {
+                Some(d) => tokio::time::timeout_at(d.into(), run)
+                    .await
+                    .unwrap_or_else(|_| {
+                        Err(Error::DeadlineExceeded(
+                            "deadline passed during the request".into(),
+                        ))
+                    }),
+                None => run.await,
+            }
+        };
+        let result = work.instrument(span.clone()).await;
+        let secs = self.started.elapsed().as_secs_f64();
+        let status = result.as_ref().map_or_else(status_label, |_| "OK");
+        state.engine.metrics.request(method, status, secs);
+        span.in_scope(|| match &result {
+            Ok(_) => info!(status, ms = secs * 1e3, "done"),
+            Err(e) => info!(status, ms = secs * 1e3, error = %e, "failed"),
+        });
+        let response = result.map(|(mut outcome, payload)| {
+            outcome.timings.total_ms = secs * 1e3;
+            respond(&id, outcome, payload)
+        });
+        (id, response)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_id_wins_over_body_id_and_ids_are_made_when_absent() {
+        assert_eq!(request_id("h", "b"), "h");
+        assert_eq!(request_id("", "b"), "b");
+        assert!(request_id("", "").contains('-'));
+        assert_ne!(request_id("", ""), request_id("", ""));
+        assert_eq!(request_id(&"x".repeat(300), "").len(), 128);
+    }
+}

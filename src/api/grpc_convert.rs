@@ -1,0 +1,299 @@
+//! Protobuf (package plpp.v1) <-> engine values: requests into jobs,
+//! outcomes and payloads into responses.
+
+use super::call::Parsed;
+use super::model_info::ModelDescription;
+use super::proto as pb;
+use crate::camera::StructuredCalibration;
+use crate::cloud::Frame;
+use crate::error::{Error, Result};
+use crate::service::decode::{CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput};
+use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
+use crate::service::outcome::Statistics;
+use crate::service::{Job, Options, Outcome, OutputOptions, StereoSource};
+use crate::stats::{BinStats, RangeStats};
+
+fn missing(field: &str) -> Error {
+    Error::invalid(field, "missing")
+}
+
+fn image(field: &str, img: Option<pb::Image>) -> Result<ImageInput> {
+    match img.and_then(|i| i.kind) {
+        Some(pb::image::Kind::Encoded(b)) => Ok(ImageInput::Encoded(b)),
+        Some(pb::image::Kind::Raw(r)) => Ok(ImageInput::Raw {
+            width: r.width as usize,
+            height: r.height as usize,
+            rgb: r.rgb,
+        }),
+        None => Err(missing(field)),
+    }
+}
+
+fn calib(c: Option<pb::Calibration>) -> Result<CalibInput> {
+    match c.and_then(|c| c.kind) {
+        Some(pb::calibration::Kind::KittiText(t)) => Ok(CalibInput::KittiText(t)),
+        Some(pb::calibration::Kind::Structured(s)) => {
+            Ok(CalibInput::Structured(StructuredCalibration {
+                fu: s.fu,
+                fv: s.fv,
+                cu: s.cu,
+                cv: s.cv,
+                bx: s.bx,
+                by: s.by,
+                baseline: s.baseline,
+                velo_to_rect: s.velo_to_rect,
+            }))
+        }
+        None => Err(missing("calib")),
+    }
+}
+
+fn depth_format(field: &str, v: i32) -> Result<Option<DepthFormat>> {
+    match pb::DepthFormat::try_from(v) {
+        Ok(pb::DepthFormat::Unspecified) => Ok(None),
+        Ok(pb::DepthFormat::Png16) => Ok(Some(DepthFormat::Png16)),
+        Ok(pb::DepthFormat::Float32) => Ok(Some(DepthFormat::Float32)),
+        Ok(pb::DepthFormat::Npy) => Ok(Some(DepthFormat::Npy)),
+        Err(_) => Err(Error::invalid(field, format!("unknown depth format {v}"))),
+    }
+}
+
+fn depth_input(field: &str, d: pb::DepthMap) -> Result<DepthInput> {
+    Ok(DepthInput {
+        format: depth_format(&format!("{field}.format"), d.format)?,
+        width: d.width as usize,
+        height: d.height as usize,
+        data: d.data,
+    })
+}
+
+fn lidar(l: Option<pb::Lidar>) -> Result<Option<LidarInput>> {
+    Ok(match l.and_then(|l| l.kind) {
+        Some(pb::lidar::Kind::Points(b)) => Some(LidarInput::Points(b)),
+        Some(pb::lidar::Kind::SparseDepth(d)) => {
+            Some(LidarInput::SparseDepth(depth_input("lidar", d)?))
+        }
+        None => None,
+    })
+}
+
+fn options(o: Option<pb::Options>) -> Result<Options> {
+    let Some(o) = o else {
+        return Ok(Options::default());
+    };
+    let mut out = Options {
+        gdc: o.gdc.unwrap_or(true),
+        simulate_beams: (o.simulate_beams != 0).then_some(o.simulate_beams),
+        holdout_fraction: o.holdout_fraction,
+        holdout_seed: o.holdout_seed,
+        ..Options::default()
+    };
+    if !o.gdc_json.trim().is_empty() {
+        out.gdc_options = serde_json::from_str(&o.gdc_json)
+            .map_err(|e| Error::invalid("options.gdc_json", e.to_string()))?;
+    }
+    if let Some(p) = o.outputs {
+        let d = OutputOptions::default();
+        out.outputs = OutputOptions {
+            depth: p.depth.unwrap_or(d.depth),
+            corrected_depth: p.corrected_depth.unwrap_or(d.corrected_depth),
+            points: p.points,
+            depth_format: depth_format("options.outputs.depth_format", p.depth_format)?
+                .unwrap_or(d.depth_format),
+            cloud_frame: match pb::CloudFrame::try_from(p.cloud_frame) {
+                Ok(pb::CloudFrame::Lidar) => Frame::Lidar,
+                Ok(pb::CloudFrame::Camera) => Frame::Camera,
+                Err(_) => {
+                    return Err(Error::invalid(
+                        "options.outputs.cloud_frame",
+                        format!("unknown frame {}", p.cloud_frame),
+                    ))
+                }
+            },
+            cloud_colour: p.cloud_colour,
+            sparsify_width: (p.sparsify_width != 0).then_some(p.sparsify_width as usize),
+            max_points: (p.max_points != 0).then_some(p.max_points as usize),
+            max_depth: p.max_depth.unwrap_or(d.max_depth),
+        };
+    }
+    Ok(out)
+}
+
+fn ground_truth(b: Vec<u8>) -> Option<Vec<u8>> {
+    (!b.is_empty()).then_some(b)
+}
+
+/// An `Estimate` request as an engine job.
+pub fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
+    Ok(Parsed {
+        body_id: r.request_id,
+        job: Job {
+            stereo: StereoSource::Model {
+                left: image("left", r.left)?,
+                right: image("right", r.right)?,
+            },
+            colour: None,
+            calib: calib(r.calib)?,
+            lidar: lidar(r.lidar)?,
+            ground_truth: ground_truth(r.ground_truth_points),
+            options: options(r.options)?,
+            deadline: None,
+        },
+    })
+}
+
+/// A `Correct` request as an engine job.
+pub fn correct_job(r: pb::CorrectRequest) -> Result<Parsed> {
+    Ok(Parsed {
+        body_id: r.request_id,
+        job: Job {
+            stereo: StereoSource::Given(depth_input(
+                "depth",
+                r.depth.ok_or_else(|| missing("depth"))?,
+            )?),
+            colour: r.left.map(|l| image("left", Some(l))).transpose()?,
+            calib: calib(r.calib)?,
+            lidar: Some(lidar(r.lidar)?.ok_or_else(|| missing("lidar"))?),
+            ground_truth: ground_truth(r.ground_truth_points),
+            options: options(r.options)?,
+            deadline: None,
+        },
+    })
+}
+
+fn pb_depth(d: EncodedDepth) -> pb::DepthMap {
+    pb::DepthMap {
+        width: d.width as u32,
+        height: d.height as u32,
+        format: match d.format {
+            DepthFormat::Float32 => pb::DepthFormat::Float32,
+            DepthFormat::Png16 => pb::DepthFormat::Png16,
+            DepthFormat::Npy => pb::DepthFormat::Npy,
+        } as i32,
+        data: d.data,
+    }
+}
+
+fn pb_cloud(c: EncodedCloud) -> pb::PointCloud {
+    pb::PointCloud {
+        frame: match c.frame {
+            Frame::Lidar => pb::CloudFrame::Lidar,
+            Frame::Camera => pb::CloudFrame::Camera,
+        } as i32,
+        count: c.count as u32,
+        xyz: c.xyz,
+        rgb: c.rgb.unwrap_or_default(),
+    }
+}
+
+fn pb_bin(b: &BinStats) -> pb::Bin {
+    let v = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    pb::Bin {
+        lo: b.lo,
+        hi: b.hi,
+        count: b.count as u64,
+        mae: v(b.mae),
+        median: v(b.median),
+        rmse: v(b.rmse),
+        bias: v(b.bias),
+        rel: v(b.rel),
+    }
+}
+
+fn pb_range(r: &Option<RangeStats>) -> Option<pb::RangeStats> {
+    r.as_ref().map(|r| pb::RangeStats {
+        bins: r.bins.iter().map(pb_bin).collect(),
+        all: Some(pb_bin(&r.all)),
+    })
+}
+
+fn pb_stats(s: &Statistics) -> pb::Statistics {
+    pb::Statistics {
+        stereo_vs_lidar: pb_range(&s.stereo_vs_lidar),
+        stereo_vs_holdout: pb_range(&s.stereo_vs_holdout),
+        corrected_vs_holdout: pb_range(&s.corrected_vs_holdout),
+        stereo_vs_ground_truth: pb_range(&s.stereo_vs_ground_truth),
+        corrected_vs_ground_truth: pb_range(&s.corrected_vs_ground_truth),
+    }
+}
+
+fn pb_timings(o: &Outcome) -> pb::Timings {
+    let t = &o.timings;
+    pb::Timings {
+        decode_ms: t.decode_ms,
+        queue_ms: t.queue_ms,
+        model_ms: t.model_ms,
+        gdc_ms: t.gdc_ms,
+        encode_ms: t.encode_ms,
+        total_ms: t.total_ms,
+        batch_size: t.batch_size as u32,
+    }
+}
+
+fn diag_json(o: &Outcome) -> String {
+    o.diagnostics
+        .as_ref()
+        .and_then(|d| serde_json::to_string(d).ok())
+        .unwrap_or_default()
+}
+
+/// A run's outcome and payloads as an `Estimate` response.
+pub fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateResponse {
+    let (model_name, model_version) = o
+        .model
+        .as_ref()
+        .map(|m| (m.name.clone(), m.version.clone()))
+        .unwrap_or_default();
+    pb::EstimateResponse {
+        timings: Some(pb_timings(&o)),
+        gdc_diagnostics_json: diag_json(&o),
+        request_id: id.to_string(),
+        model_name,
+        model_version,
+        depth: e.depth.map(pb_depth),
+        corrected_depth: e.corrected_depth.map(pb_depth),
+        points: e.points.map(pb_cloud),
+        stats: Some(pb_stats(&o.stats)),
+        warnings: o.warnings,
+        error: None,
+    }
+}
+
+/// A run's outcome and payloads as a `Correct` response.
+pub fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse {
+    pb::CorrectResponse {
+        timings: Some(pb_timings(&o)),
+        gdc_diagnostics_json: diag_json(&o),
+        request_id: id.to_string(),
+        corrected_depth: e.corrected_depth.map(pb_depth),
+        points: e.points.map(pb_cloud),
+        stats: Some(pb_stats(&o.stats)),
+        warnings: o.warnings,
+    }
+}
+
+/// The model description as protobuf.
+pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
+    pb::ModelInfo {
+        name: d.name,
+        version: d.version,
+        kind: d.kind,
+        input_height: d.input_height as u32,
+        input_width: d.input_width as u32,
+        size_multiple: d.size_multiple as u32,
+        dynamic_shape: d.dynamic_shape,
+        depth_min: d.depth_min,
+        depth_max: d.depth_max,
+        weights: d.weights,
+        license: d.license,
+        max_batch_size: d.max_batch_size as u32,
+        max_queue_delay_ms: d.max_queue_delay_ms as u32,
+        queue_capacity: d.queue_capacity as u32,
+        gdc_workers: d.gdc_workers as u32,
+        stream_window: d.stream_window as u32,
+        max_message_bytes: d.max_message_bytes as u64,
+        backend: d.backend,
+        device: d.device,
+        precision: d.precision,
+    }
+}

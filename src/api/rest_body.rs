@@ -1,0 +1,310 @@
+//! REST request bodies, `application/json` (bytes as base64) or
+//! `multipart/form-data` (file parts as `curl -F` sends them), both read
+//! into the same fields and from them into one engine [`Job`].
+
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Multipart, Request};
+use axum::http::{header, StatusCode};
+use serde::Deserialize;
+
+use super::call::Parsed;
+use crate::error::{Error, Result};
+use crate::service::decode::{CalibInput, DepthInput, ImageInput, LidarInput};
+use crate::service::{Job, Options, StereoSource};
+
+/// Which endpoint a body is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Endpoint {
+    /// A stereo pair, run through the model.
+    Estimate,
+    /// The caller's depth map, corrected.
+    Correct,
+}
+
+/// An image in a JSON body: base64 PNG/JPEG, or raw RGB8.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(untagged)]
+pub enum ImageJson {
+    Encoded(String),
+    Raw {
+        width: usize,
+        height: usize,
+        rgb: String,
+    },
+}
+
+/// `POST /v1/estimate` as JSON.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EstimateJson {
+    #[serde(default)]
+    pub request_id: String,
+    pub left: ImageJson,
+    pub right: ImageJson,
+    /// KITTI calibration text, or `{fu, fv, cu, cv, bx, by, baseline, velo_to_rect}`.
+    #[schema(value_type = Object)]
+    pub calib: serde_json::Value,
+    /// base64 KITTI .bin scan.
+    pub lidar: Option<String>,
+    /// base64 sparse depth map (PNG16 or .npy), instead of `lidar`.
+    pub lidar_depth: Option<String>,
+    /// base64 KITTI .bin full scan for evaluation.
+    pub ground_truth: Option<String>,
+    #[serde(default)]
+    #[schema(value_type = Object)]
+    pub options: Options,
+}
+
+/// `POST /v1/correct` as JSON.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CorrectJson {
+    #[serde(default)]
+    pub request_id: String,
+    /// base64 depth map: PNG16 or .npy.
+    pub depth: String,
+    #[schema(value_type = Object)]
+    pub calib: serde_json::Value,
+    pub lidar: Option<String>,
+    pub lidar_depth: Option<String>,
+    pub ground_truth: Option<String>,
+    /// Optional left image, to colour the cloud.
+    pub left: Option<ImageJson>,
+    #[serde(default)]
+    #[schema(value_type = Object)]
+    pub options: Options,
+}
+
+/// The fields of either body, decoded from base64 or read from parts.
+#[derive(Default)]
+struct Fields {
+    request_id: String,
+    left: Option<ImageInput>,
+    right: Option<ImageInput>,
+    calib: Option<CalibInput>,
+    lidar: Option<Vec<u8>>,
+    lidar_depth: Option<Vec<u8>>,
+    ground_truth: Option<Vec<u8>>,
+    depth: Option<Vec<u8>>,
+    options: Options,
+}
+
+fn missing(field: &str) -> Error {
+    Error::invalid(field, "missing")
+}
+
+impl Fields {
+    fn into_job(self, endpoint: Endpoint) -> Result<Parsed> {
+        let lidar = match (self.lidar, self.lidar_depth) {
+            (Some(_), Some(_)) => {
+                return Err(Error::invalid(
+                    "lidar",
+                    "give lidar or lidar_depth, not both",
+                ))
+            }
+            (Some(b), None) => Some(LidarInput::Points(b)),
+            (None, Some(d)) => Some(LidarInput::SparseDepth(DepthInput::sniffed(d))),
+            (None, None) => None,
+        };
+        let (stereo, colour) = match endpoint {
+            Endpoint::Estimate => {
+                if self.depth.is_some() {
+                    return Err(Error::invalid(
+                        "depth",
+                        "not a field of /v1/estimate (a given depth map goes to /v1/correct)",
+                    ));
+                }
+                let stereo = StereoSource::Model {
+                    left: self.left.ok_or_else(|| missing("left"))?,
+                    right: self.right.ok_or_else(|| missing("right"))?,
+                };
+                (stereo, None)
+            }
+            Endpoint::Correct => {
+                if self.right.is_some() {
+                    return Err(Error::invalid(
+                        "right",
+                        "not a field of /v1/correct (a stereo pair goes to /v1/estimate)",
+                    ));
+                }
+                let depth = self.depth.ok_or_else(|| missing("depth"))?;
+                if lidar.is_none() {
+                    return Err(missing("lidar"));
+                }
+                (StereoSource::Given(DepthInput::sniffed(depth)), self.left)
+            }
+        };
+        Ok(Parsed {
+            body_id: self.request_id,
+            job: Job {
+                stereo,
+                colour,
+                calib: self.calib.ok_or_else(|| missing("calib"))?,
+                lidar,
+                ground_truth: self.ground_truth,
+                options: self.options,
+                deadline: None,
+            },
+        })
+    }
+}
+
+fn b64(field: &str, s: &str) -> Result<Vec<u8>> {
+    use base64::Engine;
+    base64::engine::general_purpose::STANDARD
+        .decode(s.trim())
+        .map_err(|e| Error::invalid(field, format!("not base64: {e}")))
+}
+
+fn b64_opt(field: &str, s: Option<String>) -> Result<Option<Vec<u8>>> {
+    s.map(|s| b64(field, &s)).transpose()
+}
+
+fn image_json(field: &str, i: ImageJson) -> Result<ImageInput> {
+    Ok(match i {
+        ImageJson::Encoded(s) => ImageInput::Encoded(b64(field, &s)?),
+        ImageJson::Raw { width, height, rgb } => ImageInput::Raw {
+            width,
+            height,
+            rgb: b64(&format!("{field}.rgb"), &rgb)?,
+        },
+    })
+}
+
+fn calib_json(v: serde_json::Value) -> Result<CalibInput> {
+    serde_json::from_value(v).map_err(|e| {
+        Error::invalid(
+            "calib",
+            format!("neither KITTI calibration text nor structured fields: {e}"),
+        )
+    })
+}
+
+/// The error for a body over the message limit, naming the limit.
+fn too_large() -> Error {
+    Error::invalid(
+        "body",
+        "request larger than the message size limit (--max-message-mb, PLPP_MAX_MESSAGE_MB)",
+    )
+}
+
+/// A multipart error; over the body limit it names the limit, not the part
+/// that happened to cross it.
+fn multipart_err(part: &str, e: axum::extract::multipart::MultipartError) -> Error {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        too_large()
+    } else {
+        Error::invalid(part, e.body_text())
+    }
+}
+
+async fn read_parts(mut mp: Multipart) -> Result<Fields> {
+    let mut p = Fields::default();
+    loop {
+        let field = mp
+            .next_field()
+            .await
+            .map_err(|e| multipart_err("multipart", e))?;
+        let Some(field) = field else { break };
+        let name = field.name().unwrap_or("").to_string();
+        let data: Bytes = field.bytes().await.map_err(|e| multipart_err(&name, e))?;
+        let data = data.to_vec();
+        match name.as_str() {
+            "request_id" => p.request_id = String::from_utf8_lossy(&data).into_owned(),
+            "left" => p.left = Some(ImageInput::Encoded(data)),
+            "right" => p.right = Some(ImageInput::Encoded(data)),
+            "calib" => {
+                let text = String::from_utf8(data)
+                    .map_err(|_| Error::invalid("calib", "not UTF-8 text"))?;
+                p.calib = Some(calib_text(text));
+            }
+            "lidar" => p.lidar = Some(data),
+            "lidar_depth" => p.lidar_depth = Some(data),
+            "ground_truth" => p.ground_truth = Some(data),
+            "depth" => p.depth = Some(data),
+            "options" => {
+                p.options = serde_json::from_slice(&data)
+                    .map_err(|e| Error::invalid("options", e.to_string()))?
+            }
+            other => {
+                return Err(Error::invalid(
+                    other,
+                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, options, request_id)",
+                ))
+            }
+        }
+    }
+    Ok(p)
+}
+
+fn calib_text(text: String) -> CalibInput {
+    // A JSON object part is the structured form; anything else is KITTI text.
+    match serde_json::from_str::<crate::camera::StructuredCalibration>(&text) {
+        Ok(s) => CalibInput::Structured(s),
+        Err(_) => CalibInput::KittiText(text),
+    }
+}
+
+fn is_multipart(req: &Request) -> bool {
+    req.headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("multipart/form-data"))
+}
+
+async fn json_body<T: serde::de::DeserializeOwned>(req: Request) -> Result<T> {
+    let bytes = Bytes::from_request(req, &()).await.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            too_large()
+        } else {
+            Error::invalid("body", e.body_text())
+        }
+    })?;
+    serde_json::from_slice(&bytes).map_err(|e| Error::invalid("body", e.to_string()))
+}
+
+async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
+    Ok(match endpoint {
+        Endpoint::Estimate => {
+            let j: EstimateJson = json_body(req).await?;
+            Fields {
+                request_id: j.request_id,
+                left: Some(image_json("left", j.left)?),
+                right: Some(image_json("right", j.right)?),
+                calib: Some(calib_json(j.calib)?),
+                lidar: b64_opt("lidar", j.lidar)?,
+                lidar_depth: b64_opt("lidar_depth", j.lidar_depth)?,
+                ground_truth: b64_opt("ground_truth", j.ground_truth)?,
+                depth: None,
+                options: j.options,
+            }
+        }
+        Endpoint::Correct => {
+            let j: CorrectJson = json_body(req).await?;
+            Fields {
+                request_id: j.request_id,
+                left: j.left.map(|l| image_json("left", l)).transpose()?,
+                right: None,
+                calib: Some(calib_json(j.calib)?),
+                lidar: b64_opt("lidar", j.lidar)?,
+                lidar_depth: b64_opt("lidar_depth", j.lidar_depth)?,
+                ground_truth: b64_opt("ground_truth", j.ground_truth)?,
+                depth: Some(b64("depth", &j.depth)?),
+                options: j.options,
+            }
+        }
+    })
+}
+
+/// Reads a request body for `endpoint` into a job.
+pub async fn parse(req: Request, endpoint: Endpoint) -> Result<Parsed> {
+    let fields = if is_multipart(&req) {
+        let mp = Multipart::from_request(req, &())
+            .await
+            .map_err(|e| Error::invalid("multipart", e.body_text()))?;
+        read_parts(mp).await?
+    } else {
+        json_fields(req, endpoint).await?
+    };
+    fields.into_job(endpoint)
+}

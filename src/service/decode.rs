@@ -1,0 +1,276 @@
+//! Inputs as callers send them (encoded bytes, text, raw pixels), wire-free,
+//! and their decoding into library values. Every error names the request
+//! field at fault.
+
+use serde::{Deserialize, Serialize};
+
+use super::options::Options;
+use crate::camera::{Calibration, StructuredCalibration};
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+use crate::lidar::{project_to_depth, BeamFilter, ProjectionOptions, Scan};
+use crate::rgb::RgbImage;
+
+/// An image as sent.
+#[derive(Clone, Debug)]
+pub enum ImageInput {
+    /// PNG or JPEG bytes.
+    Encoded(Vec<u8>),
+    /// Interleaved RGB8.
+    Raw {
+        width: usize,
+        height: usize,
+        rgb: Vec<u8>,
+    },
+}
+
+impl ImageInput {
+    pub fn decode(&self, field: &str) -> Result<RgbImage> {
+        match self {
+            ImageInput::Encoded(b) => RgbImage::decode(field, b),
+            ImageInput::Raw { width, height, rgb } => {
+                check_dims(field, *width, *height)?;
+                RgbImage::from_raw(field, *width, *height, rgb.clone())
+            }
+        }
+    }
+}
+
+/// Largest accepted image side: far above any camera, and small enough
+/// that `width * height * 4` cannot overflow.
+pub const MAX_SIDE: usize = 1 << 15;
+
+fn check_dims(field: &str, width: usize, height: usize) -> Result<()> {
+    if width > MAX_SIDE || height > MAX_SIDE {
+        return Err(Error::invalid(
+            field,
+            format!("{width}x{height}: each side must be at most {MAX_SIDE}"),
+        ));
+    }
+    Ok(())
+}
+
+/// A calibration as sent.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(untagged)]
+pub enum CalibInput {
+    /// KITTI object-format calibration text.
+    KittiText(String),
+    Structured(StructuredCalibration),
+}
+
+impl CalibInput {
+    pub fn decode(&self) -> Result<Calibration> {
+        match self {
+            CalibInput::KittiText(t) => crate::kitti::parse_object_calib("calib", t),
+            CalibInput::Structured(s) => Calibration::from_structured(s).map_err(|e| match e {
+                Error::Invalid { field, reason } => {
+                    Error::invalid(format!("calib.{field}"), reason)
+                }
+                other => other,
+            }),
+        }
+    }
+}
+
+/// How a depth map is encoded.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DepthFormat {
+    /// KITTI 16-bit PNG (depth * 256).
+    #[default]
+    Png16,
+    /// Little-endian float32, row-major (needs width and height).
+    Float32,
+    /// numpy `.npy` (input only).
+    Npy,
+}
+
+/// A depth map as sent.
+#[derive(Clone, Debug)]
+pub struct DepthInput {
+    /// `None`: sniffed from the bytes (PNG or `.npy`).
+    pub format: Option<DepthFormat>,
+    pub width: usize,
+    pub height: usize,
+    pub data: Vec<u8>,
+}
+
+impl DepthInput {
+    /// A map whose format is sniffed from its bytes (PNG16 or `.npy`).
+    pub fn sniffed(data: Vec<u8>) -> Self {
+        DepthInput {
+            format: None,
+            width: 0,
+            height: 0,
+            data,
+        }
+    }
+
+    pub fn decode(&self, field: &str) -> Result<DepthMap> {
+        let format = self
+            .format
+            .unwrap_or(if self.data.starts_with(b"\x93NUMPY") {
+                DepthFormat::Npy
+            } else {
+                DepthFormat::Png16
+            });
+        match format {
+            DepthFormat::Png16 => DepthMap::from_png16(field, &self.data),
+            DepthFormat::Npy => DepthMap::from_npy(field, &self.data),
+            DepthFormat::Float32 => {
+                check_dims(field, self.width, self.height)?;
+                if self.data.len() != self.width * self.height * 4 || self.data.is_empty() {
+                    return Err(Error::invalid(
+                        field,
+                        format!(
+                            "{} bytes of float32 is not {}x{} (width x height x 4 bytes)",
+                            self.data.len(),
+                            self.width,
+                            self.height
+                        ),
+                    ));
+                }
+                let data = self
+                    .data
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect();
+                DepthMap::from_vec(self.width, self.height, data)
+            }
+        }
+    }
+}
+
+/// Sparse LiDAR as sent.
+#[derive(Clone, Debug)]
+pub enum LidarInput {
+    /// KITTI `.bin` bytes (float32 x, y, z, reflectance), LiDAR frame.
+    Points(Vec<u8>),
+    /// Already projected into the left image.
+    SparseDepth(DepthInput),
+}
+
+/// Decodes a scan field, refusing an empty one.
+pub fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
+    if bytes.is_empty() {
+        return Err(Error::invalid(field, "empty LiDAR scan"));
+    }
+    crate::kitti::decode_scan(field, bytes)
+}
+
+/// Sparse LiDAR as a depth map of the `w x h` image (after beam
+/// simulation, when asked).
+pub fn decode_lidar(
+    lidar: &LidarInput,
+    calib: &Calibration,
+    (w, h): (usize, usize),
+    options: &Options,
+    warnings: &mut Vec<String>,
+) -> Result<DepthMap> {
+    match lidar {
+        LidarInput::Points(bytes) => {
+            let mut scan = decode_scan("lidar", bytes)?;
+            if scan.dropped_non_finite > 0 {
+                warnings.push(format!(
+                    "lidar: {} points with non-finite coordinates dropped",
+                    scan.dropped_non_finite
+                ));
+            }
+            if let Some(beams) = options.simulate_beams {
+                scan = BeamFilter::preset(beams)?.apply(&scan);
+            }
+            Ok(project_to_depth(
+                &scan,
+                calib,
+                w,
+                h,
+                ProjectionOptions::default(),
+            ))
+        }
+        LidarInput::SparseDepth(d) => {
+            if options.simulate_beams.is_some() {
+                return Err(Error::invalid(
+                    "options.simulate_beams",
+                    "beam simulation needs LiDAR points, not a sparse depth map",
+                ));
+            }
+            let map = d.decode("lidar")?;
+            if (map.width, map.height) != (w, h) {
+                return Err(Error::invalid(
+                    "lidar",
+                    format!(
+                        "sparse depth map is {}x{} but the image is {w}x{h}",
+                        map.width, map.height
+                    ),
+                ));
+            }
+            Ok(map)
+        }
+    }
+}
+
+/// A full ground-truth scan as a depth map of the `w x h` image.
+pub fn decode_ground_truth(
+    bytes: &[u8],
+    calib: &Calibration,
+    (w, h): (usize, usize),
+) -> Result<DepthMap> {
+    let scan = decode_scan("ground_truth", bytes)?;
+    Ok(project_to_depth(
+        &scan,
+        calib,
+        w,
+        h,
+        ProjectionOptions::default(),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn float32_depth_must_match_its_size() {
+        let d = DepthInput {
+            format: Some(DepthFormat::Float32),
+            width: 2,
+            height: 1,
+            data: [1.5f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect(),
+        };
+        assert_eq!(d.decode("depth").unwrap().data, vec![1.5, 2.0]);
+        let huge = DepthInput {
+            width: usize::MAX / 2,
+            height: usize::MAX / 2,
+            ..d.clone()
+        };
+        assert!(huge
+            .decode("depth")
+            .unwrap_err()
+            .to_string()
+            .contains("at most"));
+        let raw = ImageInput::Raw {
+            width: u32::MAX as usize,
+            height: u32::MAX as usize,
+            rgb: vec![],
+        };
+        assert!(matches!(raw.decode("left"), Err(Error::Invalid { .. })));
+        let bad = DepthInput { width: 3, ..d };
+        let e = bad.decode("depth").unwrap_err().to_string();
+        assert!(e.contains("depth") && e.contains("3x1"), "{e}");
+    }
+
+    #[test]
+    fn a_tiny_npy_claiming_a_huge_shape_is_refused_by_the_depth_decoder() {
+        let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (200000, 200000), }";
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        b.extend_from_slice(header.as_bytes());
+        b.extend_from_slice(&[0; 100]);
+        let e = DepthInput::sniffed(b).decode("depth").unwrap_err();
+        assert!(
+            matches!(&e, Error::Invalid { field, .. } if field == "depth"),
+            "{e}"
+        );
+    }
+}

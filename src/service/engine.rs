@@ -1,0 +1,216 @@
+//! The one run path of the service: decode -> stereo (or a given depth) ->
+//! GDC and statistics -> outcome. Decoding runs on the blocking pool, the
+//! stereo backend on its own thread, GDC and statistics on the GDC pool: the
+//! async workers only move work between them. Nothing here knows gRPC or
+//! REST; the front ends build a [`Job`] and encode the [`Outcome`].
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tracing::debug;
+
+use super::batcher::Batcher;
+use super::decode::{decode_ground_truth, decode_lidar};
+use super::job::{Job, StereoSource};
+use super::measure::correct_and_measure;
+use super::metrics::Metrics;
+use super::outcome::{ModelRun, Outcome, Timings};
+use super::pool::GdcPool;
+use crate::camera::Calibration;
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+use crate::rgb::RgbImage;
+
+/// The stereo queue, the GDC pool and the metrics they report to.
+pub struct Engine {
+    pub batcher: Batcher,
+    pub gdc: GdcPool,
+    pub metrics: Arc<Metrics>,
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Refuses to start a stage once the deadline has passed.
+fn check_deadline(deadline: Option<Instant>, stage: &str) -> Result<()> {
+    match deadline {
+        Some(d) if Instant::now() >= d => Err(Error::DeadlineExceeded(format!(
+            "deadline passed before {stage}"
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Runs CPU work on tokio's blocking pool.
+pub async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> Result<T> + Send + 'static,
+) -> Result<T> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| Error::Internal(format!("a blocking task failed: {e}")))?
+}
+
+/// The decoded stereo source.
+enum Source {
+    Pair(Arc<RgbImage>, Arc<RgbImage>),
+    Given(DepthMap),
+}
+
+/// The inputs after decoding.
+struct Decoded {
+    calib: Calibration,
+    source: Source,
+    left: Option<Arc<RgbImage>>,
+    lidar: Option<DepthMap>,
+    ground_truth: Option<DepthMap>,
+    warnings: Vec<String>,
+}
+
+fn decode(job: &Job) -> Result<Decoded> {
+    let calib = job.calib.decode()?;
+    let (source, left, size) = match &job.stereo {
+        StereoSource::Model { left, right } => {
+            let left = left.decode("left")?;
+            let right = right.decode("right")?;
+            crate::rgb::check_pair(&left, &right)?;
+            let size = (left.width, left.height);
+            let left = Arc::new(left);
+            (
+                Source::Pair(left.clone(), Arc::new(right)),
+                Some(left),
+                size,
+            )
+        }
+        StereoSource::Given(depth) => {
+            let depth = depth.decode("depth")?;
+            let size = (depth.width, depth.height);
+            let left = job.colour.as_ref().map(|l| l.decode("left")).transpose()?;
+            if let Some(l) = &left {
+                if (l.width, l.height) != size {
+                    return Err(Error::invalid(
+                        "left",
+                        format!(
+                            "image is {}x{} but the depth map is {}x{}",
+                            l.width, l.height, size.0, size.1
+                        ),
+                    ));
+                }
+            }
+            (Source::Given(depth), left.map(Arc::new), size)
+        }
+    };
+    let mut warnings = Vec::new();
+    let lidar = job
+        .lidar
+        .as_ref()
+        .map(|l| decode_lidar(l, &calib, size, &job.options, &mut warnings))
+        .transpose()?;
+    let ground_truth = job
+        .ground_truth
+        .as_deref()
+        .map(|b| decode_ground_truth(b, &calib, size))
+        .transpose()?;
+    Ok(Decoded {
+        calib,
+        source,
+        left,
+        lidar,
+        ground_truth,
+        warnings,
+    })
+}
+
+impl Engine {
+    /// Runs one job to its outcome. A given depth is always corrected (when
+    /// LiDAR is given); a model run is corrected when `options.gdc`.
+    pub async fn run(&self, job: Job) -> Result<Outcome> {
+        let t_start = Instant::now();
+        job.options.validate()?;
+        let deadline = job.deadline;
+        check_deadline(deadline, "decoding")?;
+        let from_model = matches!(job.stereo, StereoSource::Model { .. });
+        if from_model {
+            self.batcher.check_capacity()?;
+        }
+        let job = Arc::new(job);
+        let j = job.clone();
+        let Decoded {
+            calib,
+            source,
+            left,
+            lidar,
+            ground_truth,
+            mut warnings,
+        } = blocking(move || decode(&j)).await?;
+        let t_decode = t_start.elapsed();
+        self.metrics.stage("decode", t_decode.as_secs_f64());
+
+        let mut timings = Timings {
+            decode_ms: ms(t_decode),
+            ..Timings::default()
+        };
+        let (depth, model) = match source {
+            Source::Pair(l, r) => {
+                check_deadline(deadline, "queueing")?;
+                let fb = calib.fb() as f32;
+                let out = self.batcher.submit(l, r, fb, deadline).await?;
+                self.metrics.stage("queue", out.queue.as_secs_f64());
+                debug!(
+                    batch = out.batch_size,
+                    model_ms = ms(out.model),
+                    "model done"
+                );
+                timings.queue_ms = ms(out.queue);
+                timings.model_ms = ms(out.model);
+                timings.batch_size = out.batch_size;
+                let info = self.batcher.info();
+                let run = ModelRun {
+                    name: info.name.clone(),
+                    version: info.version.clone(),
+                };
+                (out.depth, Some(run))
+            }
+            Source::Given(given) => (given, None),
+        };
+
+        check_deadline(deadline, "GDC")?;
+        let depth = Arc::new(depth);
+        let run_gdc = job.options.gdc || model.is_none();
+        let (c, dm, jj) = (calib.clone(), depth.clone(), job.clone());
+        let measured = self
+            .gdc
+            .run(move || {
+                correct_and_measure(
+                    &dm,
+                    &c,
+                    lidar.as_ref(),
+                    ground_truth.as_ref(),
+                    &jj.options,
+                    run_gdc,
+                )
+            })
+            .await?;
+        self.metrics.stage("gdc", measured.gdc.as_secs_f64());
+        if model.is_some() {
+            if let Some(b) = &measured.stats.stereo_vs_lidar {
+                self.metrics.range_bias(b);
+            }
+        }
+        timings.gdc_ms = ms(measured.gdc);
+        timings.total_ms = ms(t_start.elapsed());
+        warnings.extend(measured.warnings);
+        Ok(Outcome {
+            depth,
+            model,
+            corrected: measured.corrected,
+            calib,
+            left,
+            stats: measured.stats,
+            diagnostics: measured.diagnostics,
+            warnings,
+            timings,
+            outputs: job.options.outputs.clone(),
+        })
+    }
+}

@@ -1,0 +1,154 @@
+//! A deterministic stereo backend for tests and service measurements: no
+//! model file, no runtime library, and an output known in closed form.
+//!
+//! The depth it returns ignores the images' content: pixel `(u, v)` of a
+//! `w x h` pair gets the disparity `d(u, v) = D0 + D1 * v / h + D2 * u / w`
+//! (pixels) and so the depth `fb / d(u, v)`, clamped to the contract's depth
+//! range. A test that knows `fb` can check every pixel exactly. Faults are
+//! injectable: a fixed delay per batch (to hold the queue, to test deadlines
+//! and overload) and failing batches.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::backend::{BackendInfo, StereoBackend};
+use super::contract::{ModelInfo, PadConvention};
+use super::pad::StereoPair;
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+
+/// Disparity at the top-left corner (pixels).
+pub const D0: f32 = 8.0;
+/// Added disparity from the top row to the bottom row.
+pub const D1: f32 = 40.0;
+/// Added disparity from the left column to the right column.
+pub const D2: f32 = 4.0;
+
+/// The fake's depth at pixel `(u, v)` of a `w x h` image with focal length
+/// times baseline `fb` (the rule above, clamped to `[min, max]`).
+pub fn depth_at(u: usize, v: usize, w: usize, h: usize, fb: f32, min: f32, max: f32) -> f32 {
+    let d = D0 + D1 * v as f32 / h as f32 + D2 * u as f32 / w as f32;
+    (fb / d).clamp(min, max)
+}
+
+/// How the fake behaves; shared handles let a test change it while a server
+/// runs.
+#[derive(Clone, Debug, Default)]
+pub struct FakeSettings {
+    /// Slept at the start of every batch.
+    pub delay: Duration,
+    /// While positive, each batch fails and decrements it.
+    pub fail_batches: Arc<AtomicUsize>,
+    /// Batches run so far (including failed ones).
+    pub batches: Arc<AtomicUsize>,
+}
+
+/// The fake backend.
+pub struct FakeBackend {
+    info: ModelInfo,
+    backend: BackendInfo,
+    settings: FakeSettings,
+}
+
+impl FakeBackend {
+    /// A fake with a dynamic input shape (any size up to the multiple of 16
+    /// above it).
+    pub fn new(settings: FakeSettings) -> Self {
+        FakeBackend {
+            info: ModelInfo {
+                name: "fake-disparity".into(),
+                version: "1".into(),
+                kind: "psmnet".into(),
+                input_height: 256,
+                input_width: 512,
+                size_multiple: 16,
+                dynamic_shape: true,
+                padding: PadConvention { value: [0, 0, 0] },
+                depth_min: 1.0,
+                depth_max: 80.0,
+                weights: "none: disparity from a closed-form rule".into(),
+                license: "MIT".into(),
+            },
+            backend: BackendInfo {
+                backend: "fake".into(),
+                device: "cpu".into(),
+                precision: "fp32".into(),
+            },
+            settings,
+        }
+    }
+}
+
+impl StereoBackend for FakeBackend {
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    fn backend(&self) -> &BackendInfo {
+        &self.backend
+    }
+
+    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+        self.settings.batches.fetch_add(1, Ordering::AcqRel);
+        if !self.settings.delay.is_zero() {
+            std::thread::sleep(self.settings.delay);
+        }
+        let failing =
+            self.settings
+                .fail_batches
+                .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| n.checked_sub(1));
+        if failing.is_ok() {
+            return Err(Error::Model("fake backend: injected batch failure".into()));
+        }
+        // The size check every backend makes (a fixed-size model refuses
+        // larger images), so the fake refuses what a real model would.
+        let sizes: Vec<_> = pairs
+            .iter()
+            .map(|p| (p.left.width, p.left.height))
+            .collect();
+        self.info.padded_size(&sizes)?;
+        let (min, max) = (self.info.depth_min, self.info.depth_max);
+        pairs
+            .iter()
+            .map(|p| {
+                let (w, h) = (p.left.width, p.left.height);
+                let data = (0..h)
+                    .flat_map(|v| (0..w).map(move |u| depth_at(u, v, w, h, p.fb, min, max)))
+                    .collect();
+                DepthMap::from_vec(w, h, data)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rgb::RgbImage;
+
+    #[test]
+    fn depth_follows_the_rule_and_faults_are_injected() {
+        let img = RgbImage {
+            width: 40,
+            height: 20,
+            data: vec![0; 40 * 20 * 3],
+        };
+        let settings = FakeSettings::default();
+        settings.fail_batches.store(1, Ordering::Release);
+        let mut fake = FakeBackend::new(settings.clone());
+        let pair = StereoPair {
+            left: &img,
+            right: &img,
+            fb: 400.0,
+        };
+        assert!(fake.infer(&[pair]).is_err());
+        let out = fake.infer(&[pair, pair]).unwrap();
+        assert_eq!(out.len(), 2);
+        assert_eq!((out[0].width, out[0].height), (40, 20));
+        // d(0, 0) = 8 px -> 50 m; d(20, 10) = 8 + 20 + 2 = 30 px -> 13.33 m.
+        assert_eq!(out[0].get(0, 0), 50.0);
+        assert!((out[1].get(20, 10) - 400.0 / 30.0).abs() < 1e-5);
+        assert_eq!(settings.batches.load(Ordering::Acquire), 2);
+    }
+}
