@@ -1,9 +1,9 @@
 //! Dense Cholesky factorisation for the multigrid's coarsest level.
 //!
-//! The coarsest matrix has at most a few hundred rows (130-150 on the
-//! KITTI voxel clouds). At that size a general library's blocked,
-//! parallel factorisation spent more time dispatching than computing:
-//! faer's took ~0.8 ms a frame and its solve allocated on every V-cycle.
+//! The coarsest matrix has at most a few hundred rows. At that size a
+//! general library's blocked, parallel factorisation spends more time
+//! dispatching than computing: faer's factor was slower than this one for
+//! the tiny coarsest system, and its solve allocated on every V-cycle.
 //! Here the factor is a plain row-major lower triangle, rows are dotted
 //! with four partial sums in a fixed order (deterministic, and fast
 //! enough: `n^3 / 6` multiply-adds), and the solve works in place.

@@ -108,8 +108,8 @@ fn push_bounded(top: &mut Vec<(f32, u32)>, k: usize, c: (f32, u32)) {
             _ => return,
         }
     }
-    // Insertion by shifting: `Vec::insert` calls memmove, which cost more
-    // than moving ten entries by hand (the window search ran ~1.4x faster).
+    // Insertion by shifting: `Vec::insert` calls memmove, which costs more
+    // than moving ten entries by hand.
     top.push(c);
     let mut pos = top.len() - 1;
     while pos > 0 && less(&c, &top[pos - 1]) {

@@ -8,8 +8,8 @@
 //! with all of them in one loop the compiler vectorises, and a subtree is
 //! skipped when its box is farther from the leaf's box than the worst
 //! current k-th distance of any query in the leaf. On the KITTI voxel
-//! clouds this is ~2.3x faster than `kiddo`'s per-query search on one or
-//! two threads (`cargo bench --bench gdc`; README, "Measured figures").
+//! clouds this is faster than `kiddo`'s per-query search (`cargo bench
+//! --bench gdc`; README, "Measured figures").
 //!
 //! # Exactness
 //! The result is the k smallest `(squared distance, index)` pairs in

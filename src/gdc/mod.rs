@@ -3,13 +3,18 @@
 //!
 //! # Common steps
 //! 1. Back-project the depth map; keep points in the region (rectified
-//!    camera frame: `1 < z < 80`, `-40 <= x < 40`, `-1 <= y < 2.5` m) and, by
-//!    default, the elevation band `asin(y/|p|)` in `[-0.1, 3.0)` degrees,
-//!    where a 4-beam sensor looks. Optionally one node per voxel (a pixel
-//!    with LiDAR depth is preferred as the voxel's representative, and every
-//!    pixel of the voxel receives its correction).
+//!    camera frame: `1 < z < 80`, `-40 <= x < 40`, `-1 <= y < 2.5` m) and,
+//!    by default, the elevation band `asin(y/|p|)` in `[-1, 6)` degrees,
+//!    wider than the paper's `[-0.1, 3)` where a 4-beam sensor
+//!    looks (so corrections reach the rows around the beams; `paper()`
+//!    uses the paper's band). Optionally one node per voxel (default
+//!    0.1 m; a pixel with LiDAR depth is preferred as the voxel's
+//!    representative, and every pixel of the voxel receives its
+//!    correction).
 //! 2. Landmarks: nodes with a LiDAR depth `G` where `|Z - G| < gate +
-//!    gate_relative * G` (the published code: 2 m absolute).
+//!    gate_relative * G + gate_quadratic * G^2` (default 1 m + 0.002 G^2:
+//!    stereo error grows with depth squared; the published code: 2 m
+//!    absolute).
 //! 3. Directed k-NN graph (k = 10) on the stereo points; connected
 //!    components with edges taken as undirected. Components without a
 //!    landmark are left unchanged in both modes.
@@ -38,9 +43,9 @@
 //! CG (f64, flexible form, preconditioned by an aggregation multigrid
 //! cycle in f32, see [`multigrid`]) converges to the unique minimiser; the
 //! result no longer depends on when the solver stops beyond its tolerance
-//! (CG starts from zero corrections; the default 1e-2 gives the pooled
-//! table of 1e-4 to 0.7 percentage points with the default settings, 0.3
-//! in the paper's band).
+//! (CG starts from zero corrections; the default tolerance 1e-2 trades a
+//! little accuracy for speed, 1e-4 gives the converged answer; the README
+//! has the measured comparison).
 //! The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the
@@ -51,6 +56,7 @@
 //! thread count (exact k-NN with index tie-breaks, reductions in a fixed
 //! order).
 
+pub mod csr;
 pub mod dense;
 pub mod eval;
 pub mod graph;
@@ -169,9 +175,9 @@ fn correct_in_pool(
     diag.lidar_outside = nodes.lidar_outside;
 
     let t = Instant::now();
-    // Node of each pixel over the rows the kept pixels span: in the band
-    // that is a sixth of the image, and filling a whole-image map cost
-    // ~0.7 ms a frame.
+    // Node of each pixel over the rows the kept pixels span only: in the
+    // band that is a small part of the image, and a whole-image map would
+    // be filled for nothing.
     let (lo, hi) = nodes
         .members
         .iter()
@@ -293,10 +299,8 @@ fn correct_in_pool(
             );
             // CG starts from zero corrections. Starting from each node's
             // nearest landmark correction (a breadth-first search) took
-            // ~3.5 more iterations to the same relative residual at every
-            // tolerance from 1e-2 to 3e-3 (14.8 against 11.4 at 1e-2, on
-            // the reference frames) and its table was no closer to the
-            // converged one.
+            // more iterations to the same relative residual and its table
+            // was no closer to the converged one (README).
             let x0 = vec![0.0; b.len()];
             // The correction's own helper leaves after 2 ms without work
             // (a long sequential stage on a large cloud): CG asks again.

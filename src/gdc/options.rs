@@ -38,9 +38,9 @@ pub enum Domain {
 pub enum KnnSearch {
     /// Exact, by a k-d tree.
     Exact,
-    /// Candidates from a 7x15 image window around each pixel (exact for
-    /// 93% of points on KITTI, 98% of neighbour slots); used only without
-    /// voxels, where every node is its own pixel.
+    /// Candidates from a 7x15 image window around each pixel (approximate:
+    /// exact for most points on KITTI); used only without voxels, where
+    /// every node is its own pixel.
     #[default]
     ImageWindow,
 }
@@ -95,14 +95,11 @@ pub struct GdcOptions {
     /// Paper mode: CG stops when `||r|| <= paper_tolerance * ||b||`
     /// (the published batch script: 5e-4).
     pub paper_tolerance: f64,
-    /// Diffuse mode: relative residual to converge to, from zero
-    /// corrections. The default 1e-2 gives the pooled table of 1e-4 to
-    /// within 0.7 percentage points in every bin with the default settings
-    /// (0.5-0.7 points better at 10-30 m, equal at 0-10, 40-50 and 70-80 m,
-    /// 0.1-0.3 worse at 30-40 and 50-70 m) and within 0.3 in the paper's
-    /// band (`plpp eval-gdc --gdc-options '{"tolerance":1e-4}'`), in 12 CG
-    /// iterations (bench median, paper band with voxels); set 1e-4 for the
-    /// converged answer.
+    /// Diffuse mode: CG stops when `||r|| <= tolerance * ||b||`, from zero
+    /// corrections. The default 1e-2 is chosen for speed, its accuracy
+    /// table close to the converged one; set 1e-4 for the converged answer
+    /// (`--gdc-options '{"tolerance":1e-4}'`). The README has the measured
+    /// comparison.
     pub tolerance: f64,
     pub max_iterations: usize,
     /// Step-1 regulariser (m^2) added to the centred neighbour variance.

@@ -3,8 +3,8 @@
 
 use rayon::prelude::*;
 
+use super::csr::{row_blocks, Csr, RowBlock};
 use super::graph::{Incoming, KnnGraph};
-use super::multigrid::{row_blocks, Csr, RowBlock};
 
 /// Free nodes and the map back to all nodes.
 pub struct FreeSet {
@@ -161,9 +161,9 @@ impl DiffusionSystem {
         // extra edges: each directed k-NN edge counts in both its end
         // points' rows): free ones become matrix entries (duplicates
         // summed: a mutual k-NN pair is two edges), fixed ones go to the
-        // node's right-hand-side list. Written
-        // out by hand rather than through `Csr::build`'s per-entry sink,
-        // which took ~2x as long here (the hottest build of a frame).
+        // node's right-hand-side list. Written out by hand rather than
+        // through a per-entry sink like the test-only `Csr::build`'s,
+        // which is slower for this, the hottest build of a frame.
         #[derive(Default)]
         struct Part {
             rows: RowBlock,

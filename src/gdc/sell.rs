@@ -1,10 +1,9 @@
 //! The fine diffusion matrix in a sliced-ELLPACK layout (SELL-8-σ) for the
 //! CG products.
 //!
-//! In compressed rows every row is its own short loop (~12 entries, 6 to
-//! 20 on KITTI), and the processor mispredicts where each one ends: the
-//! product ran at ~1.9 ns an entry against ~0.5 for rows of one fixed
-//! length. Here rows are taken eight at a time and stored slot by slot, so
+//! In compressed rows every row is its own short loop of a dozen or so
+//! entries, and the processor mispredicts where each one ends, so the
+//! product runs well below the speed of rows of one fixed length. Here rows are taken eight at a time and stored slot by slot, so
 //! one loop of fixed width runs the eight rows side by side with eight
 //! independent sums. Rows are sorted by length (longest first, then by
 //! index) within windows of `WINDOW` rows so a slice's rows have similar
@@ -13,7 +12,7 @@
 
 use rayon::prelude::*;
 
-use super::multigrid::Csr;
+use super::csr::Csr;
 use super::solve::{fill_chunks_sum, Operator, CHUNK};
 
 /// Rows a slice runs side by side.

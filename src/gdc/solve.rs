@@ -101,10 +101,9 @@ pub fn fill_chunks_sum_seq_below(
 /// Runs `f` while another thread of the pool, if one is free, stands by
 /// to take the parallel halves `f` posts the moment they appear.
 ///
-/// CG posts a parallel product every ~0.3 ms and runs sequential vector
+/// CG posts a parallel product every iteration and runs sequential vector
 /// work in between, long enough for an idle rayon worker to go to sleep;
-/// waking it cost more than the half product it would take (measured: the
-/// product took as long on two threads as on one). The helper task instead
+/// waking it costs more than the half product it would take. The helper task instead
 /// polls the pool with `rayon::yield_now` until `f` returns. It only ever
 /// runs pool work, so results are unchanged.
 ///
@@ -150,8 +149,8 @@ pub fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 }
 
 /// How long a standby helper polls without finding work before it leaves:
-/// longer than any sequential stretch of a solve (a CG iteration is
-/// ~0.3 ms), short enough that a helper stolen where it cannot help costs
+/// longer than any sequential stretch of a solve (a CG iteration is well
+/// under it), short enough that a helper stolen where it cannot help costs
 /// little.
 const HELPER_IDLE: Duration = Duration::from_millis(2);
 

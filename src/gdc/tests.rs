@@ -274,8 +274,8 @@ fn both_modes_correct_a_disparity_bias() {
         let d = &out.diagnostics;
         assert!(d.landmarks_used > 1000, "{d:?}");
         match mode {
-            // Measured: 0.44 -> 0.051 m (the decay term and the 1e-4 tolerance
-            // leave a little of the bias far from the beams).
+            // Not all of it: the decay term and the default 1e-2 tolerance
+            // leave a little of the bias far from the beams.
             Mode::Diffuse => assert!(after < 0.15 * before, "diffuse: {before} -> {after} {d:?}"),
             // The paper's k-NN graph on a noise-free surface links points
             // within image rows only, so rows without a beam keep their bias
