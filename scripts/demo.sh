@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# The main job on a fresh machine: fetch the ONNX Runtime library (cached),
-# build, write a synthetic KITTI-layout frame with known depth, estimate its
-# depth with the built-in default model, correct it with a simulated 4-beam
-# LiDAR (GDC) and print the per-range error tables before and after.
+# The main job on a fresh machine, on the real KITTI frame committed in
+# tests/data/kitti (odometry sequence 05, frame 4; CC BY-NC-SA 3.0, see its
+# README): fetch the ONNX Runtime library (cached), build, estimate depth
+# with the built-in default model (PSMNet, KITTI 2015 weights), correct it
+# with 4 LiDAR beams simulated from the 64-beam scan (GDC), print the
+# per-range error tables against the other 60 beams, and write a picture.
 # Usage: scripts/demo.sh [OUTPUT_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,15 +12,18 @@ ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
 export ORT_DYLIB_PATH
 cargo build --release --locked --bin plpp
 out="${1:-$(mktemp -d)}"
+mkdir -p "$out/depth"
 plpp=target/release/plpp
-f="$out/frame"
-$plpp sample --out "$f"
-$plpp estimate --left "$f/image_2/000000.png" --right "$f/image_3/000000.png" \
-    --calib "$f/calib/000000.txt" --out "$out/depth.npy"
-echo "== stereo depth vs the 64-beam scan"
-$plpp stats --depth "$out/depth.npy" --lidar "$f/velodyne/000000.bin" --calib "$f/calib/000000.txt"
-$plpp correct --depth "$out/depth.npy" --lidar "$f/velodyne/000000.bin" --beams 4 \
-    --calib "$f/calib/000000.txt" --out "$out/corrected.npy" 2>/dev/null
-echo "== after GDC with 4 simulated beams (the beams' own pixels included)"
-$plpp stats --depth "$out/corrected.npy" --lidar "$f/velodyne/000000.bin" --calib "$f/calib/000000.txt"
-echo "outputs in $out"
+k=tests/data/kitti
+id=050004
+$plpp estimate --left "$k/image_2/$id.png" --right "$k/image_3/$id.png" \
+    --calib "$k/calib/$id.txt" --out "$out/depth/$id.npy"
+echo "== median absolute depth error (m) against the 64-beam scan, before and after GDC"
+echo "   (4 simulated beams as landmarks; evaluated on the scan's other pixels)"
+$plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --json > "$out/report.json"
+$plpp eval-gdc --kitti "$k" --depth-dir "$out/depth"
+$plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams 4 \
+    --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
+$plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
+    --corrected "$out/corrected.npy" --report "$out/report.json" --out "$out/demo.png"
+echo "outputs in $out (demo.png: left image, depth before and after GDC, error bars)"

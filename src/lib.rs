@@ -20,6 +20,7 @@ pub mod gdc;
 pub mod kitti;
 pub mod lidar;
 pub mod npy;
+pub mod picture;
 pub mod rgb;
 pub mod server;
 pub mod service;

@@ -2,6 +2,7 @@
 
 mod correct;
 mod eval_gdc;
+mod picture;
 mod project;
 mod sample;
 mod sparsify;
@@ -33,6 +34,8 @@ pub enum Command {
     Correct(correct::Args),
     /// The GDC evaluation protocol over a KITTI folder and depth maps.
     EvalGdc(eval_gdc::Args),
+    /// A PNG of a run: left image, depth before and after GDC, error bars.
+    Picture(picture::Args),
     /// Write a synthetic KITTI-layout frame with known depth.
     Sample(sample::Args),
     /// Stereo pair -> depth map (.png or .npy) with the stereo model.
@@ -49,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Stats(a) => stats::run(a),
         Command::Correct(a) => correct::run(a),
         Command::EvalGdc(a) => eval_gdc::run(a),
+        Command::Picture(a) => picture::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Estimate(a) => Ok(a.run()?),
         Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::server::serve(c))?),
