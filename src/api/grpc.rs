@@ -6,7 +6,7 @@ use std::time::Instant;
 use futures_util::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
-use super::call::Call;
+use super::call::{Call, Parsed};
 use super::error::grpc_status;
 use super::grpc_convert::{
     correct_job, correct_response, estimate_job, estimate_response, model_info,
@@ -15,7 +15,8 @@ use super::model_info::ModelDescription;
 use super::proto as pb;
 use super::{grpc_deadline, State};
 use crate::error::{Error, Result};
-use crate::service::encode;
+use crate::service::encode::{self, Encoded};
+use crate::service::Outcome;
 
 /// When a call's headers arrived (stamped before the body is read).
 #[derive(Clone, Copy)]
@@ -57,22 +58,50 @@ pub struct PlppService {
 }
 
 impl PlppService {
-    async fn estimate_one(
+    /// One call through the shared wrapper: `job` converts the message,
+    /// `respond` builds the response from the outcome and its payloads.
+    async fn run<R, T>(
         &self,
-        header_id: String,
-        r: pb::EstimateRequest,
-        deadline: Option<Instant>,
         method: &'static str,
-    ) -> (String, Result<pb::EstimateResponse>) {
+        header_id: String,
+        deadline: Option<Instant>,
+        message: R,
+        job: fn(R) -> Result<Parsed>,
+        respond: fn(&str, Outcome, Encoded) -> T,
+    ) -> (String, Result<T>) {
         Call::new(method, header_id)
             .run(
                 &self.state,
                 Ok(deadline),
-                async move { estimate_job(r) },
+                async move { job(message) },
                 encode::outputs,
-                estimate_response,
+                respond,
             )
             .await
+    }
+
+    /// A unary call: the response, or the error as a status.
+    async fn unary<R, T>(
+        &self,
+        method: &'static str,
+        request: Request<R>,
+        job: fn(R) -> Result<Parsed>,
+        respond: fn(&str, Outcome, Encoded) -> T,
+    ) -> std::result::Result<Response<T>, Status> {
+        let deadline = deadline(&request);
+        let header_id = metadata_id(&request);
+        self.run(
+            method,
+            header_id,
+            deadline,
+            request.into_inner(),
+            job,
+            respond,
+        )
+        .await
+        .1
+        .map(Response::new)
+        .map_err(|e| grpc_status(&e))
     }
 }
 
@@ -85,14 +114,8 @@ impl pb::plpp_server::Plpp for PlppService {
         &self,
         request: Request<pb::EstimateRequest>,
     ) -> std::result::Result<Response<pb::EstimateResponse>, Status> {
-        let deadline = deadline(&request);
-        let header_id = metadata_id(&request);
-        let r = request.into_inner();
-        self.estimate_one(header_id, r, deadline, "Estimate")
+        self.unary("Estimate", request, estimate_job, estimate_response)
             .await
-            .1
-            .map(Response::new)
-            .map_err(|e| grpc_status(&e))
     }
 
     type EstimateStreamStream = ResponseStream;
@@ -117,7 +140,14 @@ impl pb::plpp_server::Plpp for PlppService {
                     match msg {
                         Ok(r) => {
                             let (id, res) = svc
-                                .estimate_one(header_id, r, deadline, "EstimateStream")
+                                .run(
+                                    "EstimateStream",
+                                    header_id,
+                                    deadline,
+                                    r,
+                                    estimate_job,
+                                    estimate_response,
+                                )
                                 .await;
                             Ok(res.unwrap_or_else(|e| {
                                 let body = super::error::ErrorBody::from_error(&e);
@@ -144,21 +174,8 @@ impl pb::plpp_server::Plpp for PlppService {
         &self,
         request: Request<pb::CorrectRequest>,
     ) -> std::result::Result<Response<pb::CorrectResponse>, Status> {
-        let deadline = deadline(&request);
-        let header_id = metadata_id(&request);
-        let r = request.into_inner();
-        Call::new("Correct", header_id)
-            .run(
-                &self.state,
-                Ok(deadline),
-                async move { correct_job(r) },
-                encode::outputs,
-                correct_response,
-            )
+        self.unary("Correct", request, correct_job, correct_response)
             .await
-            .1
-            .map(Response::new)
-            .map_err(|e| grpc_status(&e))
     }
 
     async fn get_model_info(

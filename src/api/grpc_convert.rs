@@ -259,41 +259,44 @@ pub fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateRespon
     }
 }
 
-/// A run's outcome and payloads as a `Correct` response.
+/// A run's outcome and payloads as a `Correct` response: the `Estimate`
+/// response without the model's fields.
 pub fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse {
+    let r = estimate_response(id, o, e);
     pb::CorrectResponse {
-        timings: Some(pb_timings(&o)),
-        gdc_diagnostics_json: diag_json(&o),
-        request_id: id.to_string(),
-        corrected_depth: e.corrected_depth.map(pb_depth),
-        points: e.points.map(pb_cloud),
-        stats: Some(pb_stats(&o.stats)),
-        warnings: o.warnings,
+        timings: r.timings,
+        gdc_diagnostics_json: r.gdc_diagnostics_json,
+        request_id: r.request_id,
+        corrected_depth: r.corrected_depth,
+        points: r.points,
+        stats: r.stats,
+        warnings: r.warnings,
     }
 }
 
 /// The model description as protobuf.
 pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
+    let (m, b) = (d.model, d.backend);
     pb::ModelInfo {
-        name: d.name,
-        version: d.version,
-        kind: d.kind,
-        input_height: d.input_height as u32,
-        input_width: d.input_width as u32,
-        size_multiple: d.size_multiple as u32,
-        dynamic_shape: d.dynamic_shape,
-        depth_min: d.depth_min,
-        depth_max: d.depth_max,
-        weights: d.weights,
-        license: d.license,
+        name: m.name,
+        version: m.version,
+        kind: m.kind,
+        input_height: m.input_height as u32,
+        input_width: m.input_width as u32,
+        size_multiple: m.size_multiple as u32,
+        dynamic_shape: m.dynamic_shape,
+        depth_min: m.depth_min,
+        depth_max: m.depth_max,
+        weights: m.weights,
+        license: m.license,
         max_batch_size: d.max_batch_size as u32,
         max_queue_delay_ms: d.max_queue_delay_ms as u32,
         queue_capacity: d.queue_capacity as u32,
         gdc_workers: d.gdc_workers as u32,
         stream_window: d.stream_window as u32,
         max_message_bytes: d.max_message_bytes as u64,
-        backend: d.backend,
-        device: d.device,
-        precision: d.precision,
+        backend: b.backend,
+        device: b.device,
+        precision: b.precision,
     }
 }
