@@ -101,25 +101,39 @@ async fn estimate_returns_depth_and_a_lidar_frame_cloud_at_the_right_pixels() {
 
 #[tokio::test]
 async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
-    let test = "correct_with_4_beams_beats_stereo_at_20_to_50_m";
-    let (Some(k), Some(refdir)) = (support::kitti(test), support::reference(test)) else {
-        return;
-    };
+    // The synthetic scene seen by a stereo rig with a 0.4 px disparity bias
+    // (a calibration-drift-like error that grows with depth squared).
+    let scene = plpp::synthetic::render_frame(1241, 376).unwrap();
+    let calib = parse_object_calib("calib", &scene.calib).unwrap();
+    let fb = calib.fb();
+    let biased: Vec<f32> = scene
+        .truth
+        .data
+        .iter()
+        .map(|&z| {
+            if z > 0.0 {
+                (fb / (fb / z as f64 - 0.4)).clamp(0.0, 200.0) as f32
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let stereo = plpp::depth::DepthMap::from_vec(1241, 376, biased).unwrap();
     let s = support::start_fake(Default::default(), |_| {}).await;
-    let f = support::kitti_frame(&k, "000000");
+    let scan = scene.scan_bytes();
     let req = pb::CorrectRequest {
         request_id: "c1".into(),
         depth: Some(pb::DepthMap {
-            data: std::fs::read(refdir.join("psmnet_depth/000000.npy")).unwrap(),
+            data: stereo.to_npy(),
             ..Default::default()
         }),
         calib: Some(pb::Calibration {
-            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+            kind: Some(pb::calibration::Kind::KittiText(scene.calib.clone())),
         }),
         lidar: Some(pb::Lidar {
-            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+            kind: Some(pb::lidar::Kind::Points(scan.clone())),
         }),
-        ground_truth_points: f.velodyne.clone(),
+        ground_truth_points: scan,
         options: Some(pb::Options {
             simulate_beams: 4,
             ..Default::default()
@@ -152,7 +166,7 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
     assert_eq!(nb, na);
     assert!(nb > 1000, "{nb} pixels at 20-50 m");
     assert!(
-        a < b * 0.99,
+        a < b * 0.5,
         "corrected {a:.3} m vs stereo {b:.3} m at 20-50 m"
     );
     let diag: serde_json::Value = serde_json::from_str(&r.gdc_diagnostics_json).unwrap();

@@ -48,3 +48,82 @@ async fn over_the_message_limit_is_a_clear_error() {
     s.shutdown();
     s.wait().await.unwrap();
 }
+
+/// A 192-byte `.npy` whose header claims a (200000, 200000) float32 array.
+fn lying_npy() -> Vec<u8> {
+    let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (200000, 200000), }";
+    let mut b = b"\x93NUMPY\x01\x00".to_vec();
+    let pad = 192 - 10 - header.len() - 1;
+    b.extend_from_slice(&((header.len() + pad + 1) as u16).to_le_bytes());
+    b.extend_from_slice(header.as_bytes());
+    b.extend(std::iter::repeat_n(b' ', pad));
+    b.push(b'\n');
+    assert_eq!(b.len(), 192);
+    b
+}
+
+#[tokio::test]
+async fn a_tiny_npy_claiming_a_huge_shape_is_refused_and_the_server_keeps_serving() {
+    use plpp::api::proto as pb;
+    use reqwest::multipart::{Form, Part};
+    let s = support::start_fake(Default::default(), |_| {}).await;
+    let f = support::synthetic_frame();
+    let http = reqwest::Client::new();
+    let base = format!("http://{}", s.http_addr);
+    let part = |b: &[u8], name: &str| Part::bytes(b.to_vec()).file_name(name.to_string());
+    // REST /v1/correct: the depth map
+    let form = Form::new()
+        .part("depth", part(&lying_npy(), "d.npy"))
+        .part("calib", part(f.calib.as_bytes(), "c.txt"))
+        .part("lidar", part(&f.velodyne, "s.bin"));
+    // REST /v1/estimate: the sparse LiDAR depth map
+    let form2 = support::form(&f, false, None).part("lidar_depth", part(&lying_npy(), "l.npy"));
+    for (path, form, field) in [("correct", form, "depth"), ("estimate", form2, "lidar")] {
+        let r = http
+            .post(format!("{base}/v1/{path}"))
+            .multipart(form)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 400, "{path}");
+        let j: Value = r.json().await.unwrap();
+        assert_eq!(j["error"]["field"], field, "{j}");
+        assert!(
+            j["error"]["message"]
+                .as_str()
+                .unwrap()
+                .contains("160000000000"),
+            "{j}"
+        );
+    }
+    // gRPC Correct
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let e = client
+        .correct(pb::CorrectRequest {
+            depth: Some(pb::DepthMap {
+                data: lying_npy(),
+                ..Default::default()
+            }),
+            calib: Some(pb::Calibration {
+                kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+            }),
+            lidar: Some(pb::Lidar {
+                kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+            }),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    assert!(e.message().starts_with("invalid depth"), "{}", e.message());
+    // and the same server still answers a good request
+    let r = http
+        .post(format!("{base}/v1/estimate"))
+        .multipart(support::form(&f, false, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    s.shutdown();
+    s.wait().await.unwrap();
+}

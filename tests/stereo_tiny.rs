@@ -111,23 +111,21 @@ fn mismatched_pair_is_refused_naming_right() {
 
 #[test]
 fn estimate_cli_writes_npy_and_png_of_the_image_size() {
-    let Some(k) = support::kitti("estimate_cli") else {
-        return;
-    };
     if !support::ort("estimate_cli") {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let d = k.join("odometry");
+    // the KITTI frame committed with the project (odometry 05, frame 4)
+    let d = support::root().join("tests/data/kitti");
     for out in ["depth.npy", "depth.png"] {
         let out = dir.path().join(out);
         let status = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
             .args(["estimate", "--left"])
-            .arg(d.join("image_2/040004.png"))
+            .arg(d.join("image_2/050004.png"))
             .arg("--right")
-            .arg(d.join("image_3/040004.png"))
+            .arg(d.join("image_3/050004.png"))
             .arg("--calib")
-            .arg(d.join("calib/040004.txt"))
+            .arg(d.join("calib/050004.txt"))
             .arg("--out")
             .arg(&out)
             .arg("--model")
@@ -146,11 +144,11 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
     // a bad calibration is an error exit naming the file
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
         .args(["estimate", "--left"])
-        .arg(d.join("image_2/040004.png"))
+        .arg(d.join("image_2/050004.png"))
         .arg("--right")
-        .arg(d.join("image_3/040004.png"))
+        .arg(d.join("image_3/050004.png"))
         .arg("--calib")
-        .arg(d.join("image_2/040004.png"))
+        .arg(d.join("image_2/050004.png"))
         .arg("--out")
         .arg(dir.path().join("x.npy"))
         .arg("--model")
@@ -158,5 +156,5 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("040004.png"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("050004.png"));
 }
