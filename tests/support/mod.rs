@@ -24,13 +24,20 @@ fn in_ci() -> bool {
     std::env::var_os("CI").is_some_and(|v| !v.is_empty() && v != "false")
 }
 
+/// Says that a test skips, past the test harness's output capture (which
+/// would hide the line of a test that returns green).
+fn say_skipped(test: &str, why: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: {why}");
+}
+
 /// A missing data folder: a skip that says why, or in CI a failure.
 fn absent(test: &str, what: &str, path: &Path, var: &str) {
     let msg = format!("{what} not found at {} (set {var})", path.display());
     if in_ci() {
         panic!("{test}: {msg}; CI must have ../shared");
     }
-    eprintln!("SKIPPED {test}: {msg}");
+    say_skipped(test, &msg);
 }
 
 /// `$PLPP_KITTI` or `../shared/kitti` beside the checkout.
@@ -67,7 +74,7 @@ pub fn ort(test: &str) -> bool {
         Ok(_) => true,
         Err(e) if in_ci() => panic!("{test}: {e}"),
         Err(e) => {
-            eprintln!("SKIPPED {test}: {e}");
+            say_skipped(test, &e.to_string());
             false
         }
     }
