@@ -90,6 +90,40 @@ fn render(
     (img, depth)
 }
 
+/// A second, simpler scene for numerics tests: a ground plane 1.65 m below
+/// camera `c` and a box front face at 25 m (-3 < x < 3 m, up to 2 m high),
+/// as the true depth of each pixel (0 beyond 90 m and for the sky).
+pub fn plane_and_box_depth(c: &crate::camera::Calibration, w: usize, h: usize) -> DepthMap {
+    let mut truth = DepthMap::zeros(w, h);
+    for v in 0..h {
+        for u in 0..w {
+            // Ray direction in the camera frame for depth 1.
+            let p = c.image_to_rect(u as f64, v as f64, 1.0);
+            let camera_height = 1.65;
+            let mut z = if p[1] > 0.01 {
+                camera_height / p[1]
+            } else {
+                0.0
+            };
+            // A box front face at z = 25 m for -3 < x < 3, up to 2 m high.
+            let zb = 25.0;
+            let q = c.image_to_rect(u as f64, v as f64, zb);
+            if q[0] > -3.0
+                && q[0] < 3.0
+                && q[1] > camera_height - 2.0
+                && q[1] < camera_height
+                && (z == 0.0 || zb < z)
+            {
+                z = zb;
+            }
+            if z > 0.0 && z < 90.0 {
+                truth.data[v * w + u] = z as f32;
+            }
+        }
+    }
+    truth
+}
+
 /// One rendered frame of the scene, in memory.
 pub struct SyntheticFrame {
     /// Left (camera 2) and right (camera 3) views, RGB8.

@@ -345,6 +345,26 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
                 })
             }),
         ),
+        (
+            // a bad setting is named as the gRPC caller wrote it
+            "options.gdc_json: k",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    gdc_json: r#"{"k": 0}"#.into(),
+                    ..Default::default()
+                })
+            }),
+        ),
+        (
+            // thread counts are the server's, not a request option
+            "options.gdc_json",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    gdc_json: r#"{"threads": 64}"#.into(),
+                    ..Default::default()
+                })
+            }),
+        ),
     ];
     for (field, edit) in cases {
         let mut req = support::estimate_request(&f, true);

@@ -91,6 +91,15 @@ fn options(o: Option<pb::Options>) -> Result<Options> {
     if !o.gdc_json.trim().is_empty() {
         out.gdc_options = serde_json::from_str(&o.gdc_json)
             .map_err(|e| Error::invalid("options.gdc_json", e.to_string()))?;
+        // Checked here so that a bad setting is named as the gRPC caller
+        // wrote it (`options.gdc_json: k`), not by its REST JSON path.
+        out.gdc_options.validate().map_err(|e| match e {
+            Error::Invalid { field, reason } => Error::invalid(
+                "options.gdc_json",
+                format!("{}: {reason}", field.trim_start_matches("gdc.")),
+            ),
+            other => other,
+        })?;
     }
     if let Some(p) = o.outputs {
         let d = OutputOptions::default();

@@ -189,36 +189,10 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
     assert!(rel_diff(&mx, &b) < 1e-12, "true residual");
 }
 
-/// A synthetic scene: a ground plane and a box seen by the object-frame
-/// camera, with the stereo depth biased by a constant disparity offset.
+/// A ground plane and a box seen by camera `c` (`plpp::synthetic`), with
+/// the stereo depth biased by a constant disparity offset.
 fn synthetic_scene(c: &Calibration, w: usize, h: usize) -> (DepthMap, DepthMap, DepthMap) {
-    let mut truth = DepthMap::zeros(w, h);
-    for v in 0..h {
-        for u in 0..w {
-            // Ray direction in the camera frame for depth 1.
-            let p = c.image_to_rect(u as f64, v as f64, 1.0);
-            let camera_height = 1.65;
-            let mut z = if p[1] > 0.01 {
-                camera_height / p[1]
-            } else {
-                0.0
-            };
-            // A box front face at z = 25 m for -3 < x < 3, up to 2 m high.
-            let zb = 25.0;
-            let q = c.image_to_rect(u as f64, v as f64, zb);
-            if q[0] > -3.0
-                && q[0] < 3.0
-                && q[1] > camera_height - 2.0
-                && q[1] < camera_height
-                && (z == 0.0 || zb < z)
-            {
-                z = zb;
-            }
-            if z > 0.0 && z < 90.0 {
-                truth.data[v * w + u] = z as f32;
-            }
-        }
-    }
+    let truth = crate::synthetic::plane_and_box_depth(c, w, h);
     let fb = c.fb();
     let stereo = DepthMap {
         data: truth
