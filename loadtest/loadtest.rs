@@ -115,7 +115,7 @@ async fn main() {
         c.http_addr = "127.0.0.1:0".parse().unwrap();
         c.max_batch_size = batch;
         c.max_queue_delay_ms = delay;
-        c.intra_op_threads = a.threads;
+        c.stereo.intra_op_threads = a.threads;
         c.queue_capacity = 64;
         let server = plpp::server::start(&c).await.expect("server");
         while !server.engine.batcher.is_ready() {

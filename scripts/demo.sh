@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine, on the real KITTI frame committed in
 # tests/data/kitti (odometry sequence 05, frame 4; CC BY-NC-SA 3.0, see its
-# README): fetch the ONNX Runtime library (cached), build, estimate depth
-# with the built-in default model (PSMNet, KITTI 2015 weights), correct it
+# README): fetch the ONNX Runtime and OpenVINO libraries (cached), build,
+# estimate depth with the built-in default model (PSMNet, KITTI 2015
+# weights) on the fastest backend this CPU has (--backend auto), correct it
 # with 4 LiDAR beams simulated from the 64-beam scan (GDC), print the
 # per-range error tables against the other 60 beams, and write a picture.
 # Usage: scripts/demo.sh [OUTPUT_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
-export ORT_DYLIB_PATH
+PLPP_OPENVINO_LIB="${PLPP_OPENVINO_LIB:-$(scripts/setup-openvino.sh | tail -n1)}"
+export ORT_DYLIB_PATH PLPP_OPENVINO_LIB
 cargo build --release --locked --bin plpp
 out="${1:-$(mktemp -d)}"
 mkdir -p "$out/depth"

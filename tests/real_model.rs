@@ -32,7 +32,7 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
     let s = support::start_tiny(|c| {
         c.model = None; // the built-in default model
         c.no_warmup = true;
-        c.intra_op_threads = 0;
+        c.stereo.intra_op_threads = 0;
         c.gdc_workers = 2;
     })
     .await;
@@ -127,4 +127,55 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
     );
     s.shutdown();
     s.wait().await.unwrap();
+}
+
+/// The default model on OpenVINO bf16 against the committed reference map
+/// of this model file (made by ONNX Runtime fp32's twin, model/eval.py).
+/// Bounds from `examples/backend_gate.rs` on the 40 public frames: the
+/// bf16 maps differ from ONNX Runtime fp32 by a median 6.9e-4 and a 99th
+/// percentile 2.1e-2 (relative); the test allows about 2.5 times that for
+/// the spread between frames.
+#[test]
+fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
+    let test = "psmnet_on_openvino_bf16_stays_near_the_reference_map";
+    let Some(k) = support::kitti(test) else {
+        return;
+    };
+    if !support::openvino(test) {
+        return;
+    }
+    let flags = plpp::stereo::BackendFlags {
+        backend: plpp::stereo::BackendChoice::Openvino,
+        precision: Some(plpp::stereo::Precision::Bf16),
+        ..Default::default()
+    };
+    let mut model = flags
+        .load(&plpp::stereo::resolve_model_path(None))
+        .expect("OpenVINO loads the default model");
+    let d = k.join("odometry");
+    let left = plpp::rgb::RgbImage::read(&d.join("image_2/000000.png")).unwrap();
+    let right = plpp::rgb::RgbImage::read(&d.join("image_3/000000.png")).unwrap();
+    let calib = plpp::kitti::read_object_calib(&d.join("calib/000000.txt")).unwrap();
+    let depth = model
+        .infer(&[plpp::stereo::StereoPair {
+            left: &left,
+            right: &right,
+            fb: calib.fb() as f32,
+        }])
+        .unwrap()
+        .remove(0);
+    let reference =
+        plpp::depth::DepthMap::read(&support::root().join("models/reference/000000.npy")).unwrap();
+    let mut e: Vec<f64> = depth
+        .data
+        .iter()
+        .zip(&reference.data)
+        .filter(|(_, b)| **b > 0.0)
+        .map(|(a, b)| ((a - b) / b).abs() as f64)
+        .collect();
+    e.sort_by(f64::total_cmp);
+    let (median, p99) = (e[e.len() / 2], e[e.len() * 99 / 100]);
+    eprintln!("OpenVINO bf16 vs reference: median {median:.2e}, p99 {p99:.2e}");
+    assert!(e.len() > 400_000, "{} pixels", e.len());
+    assert!(median <= 2e-3 && p99 <= 5e-2, "median {median}, p99 {p99}");
 }

@@ -158,3 +158,129 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("050004.png"));
 }
+
+fn openvino(precision: plpp::stereo::Precision) -> plpp::stereo::BackendFlags {
+    plpp::stereo::BackendFlags {
+        backend: plpp::stereo::BackendChoice::Openvino,
+        precision: Some(precision),
+        intra_op_threads: 1,
+        model_cache: Some("none".into()),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
+    let test = "openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime";
+    if !support::ort(test) || !support::openvino(test) {
+        return;
+    }
+    use plpp::stereo::Precision;
+    let mut ort = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
+    let mut f32 = openvino(Precision::F32)
+        .load(&support::tiny_model())
+        .unwrap();
+    let mut bf16 = openvino(Precision::Bf16)
+        .load(&support::tiny_model())
+        .unwrap();
+    assert_eq!(
+        f32.info(),
+        ort.info(),
+        "one contract, read without a runtime"
+    );
+    assert_eq!(
+        (
+            f32.backend().backend.as_str(),
+            f32.backend().precision.as_str()
+        ),
+        ("openvino", "fp32")
+    );
+    assert_eq!(bf16.backend().precision, "bf16");
+    let (a, ar) = (textured(1241, 376, 1), textured(1241, 376, 3));
+    let (b, br) = (textured(1226, 370, 2), textured(1226, 370, 4));
+    let pa = StereoPair {
+        left: &a,
+        right: &ar,
+        fb: 380.0,
+    };
+    let pb = StereoPair {
+        left: &b,
+        right: &br,
+        fb: 390.0,
+    };
+    let want = ort.infer(&[pa, pb]).unwrap();
+    let worst = |got: &[plpp::depth::DepthMap]| {
+        got.iter()
+            .zip(&want)
+            .flat_map(|(g, w)| {
+                assert_eq!((g.width, g.height), (w.width, w.height));
+                g.data.iter().zip(&w.data).map(|(x, y)| ((x - y) / y).abs())
+            })
+            .fold(0f32, f32::max)
+    };
+    // f32 is the same arithmetic up to kernel order; bf16 keeps 8 bits of
+    // mantissa through the network.
+    let e32 = worst(&f32.infer(&[pa, pb]).unwrap());
+    assert!(e32 < 1e-3, "OpenVINO f32 vs ONNX Runtime: {e32}");
+    let e16 = worst(&bf16.infer(&[pa, pb]).unwrap());
+    assert!(e16 < 0.1, "OpenVINO bf16 vs ONNX Runtime: {e16}");
+    // a batch runs as its pairs alone would
+    let alone = f32.infer(&[pb]).unwrap().remove(0);
+    let again = f32.infer(&[pa, pb]).unwrap().remove(1);
+    assert_eq!(alone, again);
+    // the contract check refuses the model without its metadata
+    let e = openvino(Precision::F32)
+        .load(&support::root().join("tests/data/tiny_missing_metadata.onnx"))
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("padding") && e.contains("license"), "{e}");
+}
+
+#[test]
+fn auto_backend_says_what_it_chose_and_falls_back_without_openvino() {
+    let test = "auto_backend_says_what_it_chose_and_falls_back_without_openvino";
+    if !support::ort(test) {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = support::root().join("tests/data/kitti");
+    let run = |lib: Option<&str>| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"));
+        cmd.args(["estimate", "--backend", "auto", "--left"])
+            .arg(d.join("image_2/050004.png"))
+            .arg("--right")
+            .arg(d.join("image_3/050004.png"))
+            .arg("--calib")
+            .arg(d.join("calib/050004.txt"))
+            .arg("--out")
+            .arg(dir.path().join("d.npy"))
+            .arg("--model")
+            .arg(support::tiny_model());
+        if let Some(lib) = lib {
+            cmd.env("PLPP_OPENVINO_LIB", lib);
+        }
+        let out = cmd.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let log = run(Some("/nonexistent/libopenvino_c.so"));
+    assert!(
+        log.contains("stereo backend: ONNX Runtime fp32 (auto)")
+            && (log.contains("/nonexistent/libopenvino_c.so")
+                || log.contains("neither AMX nor AVX-512 BF16")),
+        "{log}"
+    );
+    if support::openvino(test) {
+        let log = run(None);
+        if plpp::stereo::openvino_backend::cpu_has_bf16() {
+            assert!(log.contains("stereo backend: OpenVINO"), "{log}");
+        } else {
+            assert!(log.contains("neither AMX nor AVX-512 BF16"), "{log}");
+        }
+    }
+}

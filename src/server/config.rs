@@ -8,7 +8,7 @@ use std::time::Duration;
 use clap::{Args, Parser};
 
 use crate::api::ApiSettings;
-use crate::stereo::{ExecutionProvider, OptLevel, SessionConfig};
+use crate::stereo::BackendFlags;
 
 #[derive(Args, Clone, Debug)]
 pub struct Config {
@@ -33,15 +33,8 @@ pub struct Config {
     /// GDC worker threads (0 = one per core).
     #[arg(long, env = "PLPP_GDC_WORKERS", default_value_t = 0)]
     pub gdc_workers: usize,
-    /// ONNX Runtime intra-op threads (0 = one per core).
-    #[arg(long, env = "PLPP_INTRA_OP_THREADS", default_value_t = 0)]
-    pub intra_op_threads: usize,
-    /// ONNX Runtime graph optimisation level.
-    #[arg(long, env = "PLPP_GRAPH_OPTIMIZATION", value_enum, default_value_t = OptLevel::All)]
-    pub graph_optimization: OptLevel,
-    /// Execution provider (cuda needs a build with `--features cuda`).
-    #[arg(long, env = "PLPP_EXECUTION_PROVIDER", value_enum, default_value_t = ExecutionProvider::Cpu)]
-    pub execution_provider: ExecutionProvider,
+    #[command(flatten)]
+    pub stereo: BackendFlags,
     /// Largest request and response, each way, gRPC and REST (MiB). A
     /// full-resolution float32 depth map is ~1.9 MB, a cloud ~7 MB, a
     /// request with two PNGs and two scans ~6 MB: tonic's 4 MiB default is
@@ -98,14 +91,6 @@ impl Config {
         ApiSettings {
             max_message_bytes: self.max_message_bytes(),
             stream_window: self.stream_window(),
-        }
-    }
-
-    pub fn session(&self) -> SessionConfig {
-        SessionConfig {
-            intra_op_threads: self.intra_op_threads,
-            optimization: self.graph_optimization,
-            provider: self.execution_provider,
         }
     }
 }

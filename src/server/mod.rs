@@ -24,7 +24,7 @@ use crate::service::batcher::{BatchSettings, Batcher};
 use crate::service::metrics::Metrics;
 use crate::service::pool::GdcPool;
 use crate::service::Engine;
-use crate::stereo::{load_backend, resolve_model_path, StereoBackend};
+use crate::stereo::{resolve_model_path, StereoBackend};
 
 /// A started server.
 pub struct RunningServer {
@@ -76,8 +76,8 @@ fn bind_err(addr: SocketAddr, e: std::io::Error) -> Error {
 /// picks free ports (see `grpc_addr`, `http_addr`).
 pub async fn start(config: &Config) -> Result<RunningServer> {
     let path = resolve_model_path(config.model.clone());
-    let session = config.session();
-    let backend = tokio::task::spawn_blocking(move || load_backend(&path, &session))
+    let flags = config.stereo.clone();
+    let backend = tokio::task::spawn_blocking(move || flags.load(&path))
         .await
         .map_err(|e| Error::Internal(format!("model loading task: {e}")))??;
     start_with(config, backend).await

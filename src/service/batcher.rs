@@ -287,7 +287,8 @@ impl Worker {
         let t0 = Instant::now();
         let result = self.model.infer(&pairs);
         let model = t0.elapsed();
-        self.metrics.stage("model", model.as_secs_f64());
+        self.metrics
+            .model_run(&self.model.backend().backend, model.as_secs_f64());
         match result {
             Ok(maps) => {
                 for (job, depth) in live.into_iter().zip(maps) {

@@ -95,6 +95,18 @@ impl Metrics {
             .record(seconds);
     }
 
+    /// `plpp_stage_seconds{stage="model",backend}`: one model run.
+    pub fn model_run(&self, backend: &str, seconds: f64) {
+        self.histogram(
+            "plpp_stage_seconds",
+            &[
+                ("stage", "model".to_string()),
+                ("backend", backend.to_string()),
+            ],
+        )
+        .record(seconds);
+    }
+
     /// `plpp_queue_depth`: requests waiting for the model.
     pub fn queue_depth(&self, n: usize) {
         self.gauge("plpp_queue_depth", &[]).set(n as f64);

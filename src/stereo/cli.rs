@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use super::{load_backend, resolve_model_path, OptLevel, SessionConfig, StereoPair};
+use super::{resolve_model_path, BackendFlags, StereoPair};
 use crate::error::Result;
 use crate::rgb::RgbImage;
 
@@ -26,9 +26,8 @@ pub struct EstimateArgs {
     /// ONNX model with the plpp contract [default: models/psmnet_kitti2015.onnx of this checkout].
     #[arg(long, env = "PLPP_MODEL")]
     pub model: Option<PathBuf>,
-    /// ONNX Runtime intra-op threads (0 = one per core).
-    #[arg(long, env = "PLPP_INTRA_OP_THREADS", default_value_t = 0)]
-    pub intra_op_threads: usize,
+    #[command(flatten)]
+    pub stereo: BackendFlags,
 }
 
 impl EstimateArgs {
@@ -36,12 +35,7 @@ impl EstimateArgs {
         let calib = crate::kitti::read_object_calib(&self.calib)?;
         let left = RgbImage::read(&self.left)?;
         let right = RgbImage::read(&self.right)?;
-        let config = SessionConfig {
-            intra_op_threads: self.intra_op_threads,
-            optimization: OptLevel::All,
-            ..SessionConfig::default()
-        };
-        let mut model = load_backend(&resolve_model_path(self.model.clone()), &config)?;
+        let mut model = self.stereo.load(&resolve_model_path(self.model.clone()))?;
         let t0 = std::time::Instant::now();
         let pair = StereoPair {
             left: &left,
@@ -52,6 +46,8 @@ impl EstimateArgs {
         tracing::info!(
             seconds = t0.elapsed().as_secs_f64(),
             model = %model.info().name,
+            backend = %model.backend().backend,
+            precision = %model.backend().precision,
             "estimated {}x{}",
             depth.width,
             depth.height

@@ -2,7 +2,9 @@
 //!
 //! * [`backend`] - the `StereoBackend` trait the service's model thread owns;
 //! * [`contract`] - the model contract (ONNX metadata), checked at load;
-//! * [`onnxruntime`] - the ONNX Runtime backend;
+//! * [`onnxruntime`] - the ONNX Runtime backend; [`openvino_backend`] - the OpenVINO one;
+//! * [`select`] - which backend runs (`--backend auto|openvino|ort`);
+//! * [`onnx_metadata`] - the contract's ONNX metadata, read without a runtime;
 //! * [`fake`] - a deterministic backend for tests (depth from a closed-form disparity);
 //! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
 //! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop).
@@ -11,17 +13,22 @@ pub mod backend;
 pub mod cli;
 pub mod contract;
 pub mod fake;
+pub mod onnx_metadata;
 pub mod onnxruntime;
+pub mod openvino_backend;
 pub mod pad;
 pub mod runtime;
+pub mod select;
 
 use std::path::PathBuf;
 
 pub use backend::{BackendInfo, StereoBackend};
 pub use contract::{ModelInfo, PadConvention};
 pub use onnxruntime::OrtBackend;
+pub use openvino_backend::{OpenVinoBackend, Precision};
 pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
 pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
+pub use select::{BackendChoice, BackendFlags};
 
 /// The built-in default model, relative to the crate root.
 pub const DEFAULT_MODEL: &str = "models/psmnet_kitti2015.onnx";
@@ -34,12 +41,4 @@ pub fn resolve_model_path(explicit: Option<PathBuf>) -> PathBuf {
     explicit
         .or_else(|| std::env::var_os("PLPP_MODEL").map(PathBuf::from))
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MODEL))
-}
-
-/// Loads the backend for `path` with `config`: today ONNX Runtime.
-pub fn load_backend(
-    path: &std::path::Path,
-    config: &SessionConfig,
-) -> crate::Result<Box<dyn StereoBackend>> {
-    Ok(Box::new(OrtBackend::load(path, config)?))
 }

@@ -43,15 +43,24 @@ pub fn cache_dylib_path() -> PathBuf {
     cache_dylib_path_from(std::env::var_os("PLPP_CACHE"), std::env::var_os("HOME"))
 }
 
+/// `${PLPP_CACHE:-$HOME/.cache/plpp}`: where the setup scripts put the
+/// runtime libraries.
+pub fn plpp_cache() -> PathBuf {
+    cache_from(std::env::var_os("PLPP_CACHE"), std::env::var_os("HOME"))
+}
+
+fn cache_from(plpp_cache: Option<std::ffi::OsString>, home: Option<std::ffi::OsString>) -> PathBuf {
+    plpp_cache.map(PathBuf::from).unwrap_or_else(|| {
+        PathBuf::from(home.unwrap_or_else(|| "/root".into())).join(".cache/plpp")
+    })
+}
+
 /// [`cache_dylib_path`] for given values of `PLPP_CACHE` and `HOME`.
 fn cache_dylib_path_from(
     plpp_cache: Option<std::ffi::OsString>,
     home: Option<std::ffi::OsString>,
 ) -> PathBuf {
-    let cache = plpp_cache.map(PathBuf::from).unwrap_or_else(|| {
-        PathBuf::from(home.unwrap_or_else(|| "/root".into())).join(".cache/plpp")
-    });
-    cache
+    cache_from(plpp_cache, home)
         .join("ort")
         .join(format!("libonnxruntime.so.{ORT_VERSION}"))
 }

@@ -80,6 +80,19 @@ pub fn ort(test: &str) -> bool {
     }
 }
 
+/// Whether the OpenVINO library is there (scripts/setup-openvino.sh);
+/// like [`ort`], a skip outside CI and a failure in CI.
+pub fn openvino(test: &str) -> bool {
+    match plpp::stereo::openvino_backend::library_path() {
+        Ok(_) => true,
+        Err(e) if in_ci() => panic!("{test}: {e}"),
+        Err(e) => {
+            say_skipped(test, &e.to_string());
+            false
+        }
+    }
+}
+
 pub fn tiny_model() -> PathBuf {
     root().join("models/tiny_random.onnx")
 }
@@ -88,7 +101,7 @@ fn test_config(tweak: impl FnOnce(&mut Config)) -> Config {
     let mut c = Config::from_env();
     c.grpc_addr = "127.0.0.1:0".parse().unwrap();
     c.http_addr = "127.0.0.1:0".parse().unwrap();
-    c.intra_op_threads = 1;
+    c.stereo.intra_op_threads = 1;
     c.gdc_workers = 1;
     c.shutdown_grace_s = 10;
     tweak(&mut c);
@@ -114,10 +127,12 @@ pub async fn start_fake(fake: FakeSettings, tweak: impl FnOnce(&mut Config)) -> 
     ready(s).await
 }
 
-/// A server with the tiny ONNX model on free loopback ports.
+/// A server with the tiny ONNX model on ONNX Runtime, on free loopback
+/// ports (`tweak` may change the model and the backend).
 pub async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
     let c = test_config(|c| {
         c.model = Some(tiny_model());
+        c.stereo.backend = plpp::stereo::BackendChoice::Ort;
         tweak(c)
     });
     let s = plpp::server::start(&c).await.expect("server starts");

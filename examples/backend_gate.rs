@@ -1,0 +1,137 @@
+//! The accuracy gate and model timings of the stereo backends, on the
+//! public KITTI frames: every frame through ONNX Runtime fp32 and through
+//! OpenVINO (alternating, one process, the same model file), then per 10 m
+//! bin the median absolute error against the projected 64-beam scan for
+//! each backend, the relative change, the depth maps' relative difference,
+//! and the model time per frame (the first frame of each backend counted
+//! apart: it includes one-off set-up).
+//!
+//! `cargo run --release --example backend_gate -- [KITTI_ODOMETRY_DIR] [MODEL] [PRECISION] [MAX_FRAMES]`
+//! (defaults: ../shared/kitti/odometry, the default model, bf16, all).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use plpp::kitti::{read_object_calib, read_scan, Dataset};
+use plpp::lidar::{project_to_depth, ProjectionOptions};
+use plpp::rgb::RgbImage;
+use plpp::stats::StatsAccumulator;
+use plpp::stereo::{resolve_model_path, BackendChoice, BackendFlags, Precision, StereoPair};
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let dir = PathBuf::from(
+        args.get(1)
+            .map_or("../shared/kitti/odometry", String::as_str),
+    );
+    let model = resolve_model_path(args.get(2).filter(|s| !s.is_empty()).map(PathBuf::from));
+    let precision = match args.get(3).map(String::as_str) {
+        Some("f32") => Precision::F32,
+        _ => Precision::Bf16,
+    };
+    let max: usize = args
+        .get(4)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(usize::MAX);
+    let ort = BackendFlags {
+        backend: BackendChoice::Ort,
+        ..BackendFlags::default()
+    };
+    let ov = BackendFlags {
+        backend: BackendChoice::Openvino,
+        precision: Some(precision),
+        ..BackendFlags::default()
+    };
+    let mut backends = [ort.load(&model)?, ov.load(&model)?];
+    let ds = Dataset::new(&dir);
+    let ids: Vec<String> = ds.frame_ids()?.into_iter().take(max).collect();
+    let mut acc = [
+        StatsAccumulator::with_default_edges(),
+        StatsAccumulator::with_default_edges(),
+    ];
+    let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+    let mut rel = Vec::new();
+    for id in &ids {
+        let f = ds.frame(id);
+        let (left, right) = (RgbImage::read(&f.left)?, RgbImage::read(&f.right)?);
+        let calib = read_object_calib(&f.calib)?;
+        let lidar = project_to_depth(
+            &read_scan(&f.velodyne)?,
+            &calib,
+            left.width,
+            left.height,
+            ProjectionOptions::default(),
+        );
+        let pair = StereoPair {
+            left: &left,
+            right: &right,
+            fb: calib.fb() as f32,
+        };
+        let mut maps = Vec::new();
+        for (b, backend) in backends.iter_mut().enumerate() {
+            let t0 = Instant::now();
+            let d = backend.infer(&[pair])?.remove(0);
+            times[b].push(t0.elapsed().as_secs_f64());
+            acc[b].add_maps(&d, &lidar, None)?;
+            maps.push(d);
+        }
+        for (a, b) in maps[1].data.iter().zip(&maps[0].data) {
+            if *b > 0.0 {
+                rel.push(((a - b) / b).abs() as f64);
+            }
+        }
+        eprintln!(
+            "{id}: ort {:.2} s, openvino {:.2} s",
+            times[0].last().unwrap_or(&0.0),
+            times[1].last().unwrap_or(&0.0)
+        );
+    }
+    let (a, b) = (acc[0].finish(), acc[1].finish());
+    println!(
+        "{} frames, model {}, OpenVINO {precision:?} against ONNX Runtime fp32",
+        ids.len(),
+        model.display()
+    );
+    println!("| range (m) | pixels | ORT fp32 median (m) | OpenVINO median (m) | change |");
+    println!("| --- | --- | --- | --- | --- |");
+    for (x, y) in a.bins.iter().zip(&b.bins) {
+        let (mx, my) = (x.median.unwrap_or(f64::NAN), y.median.unwrap_or(f64::NAN));
+        println!(
+            "| {}-{} | {} | {mx:.3} | {my:.3} | {:+.2}% |",
+            x.lo,
+            x.hi,
+            x.count,
+            100.0 * (my - mx) / mx
+        );
+    }
+    let p99 = {
+        rel.sort_by(f64::total_cmp);
+        rel[rel.len() * 99 / 100]
+    };
+    println!(
+        "depth relative difference: median {:.2e}, 99th percentile {:.2e}",
+        median(&mut rel.clone()),
+        p99
+    );
+    for (b, name) in ["ort fp32", "openvino"].iter().enumerate() {
+        let first = times[b][0];
+        let mut rest = times[b][1..].to_vec();
+        if !rest.is_empty() {
+            let (lo, hi) = (
+                rest.iter().cloned().fold(f64::MAX, f64::min),
+                rest.iter().cloned().fold(0.0, f64::max),
+            );
+            println!(
+                "{name}: model time first frame {first:.2} s, then median {:.2} s (min {lo:.2}, max {hi:.2}) over {} frames",
+                median(&mut rest),
+                times[b].len() - 1
+            );
+        }
+    }
+    Ok(())
+}
