@@ -37,9 +37,12 @@ struct Args {
     /// Max queue delay (ms) of the "batching on" server.
     #[arg(long, default_value_t = 20)]
     delay_ms: u64,
-    /// ONNX Runtime intra-op threads (0 = one per core).
+    /// Stereo runtime threads (0 = one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Stereo backend: ort, openvino or auto.
+    #[arg(long, value_enum, default_value_t = plpp::stereo::BackendChoice::Ort)]
+    backend: plpp::stereo::BackendChoice,
     /// Run only this mode: off or on.
     #[arg(long)]
     only: Option<String>,
@@ -116,6 +119,7 @@ async fn main() {
         c.max_batch_size = batch;
         c.max_queue_delay_ms = delay;
         c.stereo.intra_op_threads = a.threads;
+        c.stereo.backend = a.backend;
         c.queue_capacity = 64;
         let server = plpp::server::start(&c).await.expect("server");
         while !server.engine.batcher.is_ready() {
