@@ -69,22 +69,17 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
     let query = Query::<OutputQuery>::try_from_uri(req.uri())
         .map(|q| q.0)
         .unwrap_or_default();
-    let kind = ArtefactKind::from_query(query.output.as_deref());
-    let deadline = kind
-        .as_ref()
-        .map_err(|e| Error::invalid("output", e.to_string()))
-        .and_then(|_| deadline(&headers, call.started));
-    let kind = kind.ok().flatten();
-    let parse = async move {
-        let parsed = parse(req, endpoint).await?;
-        parsed.job.options.validate()?;
-        Ok(parsed)
+    // A bad `output` or deadline header fails the call in the wrapper, so
+    // it is logged and counted like any other bad input.
+    let (kind, deadline) = match ArtefactKind::from_query(query.output.as_deref()) {
+        Ok(kind) => (kind, deadline(&headers, call.started)),
+        Err(e) => (None, Err(e)),
     };
     let (id, result) = call
         .run(
             &state,
             deadline,
-            parse,
+            parse(req, endpoint),
             move |outcome| {
                 Ok(match kind {
                     Some(k) => Payload::Artefact(k, k.render(outcome)?),
