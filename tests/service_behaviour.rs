@@ -253,3 +253,81 @@ async fn rest_client_that_hangs_up_removes_its_queued_work() {
     s.shutdown();
     s.wait().await.unwrap();
 }
+
+#[tokio::test]
+async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
+    use plpp::api::proto as pb;
+    let s = support::start_fake(Default::default(), |c| c.gdc_queue_capacity = 2).await;
+    let f = support::synthetic_frame();
+    let m = support::metrics(s.http_addr).await;
+    assert!(
+        m.contains(r#"plpp_dropped_total{reason="gdc_full"} 0"#),
+        "refusal counters are published at zero: {m}"
+    );
+    // Hold both places, as two long corrections would.
+    let held = [s.engine.gdc.admit().unwrap(), s.engine.gdc.admit().unwrap()];
+    let depth = plpp::synthetic::render_frame(1241, 376)
+        .unwrap()
+        .truth
+        .to_npy();
+    let form = || {
+        use reqwest::multipart::{Form, Part};
+        Form::new()
+            .part("depth", Part::bytes(depth.clone()).file_name("d.npy"))
+            .part("calib", Part::text(f.calib.clone()).file_name("c.txt"))
+            .part("lidar", Part::bytes(f.velodyne.clone()).file_name("s.bin"))
+    };
+    let url = format!("http://{}/v1/correct", s.http_addr);
+    let r = reqwest::Client::new()
+        .post(&url)
+        .multipart(form())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 429);
+    assert_eq!(r.headers()["retry-after"], "1");
+    assert!(r.headers().contains_key("x-request-id"));
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["error"]["code"], "RESOURCE_EXHAUSTED", "{j}");
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let req = pb::CorrectRequest {
+        depth: Some(pb::DepthMap {
+            data: depth.clone(),
+            ..Default::default()
+        }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+        }),
+        lidar: Some(pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+        }),
+        ..Default::default()
+    };
+    let e = client.correct(req.clone()).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert_eq!(e.metadata().get("retry-after").unwrap(), "1");
+    // An estimate needs a place after the model too.
+    let e = client
+        .estimate(support::estimate_request(&f, true))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    let m = support::metrics(s.http_addr).await;
+    assert_eq!(
+        support::metric(&m, r#"plpp_dropped_total{reason="gdc_full"}"#),
+        3.0,
+        "{m}"
+    );
+    // With the places free again, the same requests are served.
+    drop(held);
+    let r = reqwest::Client::new()
+        .post(&url)
+        .multipart(form())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    client.correct(req).await.expect("served");
+    s.shutdown();
+    s.wait().await.unwrap();
+}

@@ -302,6 +302,7 @@ pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
         max_queue_delay_ms: d.max_queue_delay_ms as u32,
         queue_capacity: d.queue_capacity as u32,
         gdc_workers: d.gdc_workers as u32,
+        gdc_queue_capacity: d.gdc_queue_capacity as u32,
         stream_window: d.stream_window as u32,
         max_message_bytes: d.max_message_bytes as u64,
         backend: b.backend,

@@ -18,6 +18,7 @@ pub struct ModelDescription {
     pub max_queue_delay_ms: u64,
     pub queue_capacity: usize,
     pub gdc_workers: usize,
+    pub gdc_queue_capacity: usize,
     pub stream_window: usize,
     pub max_message_bytes: usize,
 }
@@ -33,6 +34,7 @@ impl ModelDescription {
             max_queue_delay_ms: s.max_queue_delay.as_millis() as u64,
             queue_capacity: s.capacity,
             gdc_workers: state.engine.gdc.size(),
+            gdc_queue_capacity: state.engine.gdc.capacity(),
             stream_window: state.settings.stream_window,
             max_message_bytes: state.settings.max_message_bytes,
         }

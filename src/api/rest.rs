@@ -70,11 +70,22 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         .map(|q| q.0)
         .unwrap_or_default();
     // A bad `output` or deadline header fails the call in the wrapper, so
-    // it is logged and counted like any other bad input.
+    // it is logged and counted like any other bad input; so does a full
+    // stage, refused here, before the body is read.
     let (kind, deadline) = match ArtefactKind::from_query(query.output.as_deref()) {
         Ok(kind) => (kind, deadline(&headers, call.started)),
         Err(e) => (None, Err(e)),
     };
+    let deadline = deadline.and_then(|d| {
+        match endpoint {
+            Endpoint::Estimate => state.engine.batcher.check_capacity()?,
+            Endpoint::Correct if state.engine.gdc.is_full() => {
+                drop(state.engine.gdc.admit()?);
+            }
+            Endpoint::Correct => {}
+        }
+        Ok(d)
+    });
     let (id, result) = call
         .run(
             &state,

@@ -33,6 +33,10 @@ pub struct Config {
     /// GDC worker threads (0 = one per core).
     #[arg(long, env = "PLPP_GDC_WORKERS", default_value_t = 0)]
     pub gdc_workers: usize,
+    /// Requests that may wait for or run GDC at once; beyond it: 429 /
+    /// RESOURCE_EXHAUSTED.
+    #[arg(long, env = "PLPP_GDC_QUEUE_CAPACITY", default_value_t = 16)]
+    pub gdc_queue_capacity: usize,
     #[command(flatten)]
     pub stereo: BackendFlags,
     /// Largest request and response, each way, gRPC and REST (MiB). A

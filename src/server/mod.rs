@@ -94,7 +94,11 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
     };
     let (batcher, model_thread) =
         Batcher::start(backend, settings, !config.no_warmup, metrics.clone())?;
-    let gdc = GdcPool::new(config.gdc_workers(), metrics.clone())?;
+    let gdc = GdcPool::new(
+        config.gdc_workers(),
+        config.gdc_queue_capacity,
+        metrics.clone(),
+    )?;
     let engine = Arc::new(Engine {
         batcher,
         gdc,

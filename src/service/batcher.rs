@@ -104,8 +104,7 @@ impl Batcher {
         };
         // Publish the gauges at zero, so that a scrape before the first
         // request shows them.
-        batcher.metrics.queue_depth(0);
-        batcher.metrics.gdc_busy(0);
+        batcher.metrics.publish_zeros();
         let handle = std::thread::Builder::new()
             .name("plpp-model".into())
             .spawn(move || worker.run(rx, warmup, ready_tx))

@@ -130,8 +130,12 @@ impl Engine {
         let deadline = job.deadline;
         check_deadline(deadline, "decoding")?;
         let from_model = matches!(job.stereo, StereoSource::Model { .. });
+        // A given map needs only GDC: its place is taken before decoding.
+        let mut place = None;
         if from_model {
             self.batcher.check_capacity()?;
+        } else {
+            place = Some(self.gdc.admit()?);
         }
         let job = Arc::new(job);
         let j = job.clone();
@@ -175,6 +179,10 @@ impl Engine {
         };
 
         check_deadline(deadline, "GDC")?;
+        let _place = match place {
+            Some(p) => p,
+            None => self.gdc.admit()?,
+        };
         let depth = Arc::new(depth);
         let run_gdc = job.options.gdc || model.is_none();
         let (c, dm, jj) = (calib.clone(), depth.clone(), job.clone());

@@ -122,8 +122,20 @@ impl Metrics {
         self.gauge("plpp_gdc_busy_workers", &[]).set(n as f64);
     }
 
+    /// Every series a scrape should see before the first request: the
+    /// gauges and the refusal counters at zero.
+    pub fn publish_zeros(&self) {
+        self.queue_depth(0);
+        self.gdc_busy(0);
+        for reason in ["deadline", "cancelled", "queue_full", "gdc_full"] {
+            self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
+                .increment(0);
+        }
+    }
+
     /// `plpp_dropped_total{reason}`: queued work never run (`deadline`,
-    /// `cancelled`) or refused (`queue_full`).
+    /// `cancelled`) or refused (`queue_full` for the model queue,
+    /// `gdc_full` for the GDC stage).
     pub fn dropped(&self, reason: &'static str) {
         self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
             .increment(1);

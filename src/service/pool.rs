@@ -2,11 +2,19 @@
 //! statistics) runs here, never on the async runtime's workers. GDC's own
 //! data parallelism (rayon) runs inside this pool, so the pool's size bounds
 //! the cores GDC takes from the model thread.
+//!
+//! Admission: at most `capacity` requests hold a GDC place at once (waiting
+//! for a worker or on one). A request takes its place with [`GdcPool::admit`]
+//! before it is decoded (a given depth map) or when the model has answered
+//! (a model run), and keeps it until its GDC and statistics are done; with
+//! no place left it is refused at once (`Overloaded`: 429 /
+//! RESOURCE_EXHAUSTED), so memory for waiting corrections is bounded by
+//! `capacity` requests.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-use tokio::sync::oneshot;
+use tokio::sync::{oneshot, OwnedSemaphorePermit, Semaphore};
 
 use super::metrics::Metrics;
 use crate::error::{Error, Result};
@@ -14,13 +22,20 @@ use crate::error::{Error, Result};
 pub struct GdcPool {
     pool: rayon::ThreadPool,
     busy: Arc<AtomicUsize>,
+    places: Arc<Semaphore>,
+    capacity: usize,
     metrics: Arc<Metrics>,
     size: usize,
 }
 
+/// A request's place in the GDC stage; released when dropped.
+pub struct GdcPlace(#[allow(dead_code)] OwnedSemaphorePermit);
+
 impl GdcPool {
-    pub fn new(size: usize, metrics: Arc<Metrics>) -> Result<Self> {
+    /// `size` workers, `capacity` places (both at least 1).
+    pub fn new(size: usize, capacity: usize, metrics: Arc<Metrics>) -> Result<Self> {
         let size = size.max(1);
+        let capacity = capacity.max(1);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(size)
             .thread_name(|i| format!("plpp-gdc-{i}"))
@@ -29,6 +44,8 @@ impl GdcPool {
         Ok(GdcPool {
             pool,
             busy: Arc::new(AtomicUsize::new(0)),
+            places: Arc::new(Semaphore::new(capacity)),
+            capacity,
             metrics,
             size,
         })
@@ -36,6 +53,30 @@ impl GdcPool {
 
     pub fn size(&self) -> usize {
         self.size
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Whether a request would be refused now (a cheap early check; `admit`
+    /// decides).
+    pub fn is_full(&self) -> bool {
+        self.places.available_permits() == 0
+    }
+
+    /// Takes a place in the GDC stage, or refuses at once.
+    pub fn admit(&self) -> Result<GdcPlace> {
+        match self.places.clone().try_acquire_owned() {
+            Ok(p) => Ok(GdcPlace(p)),
+            Err(_) => {
+                self.metrics.dropped("gdc_full");
+                Err(Error::Overloaded(format!(
+                    "{} requests already wait for or run GDC",
+                    self.capacity
+                )))
+            }
+        }
     }
 
     /// Runs `f` on a pool worker and waits for it without blocking the
