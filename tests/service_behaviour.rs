@@ -331,3 +331,49 @@ async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
     s.shutdown();
     s.wait().await.unwrap();
 }
+
+#[tokio::test]
+async fn a_deadline_stops_long_gdc_work_and_frees_the_worker() {
+    use plpp::api::proto as pb;
+    let s = support::start_fake(Default::default(), |c| c.gdc_workers = 1).await;
+    let f = support::synthetic_frame();
+    // Paper mode to a residual it can never reach, on the whole image: a
+    // long run without the stop.
+    let endless = r#"{"mode":"paper","paper_tolerance":1e-300,"max_iterations":1000000,"band":null,"voxel":null}"#;
+    let options = format!(r#"{{"simulate_beams":4,"gdc_options":{endless}}}"#);
+    let t0 = std::time::Instant::now();
+    let r = reqwest::Client::new()
+        .post(format!("http://{}/v1/estimate", s.http_addr))
+        .header("x-request-timeout-ms", "1500")
+        .multipart(support::form(&f, true, Some(&options)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 504);
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let mut req = support::estimate_request(&f, true);
+    req.options = Some(pb::Options {
+        simulate_beams: 4,
+        gdc_json: endless.into(),
+        ..Default::default()
+    });
+    let mut req = tonic::Request::new(req);
+    req.metadata_mut()
+        .insert("grpc-timeout", "1500m".parse().unwrap());
+    let e = client.estimate(req).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::DeadlineExceeded, "{e:?}");
+    // The one GDC worker is free again: a normal request is answered at
+    // once, not after the endless runs.
+    let r = client
+        .estimate(support::estimate_request(&f, true))
+        .await
+        .expect("served");
+    assert!(r.into_inner().corrected_depth.is_some());
+    assert!(
+        t0.elapsed() < Duration::from_secs(20),
+        "{:?}: the stopped runs held the worker",
+        t0.elapsed()
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}

@@ -127,6 +127,20 @@ pub fn correct(
     lidar: &DepthMap,
     opts: &GdcOptions,
 ) -> Result<Corrected> {
+    correct_until(depth, calib, lidar, opts, &|| false)
+}
+
+/// [`correct`] that gives up, with `DeadlineExceeded`, when `stop()` turns
+/// true: it is polled between stages and once every CG iteration, so a
+/// request whose deadline passed or whose caller went away frees its
+/// worker within one iteration.
+pub fn correct_until(
+    depth: &DepthMap,
+    calib: &Calibration,
+    lidar: &DepthMap,
+    opts: &GdcOptions,
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Corrected> {
     opts.validate()?;
     if (depth.width, depth.height) != (lidar.width, lidar.height) {
         return Err(Error::invalid(
@@ -137,9 +151,13 @@ pub fn correct(
             ),
         ));
     }
-    Ok(solve::with_standby_helper(|| {
-        correct_in_pool(depth, calib, lidar, opts)
-    }))
+    solve::with_standby_helper(|| correct_in_pool(depth, calib, lidar, opts, stop))
+}
+
+fn stopped(stage: &str) -> Error {
+    Error::DeadlineExceeded(format!(
+        "GDC stopped {stage}: the deadline passed or the caller went away"
+    ))
 }
 
 /// Image-adjacent nodes are joined when their distance is under this
@@ -156,7 +174,8 @@ fn correct_in_pool(
     calib: &Calibration,
     lidar: &DepthMap,
     opts: &GdcOptions,
-) -> Corrected {
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Corrected> {
     let t_total = Instant::now();
     let mut diag = Diagnostics {
         mode: format!("{:?}", opts.mode).to_lowercase(),
@@ -168,6 +187,9 @@ fn correct_in_pool(
     let nodes = select::select_nodes(depth, lidar, calib, opts);
     let n = nodes.len();
     diag.ms_select = ms(t);
+    if stop() {
+        return Err(stopped("after node selection"));
+    }
     diag.kept_pixels = nodes.members.len();
     diag.points = n;
     diag.landmarks_used = nodes.landmark_count();
@@ -225,6 +247,9 @@ fn correct_in_pool(
         || graph::incoming(&graph, n),
     );
     diag.ms_graph = ms(t);
+    if stop() {
+        return Err(stopped("after the graph"));
+    }
     let mut has_landmark = vec![false; n];
     for i in 0..n {
         if nodes.landmark[i].is_some() {
@@ -262,13 +287,14 @@ fn correct_in_pool(
                 .iter()
                 .map(|&m| nodes.depth[m as usize])
                 .collect();
-            let out = solve::conjugate_gradient(
+            let out = solve::conjugate_gradient_until(
                 &|x: &[f64], y: &mut [f64]| sys.apply(x, y),
                 &b,
                 x0,
                 None,
                 opts.paper_tolerance,
                 opts.max_iterations,
+                stop,
             );
             diag.ms_solve = ms(t);
             diag.iterations = out.iterations;
@@ -305,13 +331,14 @@ fn correct_in_pool(
             // The correction's own helper leaves after 2 ms without work
             // (a long sequential stage on a large cloud): CG asks again.
             let out = solve::with_standby_helper(|| {
-                solve::conjugate_gradient(
+                solve::conjugate_gradient_until(
                     &product,
                     &b,
                     x0,
                     Some(&mg),
                     opts.tolerance,
                     opts.max_iterations,
+                    stop,
                 )
             });
             diag.ms_solve = ms(t);
@@ -324,6 +351,9 @@ fn correct_in_pool(
         }
     };
 
+    if stop() {
+        return Err(stopped("in the solve"));
+    }
     let mut result = depth.clone();
     for &(pixel, node) in &nodes.members {
         let p = pixel as usize;
@@ -343,10 +373,10 @@ fn correct_in_pool(
         }
     }
     diag.ms_total = ms(t_total);
-    Corrected {
+    Ok(Corrected {
         depth: result,
         diagnostics: diag,
-    }
+    })
 }
 
 #[cfg(test)]

@@ -203,6 +203,21 @@ pub fn conjugate_gradient(
     tol: f64,
     max_iter: usize,
 ) -> CgOutcome {
+    conjugate_gradient_until(op, b, x0, precondition, tol, max_iter, &|| false)
+}
+
+/// [`conjugate_gradient`] that also ends, unconverged, at the first
+/// iteration where `stop()` is true (polled once an iteration; a deadline
+/// or a caller that went away).
+pub fn conjugate_gradient_until(
+    op: &dyn Operator,
+    b: &[f64],
+    x0: Vec<f64>,
+    precondition: Option<&dyn Preconditioner>,
+    tol: f64,
+    max_iter: usize,
+    stop: &(dyn Fn() -> bool + Sync),
+) -> CgOutcome {
     let n = b.len();
     let mut x = x0;
     let b_norm = norm(b);
@@ -236,6 +251,9 @@ pub fn conjugate_gradient(
     let mut iterations = 0;
     let mut converged = rr.sqrt() <= tol * b_norm;
     while !converged && iterations < max_iter {
+        if stop() {
+            break;
+        }
         let pap = op.apply_dot(&p, &mut ap);
         if !(pap > 0.0) {
             break; // direction in the null space: nothing more to gain

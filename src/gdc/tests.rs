@@ -436,3 +436,38 @@ proptest! {
         prop_assert!(out.diagnostics.true_relative_residual.is_finite());
     }
 }
+
+#[test]
+fn a_stop_request_ends_the_correction_between_stages_or_within_cg() {
+    let c = object_calib().scaled(0.5);
+    let (_, stereo, lidar) = synthetic_scene(&c, 621, 188);
+    let opts = GdcOptions {
+        band: None,
+        gate: 10.0,
+        ..GdcOptions::paper()
+    };
+    // Stop at once: refused after the first stage.
+    let e = correct_until(&stereo, &c, &lidar, &opts, &|| true).unwrap_err();
+    assert!(matches!(e, Error::DeadlineExceeded(_)), "{e}");
+    // Stop after a few polls: inside CG (polled once an iteration), so the
+    // correction ends well before its iteration limit.
+    let polls = std::sync::atomic::AtomicUsize::new(0);
+    let slow = GdcOptions {
+        paper_tolerance: 1e-300,
+        max_iterations: 1_000_000,
+        ..opts.clone()
+    };
+    let t0 = std::time::Instant::now();
+    let e = correct_until(&stereo, &c, &lidar, &slow, &|| {
+        polls.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= 10
+    })
+    .unwrap_err();
+    assert!(matches!(e, Error::DeadlineExceeded(_)), "{e}");
+    let n = polls.load(std::sync::atomic::Ordering::Relaxed);
+    assert!((11..20).contains(&n), "polled {n} times");
+    assert!(t0.elapsed() < std::time::Duration::from_secs(10));
+    // Never stopping gives the same answer as `correct`.
+    let a = correct(&stereo, &c, &lidar, &opts).unwrap();
+    let b = correct_until(&stereo, &c, &lidar, &opts, &|| false).unwrap();
+    assert_eq!(a.depth, b.depth);
+}

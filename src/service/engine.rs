@@ -4,6 +4,7 @@
 //! async workers only move work between them. Nothing here knows gRPC or
 //! REST; the front ends build a [`Job`] and encode the [`Outcome`].
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -39,6 +40,16 @@ fn check_deadline(deadline: Option<Instant>, stage: &str) -> Result<()> {
             "deadline passed before {stage}"
         ))),
         _ => Ok(()),
+    }
+}
+
+/// Sets its flag when dropped: tells work on another thread that the
+/// future waiting for it is gone.
+struct SetOnDrop(Arc<AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
     }
 }
 
@@ -186,9 +197,16 @@ impl Engine {
         let depth = Arc::new(depth);
         let run_gdc = job.options.gdc || model.is_none();
         let (c, dm, jj) = (calib.clone(), depth.clone(), job.clone());
+        // GDC stops at its next check once the deadline passes or this
+        // future is dropped (the caller went away, or a wrapper's timeout).
+        let gone = Arc::new(AtomicBool::new(false));
+        let _flag_on_drop = SetOnDrop(gone.clone());
         let measured = self
             .gdc
             .run(move || {
+                let stop = || {
+                    gone.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d)
+                };
                 correct_and_measure(
                     &dm,
                     &c,
@@ -196,6 +214,7 @@ impl Engine {
                     ground_truth.as_ref(),
                     &jj.options,
                     run_gdc,
+                    &stop,
                 )
             })
             .await?;

@@ -26,7 +26,8 @@ pub struct Measured {
 
 /// GDC (when `run_gdc` and there are landmarks) and the statistics of the
 /// depth before and after it. A GDC failure that is not the caller's fault
-/// leaves the depth uncorrected, with a warning.
+/// leaves the depth uncorrected, with a warning; `stop()` ends GDC early
+/// (deadline passed, caller gone) with `DeadlineExceeded`.
 pub fn correct_and_measure(
     depth: &DepthMap,
     calib: &Calibration,
@@ -34,6 +35,7 @@ pub fn correct_and_measure(
     ground_truth: Option<&DepthMap>,
     options: &Options,
     run_gdc: bool,
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Measured> {
     let mut out = Measured {
         corrected: None,
@@ -57,7 +59,7 @@ pub fn correct_and_measure(
                     .push("GDC skipped: no LiDAR landmark in the image".into());
             } else {
                 let t0 = Instant::now();
-                match gdc::correct(depth, calib, &keep, &options.gdc_options) {
+                match gdc::correct_until(depth, calib, &keep, &options.gdc_options, stop) {
                     Ok(c) => {
                         if c.diagnostics.landmarks_used == 0 {
                             out.warnings
@@ -66,7 +68,7 @@ pub fn correct_and_measure(
                         out.diagnostics = Some(c.diagnostics);
                         out.corrected = Some(c.depth);
                     }
-                    Err(e @ Error::Invalid { .. }) => return Err(e),
+                    Err(e @ (Error::Invalid { .. } | Error::DeadlineExceeded(_))) => return Err(e),
                     Err(e) => {
                         warn!(error = %e, "GDC failed; returning the stereo depth");
                         out.warnings.push(format!("GDC skipped: {e}"));
