@@ -256,7 +256,6 @@ async fn rest_client_that_hangs_up_removes_its_queued_work() {
 
 #[tokio::test]
 async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
-    use plpp::api::proto as pb;
     let s = support::start_fake(Default::default(), |c| c.gdc_queue_capacity = 2).await;
     let f = support::synthetic_frame();
     let m = support::metrics(s.http_addr).await;
@@ -270,13 +269,7 @@ async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
         .unwrap()
         .truth
         .to_npy();
-    let form = || {
-        use reqwest::multipart::{Form, Part};
-        Form::new()
-            .part("depth", Part::bytes(depth.clone()).file_name("d.npy"))
-            .part("calib", Part::text(f.calib.clone()).file_name("c.txt"))
-            .part("lidar", Part::bytes(f.velodyne.clone()).file_name("s.bin"))
-    };
+    let form = || support::correct_form(&f, &depth);
     let url = format!("http://{}/v1/correct", s.http_addr);
     let r = reqwest::Client::new()
         .post(&url)
@@ -290,19 +283,7 @@ async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
     let j: Value = r.json().await.unwrap();
     assert_eq!(j["error"]["code"], "RESOURCE_EXHAUSTED", "{j}");
     let mut client = support::grpc_client(s.grpc_addr).await;
-    let req = pb::CorrectRequest {
-        depth: Some(pb::DepthMap {
-            data: depth.clone(),
-            ..Default::default()
-        }),
-        calib: Some(pb::Calibration {
-            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
-        }),
-        lidar: Some(pb::Lidar {
-            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
-        }),
-        ..Default::default()
-    };
+    let req = support::correct_request(&f, depth.clone());
     let e = client.correct(req.clone()).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
     assert_eq!(e.metadata().get("retry-after").unwrap(), "1");

@@ -64,20 +64,16 @@ fn lying_npy() -> Vec<u8> {
 
 #[tokio::test]
 async fn a_tiny_npy_claiming_a_huge_shape_is_refused_and_the_server_keeps_serving() {
-    use plpp::api::proto as pb;
-    use reqwest::multipart::{Form, Part};
+    use reqwest::multipart::Part;
     let s = support::start_fake(Default::default(), |_| {}).await;
     let f = support::synthetic_frame();
     let http = reqwest::Client::new();
     let base = format!("http://{}", s.http_addr);
-    let part = |b: &[u8], name: &str| Part::bytes(b.to_vec()).file_name(name.to_string());
     // REST /v1/correct: the depth map
-    let form = Form::new()
-        .part("depth", part(&lying_npy(), "d.npy"))
-        .part("calib", part(f.calib.as_bytes(), "c.txt"))
-        .part("lidar", part(&f.velodyne, "s.bin"));
+    let form = support::correct_form(&f, &lying_npy());
     // REST /v1/estimate: the sparse LiDAR depth map
-    let form2 = support::form(&f, false, None).part("lidar_depth", part(&lying_npy(), "l.npy"));
+    let form2 = support::form(&f, false, None)
+        .part("lidar_depth", Part::bytes(lying_npy()).file_name("l.npy"));
     for (path, form, field) in [("correct", form, "depth"), ("estimate", form2, "lidar")] {
         let r = http
             .post(format!("{base}/v1/{path}"))
@@ -99,19 +95,7 @@ async fn a_tiny_npy_claiming_a_huge_shape_is_refused_and_the_server_keeps_servin
     // gRPC Correct
     let mut client = support::grpc_client(s.grpc_addr).await;
     let e = client
-        .correct(pb::CorrectRequest {
-            depth: Some(pb::DepthMap {
-                data: lying_npy(),
-                ..Default::default()
-            }),
-            calib: Some(pb::Calibration {
-                kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
-            }),
-            lidar: Some(pb::Lidar {
-                kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
-            }),
-            ..Default::default()
-        })
+        .correct(support::correct_request(&f, lying_npy()))
         .await
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");

@@ -275,3 +275,32 @@ pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart
     }
     form
 }
+
+/// The Correct request for a depth map (`.npy` or PNG16 bytes) with a
+/// frame's calibration and scan.
+pub fn correct_request(f: &Frame, depth: Vec<u8>) -> plpp::api::proto::CorrectRequest {
+    use plpp::api::proto as pb;
+    pb::CorrectRequest {
+        depth: Some(pb::DepthMap {
+            data: depth,
+            ..Default::default()
+        }),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(f.calib.clone())),
+        }),
+        lidar: Some(pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(f.velodyne.clone())),
+        }),
+        ..Default::default()
+    }
+}
+
+/// The `/v1/correct` multipart form for a depth map with a frame's
+/// calibration and scan.
+pub fn correct_form(f: &Frame, depth: &[u8]) -> reqwest::multipart::Form {
+    use reqwest::multipart::{Form, Part};
+    Form::new()
+        .part("depth", Part::bytes(depth.to_vec()).file_name("d.npy"))
+        .part("calib", Part::text(f.calib.clone()).file_name("c.txt"))
+        .part("lidar", Part::bytes(f.velodyne.clone()).file_name("s.bin"))
+}
