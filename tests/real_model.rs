@@ -20,6 +20,18 @@ mod support;
 
 use plpp::api::proto as pb;
 
+/// `|a - b| / b` over the pixels where `reference` has a depth, sorted.
+fn relative_differences(depth: &[f32], reference: &[f32]) -> Vec<f64> {
+    let mut e: Vec<f64> = depth
+        .iter()
+        .zip(reference)
+        .filter(|(_, b)| **b > 0.0)
+        .map(|(a, b)| ((a - b) / b).abs() as f64)
+        .collect();
+    e.sort_by(f64::total_cmp);
+    e
+}
+
 #[tokio::test]
 async fn psmnet_on_one_frame_matches_reference_and_lidar() {
     let test = "psmnet_on_one_frame_matches_reference_and_lidar";
@@ -64,14 +76,7 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
             (reference.width, reference.height),
             (d.width as usize, d.height as usize)
         );
-        let mut e: Vec<f64> = depth
-            .iter()
-            .zip(&reference.data)
-            .filter(|(_, b)| **b > 0.0)
-            .map(|(a, b)| ((a - b) / b).abs() as f64)
-            .collect();
-        e.sort_by(f64::total_cmp);
-        e
+        relative_differences(&depth, &reference.data)
     };
     // same model file, Python pre-/post-processing
     let e = rel_diffs(&support::root().join("models/reference/000000.npy"));
@@ -166,14 +171,7 @@ fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
         .remove(0);
     let reference =
         plpp::depth::DepthMap::read(&support::root().join("models/reference/000000.npy")).unwrap();
-    let mut e: Vec<f64> = depth
-        .data
-        .iter()
-        .zip(&reference.data)
-        .filter(|(_, b)| **b > 0.0)
-        .map(|(a, b)| ((a - b) / b).abs() as f64)
-        .collect();
-    e.sort_by(f64::total_cmp);
+    let e = relative_differences(&depth.data, &reference.data);
     let (median, p99) = (e[e.len() / 2], e[e.len() * 99 / 100]);
     eprintln!("OpenVINO bf16 vs reference: median {median:.2e}, p99 {p99:.2e}");
     assert!(e.len() > 400_000, "{} pixels", e.len());

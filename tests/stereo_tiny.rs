@@ -109,6 +109,24 @@ fn mismatched_pair_is_refused_naming_right() {
     assert!(e.contains("right"), "{e}");
 }
 
+/// `plpp estimate` with the tiny model on the committed KITTI frame
+/// (odometry 05, frame 4), its calibration file given as `calib`.
+fn estimate_command(calib: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    let d = support::root().join("tests/data/kitti");
+    let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"));
+    cmd.args(["estimate", "--left"])
+        .arg(d.join("image_2/050004.png"))
+        .arg("--right")
+        .arg(d.join("image_3/050004.png"))
+        .arg("--calib")
+        .arg(calib)
+        .arg("--out")
+        .arg(out)
+        .arg("--model")
+        .arg(support::tiny_model());
+    cmd
+}
+
 #[test]
 fn estimate_cli_writes_npy_and_png_of_the_image_size() {
     if !support::ort("estimate_cli") {
@@ -119,17 +137,7 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
     let d = support::root().join("tests/data/kitti");
     for out in ["depth.npy", "depth.png"] {
         let out = dir.path().join(out);
-        let status = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
-            .args(["estimate", "--left"])
-            .arg(d.join("image_2/050004.png"))
-            .arg("--right")
-            .arg(d.join("image_3/050004.png"))
-            .arg("--calib")
-            .arg(d.join("calib/050004.txt"))
-            .arg("--out")
-            .arg(&out)
-            .arg("--model")
-            .arg(support::tiny_model())
+        let status = estimate_command(&d.join("calib/050004.txt"), &out)
             .args(["--intra-op-threads", "1"])
             .status()
             .unwrap();
@@ -142,17 +150,7 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
         );
     }
     // a bad calibration is an error exit naming the file
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"))
-        .args(["estimate", "--left"])
-        .arg(d.join("image_2/050004.png"))
-        .arg("--right")
-        .arg(d.join("image_3/050004.png"))
-        .arg("--calib")
-        .arg(d.join("image_2/050004.png"))
-        .arg("--out")
-        .arg(dir.path().join("x.npy"))
-        .arg("--model")
-        .arg(support::tiny_model())
+    let out = estimate_command(&d.join("image_2/050004.png"), &dir.path().join("x.npy"))
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -246,17 +244,8 @@ fn auto_backend_says_what_it_chose_and_falls_back_without_openvino() {
     let dir = tempfile::tempdir().unwrap();
     let d = support::root().join("tests/data/kitti");
     let run = |lib: Option<&str>| {
-        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"));
-        cmd.args(["estimate", "--backend", "auto", "--left"])
-            .arg(d.join("image_2/050004.png"))
-            .arg("--right")
-            .arg(d.join("image_3/050004.png"))
-            .arg("--calib")
-            .arg(d.join("calib/050004.txt"))
-            .arg("--out")
-            .arg(dir.path().join("d.npy"))
-            .arg("--model")
-            .arg(support::tiny_model());
+        let mut cmd = estimate_command(&d.join("calib/050004.txt"), &dir.path().join("d.npy"));
+        cmd.args(["--backend", "auto"]);
         if let Some(lib) = lib {
             cmd.env("PLPP_OPENVINO_LIB", lib);
         }
