@@ -235,8 +235,12 @@ async fn model_info_and_health() {
         .insert("x-request-id", "from-metadata".parse().unwrap());
     let r = client.estimate(req).await.unwrap().into_inner();
     assert_eq!(r.request_id, "from-metadata");
-    let r = client.estimate(body).await.unwrap().into_inner();
+    let r = client.estimate(body.clone()).await.unwrap().into_inner();
     assert_eq!(r.request_id, "from-body");
+    // a newline in an id comes back (and is logged) escaped
+    body.request_id = "two\nlines".into();
+    let r = client.estimate(body).await.unwrap().into_inner();
+    assert_eq!(r.request_id, "two\\nlines");
     let i = client
         .get_model_info(pb::GetModelInfoRequest {})
         .await

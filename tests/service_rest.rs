@@ -78,7 +78,7 @@ async fn json_estimate_with_base64_and_a_point_cloud_cap() {
     let f = support::synthetic_frame();
     let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
     let body = serde_json::json!({
-        "request_id": "json-1",
+        "request_id": "json\n1",
         "left": b64(&f.left), "right": b64(&f.right), "calib": f.calib,
         "options": {"outputs": {"points": true, "max_points": 1000, "cloud_colour": true, "depth": false}}
     });
@@ -90,7 +90,8 @@ async fn json_estimate_with_base64_and_a_point_cloud_cap() {
         .unwrap();
     assert_eq!(r.status(), 200);
     let j: Value = r.json().await.unwrap();
-    assert_eq!(j["request_id"], "json-1");
+    // a newline in an id comes back (and is logged) escaped
+    assert_eq!(j["request_id"], "json\\n1");
     assert_eq!(j["points"]["count"], 1000);
     assert_eq!(j["points"]["frame"], "lidar");
     let rgb = base64::engine::general_purpose::STANDARD

@@ -5,7 +5,9 @@
 //! Request-id precedence, the same for both protocols: the `x-request-id`
 //! header (gRPC metadata) wins over the body's `request_id` field, as
 //! proxies and meshes set the header; with neither, the server makes one
-//! (`<process start hex>-<counter>`). Ids are cut to 128 characters.
+//! (`<process start hex>-<counter>`). Ids are cut to 128 characters, and
+//! control characters in them are escaped (`\n` for a newline), so an id
+//! cannot forge log lines.
 
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -25,7 +27,18 @@ static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 pub fn request_id(header: &str, body: &str) -> String {
     let given = if header.is_empty() { body } else { header };
     if !given.is_empty() {
-        return given.chars().take(128).collect();
+        return given
+            .chars()
+            .take(128)
+            .flat_map(|c| {
+                let escaped: Vec<char> = if c.is_control() {
+                    c.escape_default().collect()
+                } else {
+                    vec![c]
+                };
+                escaped
+            })
+            .collect();
     }
     static EPOCH: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
     let epoch = *EPOCH.get_or_init(|| {
@@ -137,5 +150,10 @@ mod tests {
         assert!(request_id("", "").contains('-'));
         assert_ne!(request_id("", ""), request_id("", ""));
         assert_eq!(request_id(&"x".repeat(300), "").len(), 128);
+        // no raw control characters reach the logs
+        assert_eq!(
+            request_id("", "a\nINFO forged\r\u{1b}[31m"),
+            "a\\nINFO forged\\r\\u{1b}[31m"
+        );
     }
 }
