@@ -225,6 +225,15 @@ async fn health_ready_metrics_and_openapi() {
         .await
         .unwrap();
     assert_eq!(model["name"], "fake-disparity");
+    // no route and a wrong method answer the JSON error envelope too
+    let r = reqwest::get(format!("{base}/v1/nope")).await.unwrap();
+    assert_eq!(r.status(), 404);
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["error"]["code"], "NOT_FOUND", "{j}");
+    let r = reqwest::get(format!("{base}/v1/estimate")).await.unwrap();
+    assert_eq!(r.status(), 405);
+    let j: Value = r.json().await.unwrap();
+    assert_eq!(j["error"]["code"], "METHOD_NOT_ALLOWED", "{j}");
     assert_eq!(model["backend"], "fake");
     s.shutdown();
     s.wait().await.unwrap();

@@ -78,6 +78,19 @@ struct Envelope {
     error: ErrorBody,
 }
 
+/// An HTTP error that is not a library error (no route, wrong method), in
+/// the same `{"error": {...}}` envelope.
+pub fn http_error(status: StatusCode, code: &'static str, message: String) -> Response {
+    let body = Envelope {
+        error: ErrorBody {
+            code,
+            field: String::new(),
+            message,
+        },
+    };
+    (status, axum::Json(body)).into_response()
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let status = match &self.0 {

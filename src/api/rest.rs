@@ -181,6 +181,30 @@ async fn metrics(axum::extract::State(state): axum::extract::State<State>) -> Re
         .into_response()
 }
 
+async fn not_found(req: Request) -> Response {
+    super::error::http_error(
+        StatusCode::NOT_FOUND,
+        "NOT_FOUND",
+        format!(
+            "no route {} {} (the routes are in /openapi.json)",
+            req.method(),
+            req.uri().path()
+        ),
+    )
+}
+
+async fn method_not_allowed(req: Request) -> Response {
+    super::error::http_error(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "METHOD_NOT_ALLOWED",
+        format!(
+            "{} is not allowed on {} (see /openapi.json)",
+            req.method(),
+            req.uri().path()
+        ),
+    )
+}
+
 async fn openapi() -> Response {
     Json(super::openapi::document()).into_response()
 }
@@ -196,6 +220,8 @@ pub fn router(state: State) -> Router {
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
         .route("/openapi.json", get(openapi))
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
 }
