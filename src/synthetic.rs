@@ -124,6 +124,27 @@ pub fn plane_and_box_depth(c: &crate::camera::Calibration, w: usize, h: usize) -
     truth
 }
 
+/// A stereo depth map from `truth` with a constant disparity error of
+/// `offset_px` pixels (`fb` = focal length x baseline): the error a
+/// calibration drift gives, growing with depth squared. No depth stays 0;
+/// depths are clamped to 200 m.
+pub fn disparity_biased(truth: &DepthMap, fb: f64, offset_px: f64) -> DepthMap {
+    DepthMap {
+        data: truth
+            .data
+            .iter()
+            .map(|&z| {
+                if z > 0.0 {
+                    (fb / (fb / z as f64 - offset_px)).clamp(0.0, 200.0) as f32
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+        ..truth.clone()
+    }
+}
+
 /// One rendered frame of the scene, in memory.
 pub struct SyntheticFrame {
     /// Left (camera 2) and right (camera 3) views, RGB8.

@@ -105,20 +105,7 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
     // (a calibration-drift-like error that grows with depth squared).
     let scene = plpp::synthetic::render_frame(1241, 376).unwrap();
     let calib = parse_object_calib("calib", &scene.calib).unwrap();
-    let fb = calib.fb();
-    let biased: Vec<f32> = scene
-        .truth
-        .data
-        .iter()
-        .map(|&z| {
-            if z > 0.0 {
-                (fb / (fb / z as f64 - 0.4)).clamp(0.0, 200.0) as f32
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let stereo = plpp::depth::DepthMap::from_vec(1241, 376, biased).unwrap();
+    let stereo = plpp::synthetic::disparity_biased(&scene.truth, calib.fb(), 0.4);
     let s = support::start_fake(Default::default(), |_| {}).await;
     let scan = scene.scan_bytes();
     let req = pb::CorrectRequest {

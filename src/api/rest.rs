@@ -79,10 +79,7 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
     let deadline = deadline.and_then(|d| {
         match endpoint {
             Endpoint::Estimate => state.engine.batcher.check_capacity()?,
-            Endpoint::Correct if state.engine.gdc.is_full() => {
-                drop(state.engine.gdc.admit()?);
-            }
-            Endpoint::Correct => {}
+            Endpoint::Correct => state.engine.gdc.check_capacity()?,
         }
         Ok(d)
     });

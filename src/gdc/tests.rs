@@ -193,21 +193,7 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
 /// the stereo depth biased by a constant disparity offset.
 fn synthetic_scene(c: &Calibration, w: usize, h: usize) -> (DepthMap, DepthMap, DepthMap) {
     let truth = crate::synthetic::plane_and_box_depth(c, w, h);
-    let fb = c.fb();
-    let stereo = DepthMap {
-        data: truth
-            .data
-            .iter()
-            .map(|&z| {
-                if z > 0.0 {
-                    (fb / (fb / z as f64 - 0.4)).clamp(0.0, 200.0) as f32
-                } else {
-                    0.0
-                }
-            })
-            .collect(),
-        ..truth.clone()
-    };
+    let stereo = crate::synthetic::disparity_biased(&truth, c.fb(), 0.4);
     // Landmarks: every 7th row, every 2nd column, like LiDAR beams.
     let mut lidar = DepthMap::zeros(w, h);
     for v in (0..h).step_by(7) {

@@ -59,24 +59,29 @@ impl GdcPool {
         self.capacity
     }
 
-    /// Whether a request would be refused now (a cheap early check; `admit`
-    /// decides).
-    pub fn is_full(&self) -> bool {
-        self.places.available_permits() == 0
+    /// Refuses early, before a request is read, when no place is free
+    /// (`admit` decides: this only saves the reading).
+    pub fn check_capacity(&self) -> Result<()> {
+        if self.places.available_permits() == 0 {
+            return Err(self.overloaded());
+        }
+        Ok(())
     }
 
     /// Takes a place in the GDC stage, or refuses at once.
     pub fn admit(&self) -> Result<GdcPlace> {
         match self.places.clone().try_acquire_owned() {
             Ok(p) => Ok(GdcPlace(p)),
-            Err(_) => {
-                self.metrics.dropped("gdc_full");
-                Err(Error::Overloaded(format!(
-                    "{} requests already wait for or run GDC",
-                    self.capacity
-                )))
-            }
+            Err(_) => Err(self.overloaded()),
         }
+    }
+
+    fn overloaded(&self) -> Error {
+        self.metrics.dropped("gdc_full");
+        Error::Overloaded(format!(
+            "{} requests already wait for or run GDC",
+            self.capacity
+        ))
     }
 
     /// Runs `f` on a pool worker and waits for it without blocking the

@@ -66,11 +66,11 @@ pub fn reference(test: &str) -> Option<PathBuf> {
     }
 }
 
-/// Whether ONNX Runtime can be loaded. Outside CI a test without it skips
+/// Whether a runtime library was found. Outside CI a test without it skips
 /// (saying so); in CI its absence is a failure, because the README's test
-/// command runs scripts/setup-ort.sh first.
-pub fn ort(test: &str) -> bool {
-    match plpp::stereo::runtime::dylib_path() {
+/// command runs the setup scripts first.
+fn library(test: &str, found: plpp::Result<PathBuf>) -> bool {
+    match found {
         Ok(_) => true,
         Err(e) if in_ci() => panic!("{test}: {e}"),
         Err(e) => {
@@ -80,17 +80,14 @@ pub fn ort(test: &str) -> bool {
     }
 }
 
-/// Whether the OpenVINO library is there (scripts/setup-openvino.sh);
-/// like [`ort`], a skip outside CI and a failure in CI.
+/// Whether ONNX Runtime can be loaded (scripts/setup-ort.sh).
+pub fn ort(test: &str) -> bool {
+    library(test, plpp::stereo::runtime::dylib_path())
+}
+
+/// Whether the OpenVINO library is there (scripts/setup-openvino.sh).
 pub fn openvino(test: &str) -> bool {
-    match plpp::stereo::openvino_backend::library_path() {
-        Ok(_) => true,
-        Err(e) if in_ci() => panic!("{test}: {e}"),
-        Err(e) => {
-            say_skipped(test, &e.to_string());
-            false
-        }
-    }
+    library(test, plpp::stereo::openvino_backend::library_path())
 }
 
 pub fn tiny_model() -> PathBuf {
