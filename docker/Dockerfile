@@ -22,7 +22,8 @@ RUN PLPP_CACHE=/opt/plpp-cache scripts/setup-ort.sh
 FROM debian:bookworm-slim
 RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates curl \
     && rm -rf /var/lib/apt/lists/* \
-    && useradd --system --uid 10001 plpp
+    && groupadd --system --gid 10001 plpp \
+    && useradd --system --uid 10001 --gid 10001 --no-create-home plpp
 COPY --from=build /src/target/release/plpp /usr/local/bin/plpp
 COPY --from=build /opt/plpp-cache/ort/libonnxruntime.so.1.32.0 /opt/plpp/lib/libonnxruntime.so.1.32.0
 COPY models/ /opt/plpp/models/
@@ -31,7 +32,8 @@ ENV ORT_DYLIB_PATH=/opt/plpp/lib/libonnxruntime.so.1.32.0 \
     PLPP_GRPC_ADDR=0.0.0.0:50051 \
     PLPP_HTTP_ADDR=0.0.0.0:8080 \
     PLPP_LOG_JSON=true
-USER plpp
+# Numeric, so Kubernetes can check runAsNonRoot.
+USER 10001:10001
 EXPOSE 8080 50051
 # /readyz turns 200 after the model is loaded and warmed up (~15 s for
 # PSMNet on 2 cores).

@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # The whole test suite on a fresh machine: fetch the ONNX Runtime and
-# OpenVINO libraries (cached in ${PLPP_CACHE:-~/.cache/plpp}), then every
-# Rust test. Tests that need ../shared/kitti (or PLPP_KITTI) say SKIPPED
+# OpenVINO libraries (cached in ${PLPP_CACHE:-~/.cache/plpp}), lint the
+# deployment files, then every Rust test. Tests that need ../shared/kitti (or PLPP_KITTI) say SKIPPED
 # when it is absent, and fail instead under CI=true.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
 PLPP_OPENVINO_LIB="${PLPP_OPENVINO_LIB:-$(scripts/setup-openvino.sh | tail -n1)}"
 export ORT_DYLIB_PATH PLPP_OPENVINO_LIB
+# The deployment files (Dockerfiles, compose, Kubernetes), offline.
+scripts/lint-deploy.sh
 cargo test --locked
