@@ -320,7 +320,7 @@ async fn a_deadline_stops_long_gdc_work_and_frees_the_worker() {
     let f = support::synthetic_frame();
     // Paper mode to a residual it can never reach, on the whole image: a
     // long run without the stop.
-    let endless = r#"{"mode":"paper","paper_tolerance":1e-300,"max_iterations":1000000,"band":null,"voxel":null}"#;
+    let endless = r#"{"mode":"paper","paper_tolerance":1e-12,"max_iterations":100000,"band":null,"voxel":null}"#;
     let options = format!(r#"{{"simulate_beams":4,"gdc_options":{endless}}}"#);
     let t0 = std::time::Instant::now();
     let r = reqwest::Client::new()
@@ -354,6 +354,188 @@ async fn a_deadline_stops_long_gdc_work_and_frees_the_worker() {
         t0.elapsed() < Duration::from_secs(20),
         "{:?}: the stopped runs held the worker",
         t0.elapsed()
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+/// The gRPC health status of the plpp service.
+async fn grpc_health(addr: std::net::SocketAddr) -> i32 {
+    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    tonic_health::pb::health_client::HealthClient::new(channel)
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "plpp.v1.Plpp".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .status
+}
+
+#[tokio::test]
+async fn readiness_turns_false_while_gdc_is_stalled_and_when_draining() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let s = support::start_fake(Default::default(), |c| {
+        c.gdc_workers = 1;
+        c.gdc_stall_s = 1;
+    })
+    .await;
+    let f = support::synthetic_frame();
+    let http = reqwest::Client::new();
+    let readyz = || async {
+        let r = http
+            .get(format!("http://{}/readyz", s.http_addr))
+            .send()
+            .await
+            .unwrap();
+        (r.status().as_u16(), r.text().await.unwrap())
+    };
+    assert_eq!(readyz().await.0, 200);
+    // One long correction holds the only worker (until its 6 s deadline),
+    // a second waits behind it.
+    let long = r#"{"mode":"paper","paper_tolerance":1e-12,"max_iterations":100000,"band":null,"voxel":null}"#;
+    let options = format!(r#"{{"simulate_beams":4,"gdc_options":{long}}}"#);
+    let send = |timeout_ms: &'static str, opts: Option<String>| {
+        let req = http
+            .post(format!("http://{}/v1/estimate", s.http_addr))
+            .header("x-request-timeout-ms", timeout_ms)
+            .multipart(support::form(&f, true, opts.as_deref()));
+        tokio::spawn(async move { req.send().await.unwrap().status().as_u16() })
+    };
+    let first = send("6000", Some(options));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let second = send("20000", None);
+    // Past the 1 s stall bound with work waiting: not ready, both ways.
+    let mut seen = (0, String::new());
+    for _ in 0..40 {
+        seen = readyz().await;
+        if seen.0 == 503 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(seen, (503, "GDC workers stalled\n".to_string()));
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert_eq!(
+        grpc_health(s.grpc_addr).await,
+        ServingStatus::NotServing as i32
+    );
+    // The long one stops at its deadline, the waiting one runs: ready again.
+    assert_eq!(first.await.unwrap(), 504);
+    assert_eq!(second.await.unwrap(), 200);
+    assert_eq!(readyz().await.0, 200);
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert_eq!(
+        grpc_health(s.grpc_addr).await,
+        ServingStatus::Serving as i32
+    );
+    // Shutdown: not ready while in-flight work drains.
+    s.shutdown();
+    assert_eq!(
+        s.engine.readiness(),
+        plpp::service::engine::Readiness::Draining
+    );
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn images_over_max_pixels_are_refused_from_their_header_both_ways() {
+    use plpp::api::proto as pb;
+    // The synthetic frame is 1241 x 376 = 466,616 pixels.
+    let s = support::start_fake(Default::default(), |c| c.max_pixels = 400_000).await;
+    let f = support::synthetic_frame();
+    let r = reqwest::Client::new()
+        .post(format!("http://{}/v1/estimate", s.http_addr))
+        .multipart(support::form(&f, false, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 400);
+    let body: Value = r.json().await.unwrap();
+    let msg = body["error"]["message"].as_str().unwrap_or_default();
+    assert!(
+        msg.contains("left") && msg.contains("1241x376") && msg.contains("--max-pixels"),
+        "{body}"
+    );
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let e = client
+        .estimate(support::estimate_request(&f, false))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(e.message().contains("--max-pixels"), "{e:?}");
+    // A given depth map is bounded too.
+    let data: Vec<u8> = (0..1241 * 376)
+        .flat_map(|_| 10.0f32.to_le_bytes())
+        .collect();
+    let mut req = support::correct_request(&f, data);
+    req.depth = req.depth.map(|d| pb::DepthMap {
+        format: pb::DepthFormat::Float32 as i32,
+        width: 1241,
+        height: 376,
+        ..d
+    });
+    let e = client.correct(req).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    assert!(
+        e.message().contains("depth") && e.message().contains("--max-pixels"),
+        "{e:?}"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn a_response_over_the_message_limit_is_refused_naming_the_option_both_ways() {
+    use plpp::api::proto as pb;
+    let s = support::start_fake(Default::default(), |c| c.max_message_mb = 1).await;
+    // A request well under 1 MiB (no scan); the float32 depth (0.47 MB)
+    // and the cloud (12 bytes a point) come back over it.
+    let f = support::synthetic_frame_sized(620, 188);
+    let outputs = r#"{"outputs": {"depth_format": "float32", "points": true}}"#;
+    let r = reqwest::Client::new()
+        .post(format!("http://{}/v1/estimate", s.http_addr))
+        .multipart(support::form(&f, false, Some(outputs)))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 400);
+    assert!(r.headers().contains_key("x-request-id"));
+    let body: Value = r.json().await.unwrap();
+    let msg = body["error"]["message"].as_str().unwrap_or_default();
+    assert!(msg.contains("--max-message-mb"), "{body}");
+    assert_eq!(body["error"]["field"], "options", "{body}");
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let mut req = support::estimate_request(&f, false);
+    req.options = Some(pb::Options {
+        outputs: Some(pb::OutputOptions {
+            depth_format: pb::DepthFormat::Float32 as i32,
+            points: true,
+            ..Default::default()
+        }),
+        ..Default::default()
+    });
+    let e = client.estimate(req).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
+    assert!(e.message().contains("--max-message-mb"), "{e:?}");
+    // Counted as what it was, not as OK.
+    let text = reqwest::get(format!("http://{}/metrics", s.http_addr))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        support::metric(
+            &text,
+            r#"plpp_requests_total{method="Estimate",status="INVALID_ARGUMENT"}"#
+        ),
+        1.0,
+        "{text}"
     );
     s.shutdown();
     s.wait().await.unwrap();

@@ -49,6 +49,23 @@ pub fn request_id(header: &str, body: &str) -> String {
     format!("{epoch:x}-{}", NEXT_ID.fetch_add(1, Ordering::Relaxed))
 }
 
+/// Refuses a response of `bytes` over the message limit, naming the
+/// option, instead of letting the transport fail it (gRPC: counted and
+/// logged as OK) or sending it (REST).
+pub fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
+    if bytes > limit {
+        return Err(Error::invalid(
+            "options",
+            format!(
+                "the response would be {:.1} MiB, over the server's {} MiB limit (--max-message-mb): ask for fewer or smaller outputs (return_depth, return_points, depth_format png16)",
+                bytes as f64 / f64::from(1 << 20),
+                limit >> 20
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// A parsed request: the body's own id and the job.
 pub struct Parsed {
     pub body_id: String,
@@ -86,8 +103,12 @@ impl Call {
     where
         P: Send + 'static,
     {
+        // The server's own bound: no request runs longer, deadline or not.
+        let cap = self.started + state.settings.max_request;
         let parsed = match deadline {
-            Ok(d) => parse.await.map(|p| (d, p)),
+            Ok(d) => parse
+                .await
+                .map(|p| (Some(d.map_or(cap, |d| d.min(cap))), p)),
             Err(e) => Err(e),
         };
         let body_id = parsed.as_ref().map_or("", |(_, p)| p.body_id.as_str());

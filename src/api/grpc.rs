@@ -1,12 +1,13 @@
 //! The gRPC front end (package plpp.v1), health and reflection.
 
 use std::pin::Pin;
+use std::sync::Arc;
 use std::time::Instant;
 
 use futures_util::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
-use super::call::{Call, Parsed};
+use super::call::{check_response_size, Call, Parsed};
 use super::error::grpc_status;
 use super::grpc_convert::{
     correct_job, correct_response, estimate_job, estimate_response, model_info,
@@ -69,12 +70,18 @@ impl PlppService {
         job: fn(R) -> Result<Parsed>,
         respond: fn(&str, Outcome, Encoded) -> T,
     ) -> (String, Result<T>) {
+        let limit = self.state.settings.max_message_bytes;
         Call::new(method, header_id)
             .run(
                 &self.state,
                 Ok(deadline),
                 async move { job(message) },
-                encode::outputs,
+                move |outcome| {
+                    let e = encode::outputs(outcome)?;
+                    // Statistics and diagnostics add little beside the payloads.
+                    check_response_size(e.bytes(), limit)?;
+                    Ok(e)
+                },
                 respond,
             )
             .await
@@ -189,6 +196,9 @@ impl pb::plpp_server::Plpp for PlppService {
 /// Serves gRPC on `listener` until `shutdown`: the plpp service, the
 /// standard health service (SERVING once the model is warmed up) and
 /// reflection.
+/// How often the gRPC health status is brought in line with readiness.
+const READINESS_POLL: std::time::Duration = std::time::Duration::from_millis(250);
+
 pub fn serve(
     state: State,
     listener: tokio::net::TcpListener,
@@ -214,6 +224,7 @@ pub fn serve(
         .build_v1alpha()
         .map_err(|e| Error::Internal(format!("reflection service: {e}")))?;
     let mut ready = state.engine.batcher.readiness();
+    let engine = Arc::downgrade(&state.engine);
     let watcher = tokio::spawn(async move {
         reporter
             .set_not_serving::<pb::plpp_server::PlppServer<PlppService>>()
@@ -222,11 +233,29 @@ pub fn serve(
             // The model thread is gone before it was ready: never serving.
             return;
         }
-        reporter
-            .set_serving::<pb::plpp_server::PlppServer<PlppService>>()
-            .await;
-        // Keep the reporter (and so the health status) alive while serving.
-        std::future::pending::<()>().await;
+        // The health status follows the engine's readiness (a stalled GDC
+        // pool, draining), polled: neither announces itself.
+        let mut serving = None;
+        loop {
+            let Some(engine) = engine.upgrade() else {
+                return;
+            };
+            let now = engine.readiness() == crate::service::engine::Readiness::Ready;
+            drop(engine);
+            if serving != Some(now) {
+                if now {
+                    reporter
+                        .set_serving::<pb::plpp_server::PlppServer<PlppService>>()
+                        .await;
+                } else {
+                    reporter
+                        .set_not_serving::<pb::plpp_server::PlppServer<PlppService>>()
+                        .await;
+                }
+                serving = Some(now);
+            }
+            tokio::time::sleep(READINESS_POLL).await;
+        }
     });
     // Served by hyper through axum, not tonic's transport: the transport
     // enforces `grpc-timeout` itself and answers CANCELLED "Timeout

@@ -28,6 +28,9 @@ pub struct ApiSettings {
     pub max_message_bytes: usize,
     /// Requests of one EstimateStream in flight at once.
     pub stream_window: usize,
+    /// The longest any request may run, whatever deadline it asks for (or
+    /// none): the bound on the work one request can cost.
+    pub max_request: Duration,
 }
 
 /// What both front ends share.

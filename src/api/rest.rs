@@ -19,7 +19,7 @@ use axum::{Json, Router};
 use serde::Deserialize;
 
 use super::artefact::ArtefactKind;
-use super::call::Call;
+use super::call::{check_response_size, Call};
 use super::error::ApiError;
 use super::model_info::ModelDescription;
 use super::rest_body::{parse, Endpoint};
@@ -66,6 +66,7 @@ enum Payload {
 async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static str) -> Response {
     let headers = req.headers().clone();
     let call = Call::new(method, header_id(&headers));
+    let limit = state.settings.max_message_bytes;
     let query = Query::<OutputQuery>::try_from_uri(req.uri())
         .map(|q| q.0)
         .unwrap_or_default();
@@ -89,10 +90,17 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
             deadline,
             parse(req, endpoint),
             move |outcome| {
-                Ok(match kind {
+                let payload = match kind {
                     Some(k) => Payload::Artefact(k, k.render(outcome)?),
                     None => Payload::Json(encode::outputs(outcome)?),
-                })
+                };
+                let bytes = match &payload {
+                    Payload::Artefact(_, b) => b.len(),
+                    // base64: 4 characters for every 3 bytes.
+                    Payload::Json(e) => e.bytes().div_ceil(3) * 4,
+                };
+                check_response_size(bytes, limit)?;
+                Ok(payload)
             },
             |id, outcome, payload| match payload {
                 Payload::Artefact(k, bytes) => (
@@ -160,13 +168,15 @@ async fn healthz() -> &'static str {
     "ok\n"
 }
 
-#[utoipa::path(get, tag = "plpp", path = "/readyz", responses((status = 200, description = "model loaded and warmed up"), (status = 503, description = "not yet")))]
+#[utoipa::path(get, tag = "plpp", path = "/readyz", responses((status = 200, description = "model loaded and warmed up"), (status = 503, description = "warming up, draining, or GDC workers stalled (the body says which)")))]
 async fn readyz(axum::extract::State(state): axum::extract::State<State>) -> Response {
-    if state.engine.batcher.is_ready() {
-        (StatusCode::OK, "ready\n").into_response()
+    let r = state.engine.readiness();
+    let status = if r == crate::service::engine::Readiness::Ready {
+        StatusCode::OK
     } else {
-        (StatusCode::SERVICE_UNAVAILABLE, "warming up\n").into_response()
-    }
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (status, format!("{}\n", r.reason())).into_response()
 }
 
 #[utoipa::path(get, tag = "plpp", path = "/metrics", responses((status = 200, description = "Prometheus text")))]

@@ -37,6 +37,11 @@ pub struct Config {
     /// RESOURCE_EXHAUSTED.
     #[arg(long, env = "PLPP_GDC_QUEUE_CAPACITY", default_value_t = 16)]
     pub gdc_queue_capacity: usize,
+    /// Readiness (`/readyz`, gRPC health) turns false while work waits for
+    /// GDC and every worker has been on its current request longer than
+    /// this (s).
+    #[arg(long, env = "PLPP_GDC_STALL_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
+    pub gdc_stall_s: u64,
     #[command(flatten)]
     pub stereo: BackendFlags,
     /// Largest request and response, each way, gRPC and REST (MiB). A
@@ -45,9 +50,18 @@ pub struct Config {
     /// too small.
     #[arg(long, env = "PLPP_MAX_MESSAGE_MB", default_value_t = 64)]
     pub max_message_mb: usize,
+    /// Largest image or depth map accepted (pixels); larger ones are refused
+    /// (400 / INVALID_ARGUMENT naming the field) before they are decoded.
+    #[arg(long, env = "PLPP_MAX_PIXELS", default_value_t = crate::service::decode::DEFAULT_MAX_PIXELS, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub max_pixels: usize,
     /// Requests of one EstimateStream in flight at once (0 = max batch size).
     #[arg(long, env = "PLPP_STREAM_WINDOW", default_value_t = 0)]
     pub stream_window: usize,
+    /// The longest any request may run (s), whatever deadline it asks for
+    /// or without one; beyond it: 504 / DEADLINE_EXCEEDED. Bounds the work
+    /// one request can cost (GDC stops at the deadline).
+    #[arg(long, env = "PLPP_MAX_REQUEST_S", default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..=86_400))]
+    pub max_request_s: u64,
     /// On SIGTERM/SIGINT, how long in-flight requests may take to finish (s).
     #[arg(long, env = "PLPP_SHUTDOWN_GRACE_S", default_value_t = 30)]
     pub shutdown_grace_s: u64,
@@ -95,6 +109,7 @@ impl Config {
         ApiSettings {
             max_message_bytes: self.max_message_bytes(),
             stream_window: self.stream_window(),
+            max_request: Duration::from_secs(self.max_request_s),
         }
     }
 }

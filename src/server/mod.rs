@@ -39,6 +39,9 @@ pub struct RunningServer {
 impl RunningServer {
     /// Stops accepting; in-flight requests go on to the end.
     pub fn shutdown(&self) {
+        self.engine
+            .draining
+            .store(true, std::sync::atomic::Ordering::Release);
         let _ = self.shutdown.send(true);
     }
 
@@ -103,6 +106,9 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
         batcher,
         gdc,
         metrics,
+        draining: Default::default(),
+        stall_bound: Duration::from_secs(config.gdc_stall_s),
+        max_pixels: config.max_pixels,
     });
 
     let grpc_listener = tokio::net::TcpListener::bind(config.grpc_addr)

@@ -25,15 +25,54 @@ pub enum ImageInput {
 }
 
 impl ImageInput {
-    pub fn decode(&self, field: &str) -> Result<RgbImage> {
+    /// Decodes, refusing more than `max_pixels` pixels before anything
+    /// the size of the image is allocated.
+    pub fn decode(&self, field: &str, max_pixels: usize) -> Result<RgbImage> {
         match self {
-            ImageInput::Encoded(b) => RgbImage::decode(field, b),
+            ImageInput::Encoded(b) => {
+                check_encoded(field, b, max_pixels)?;
+                RgbImage::decode(field, b)
+            }
             ImageInput::Raw { width, height, rgb } => {
-                check_dims(field, *width, *height)?;
+                check_pixels(field, *width, *height, max_pixels)?;
                 RgbImage::from_raw(field, *width, *height, rgb.clone())
             }
         }
     }
+}
+
+/// The default of the server's `--max-pixels`: a 4 MP camera (2048 x
+/// 2048), twice the 1920 x 1208 of today's automotive cameras and nine
+/// times KITTI's 1242 x 375.
+pub const DEFAULT_MAX_PIXELS: usize = 1 << 22;
+
+/// Refuses a `width x height` image of more than `max_pixels` pixels.
+pub fn check_pixels(field: &str, width: usize, height: usize, max_pixels: usize) -> Result<()> {
+    check_dims(field, width, height)?;
+    if width * height > max_pixels {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "{width}x{height} is {} pixels, over the server's limit of {max_pixels} (--max-pixels)",
+                width * height
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads only the header of an encoded (PNG, JPEG) image and refuses it
+/// when too large. A header that cannot be read is left to the decoder,
+/// which names the problem.
+fn check_encoded(field: &str, bytes: &[u8], max_pixels: usize) -> Result<()> {
+    let reader = image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format();
+    if let Ok((w, h)) = reader
+        .map_err(|_| ())
+        .and_then(|r| r.into_dimensions().map_err(|_| ()))
+    {
+        check_pixels(field, w as usize, h as usize, max_pixels)?;
+    }
+    Ok(())
 }
 
 /// Largest accepted image side: far above any camera, and small enough
@@ -107,7 +146,16 @@ impl DepthInput {
         }
     }
 
-    pub fn decode(&self, field: &str) -> Result<DepthMap> {
+    /// Decodes, refusing more than `max_pixels` pixels (a PNG before it
+    /// is decompressed; `.npy` and float32 data are bounded by the bytes
+    /// received).
+    pub fn decode(&self, field: &str, max_pixels: usize) -> Result<DepthMap> {
+        let map = self.decode_unbounded(field, max_pixels)?;
+        check_pixels(field, map.width, map.height, max_pixels)?;
+        Ok(map)
+    }
+
+    fn decode_unbounded(&self, field: &str, max_pixels: usize) -> Result<DepthMap> {
         let format = self
             .format
             .unwrap_or(if self.data.starts_with(b"\x93NUMPY") {
@@ -116,10 +164,13 @@ impl DepthInput {
                 DepthFormat::Png16
             });
         match format {
-            DepthFormat::Png16 => DepthMap::from_png16(field, &self.data),
+            DepthFormat::Png16 => {
+                check_encoded(field, &self.data, max_pixels)?;
+                DepthMap::from_png16(field, &self.data)
+            }
             DepthFormat::Npy => DepthMap::from_npy(field, &self.data),
             DepthFormat::Float32 => {
-                check_dims(field, self.width, self.height)?;
+                check_pixels(field, self.width, self.height, max_pixels)?;
                 if self.data.len() != self.width * self.height * 4 || self.data.is_empty() {
                     return Err(Error::invalid(
                         field,
@@ -195,7 +246,7 @@ pub fn decode_lidar(
                     "beam simulation needs LiDAR points, not a sparse depth map",
                 ));
             }
-            let map = d.decode("lidar")?;
+            let map = d.decode("lidar", w * h)?;
             if (map.width, map.height) != (w, h) {
                 return Err(Error::invalid(
                     "lidar",
@@ -238,14 +289,17 @@ mod tests {
             height: 1,
             data: [1.5f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect(),
         };
-        assert_eq!(d.decode("depth").unwrap().data, vec![1.5, 2.0]);
+        assert_eq!(
+            d.decode("depth", DEFAULT_MAX_PIXELS).unwrap().data,
+            vec![1.5, 2.0]
+        );
         let huge = DepthInput {
             width: usize::MAX / 2,
             height: usize::MAX / 2,
             ..d.clone()
         };
         assert!(huge
-            .decode("depth")
+            .decode("depth", DEFAULT_MAX_PIXELS)
             .unwrap_err()
             .to_string()
             .contains("at most"));
@@ -254,9 +308,15 @@ mod tests {
             height: u32::MAX as usize,
             rgb: vec![],
         };
-        assert!(matches!(raw.decode("left"), Err(Error::Invalid { .. })));
+        assert!(matches!(
+            raw.decode("left", DEFAULT_MAX_PIXELS),
+            Err(Error::Invalid { .. })
+        ));
         let bad = DepthInput { width: 3, ..d };
-        let e = bad.decode("depth").unwrap_err().to_string();
+        let e = bad
+            .decode("depth", DEFAULT_MAX_PIXELS)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("depth") && e.contains("3x1"), "{e}");
     }
 
@@ -267,7 +327,9 @@ mod tests {
         b.extend_from_slice(&(header.len() as u16).to_le_bytes());
         b.extend_from_slice(header.as_bytes());
         b.extend_from_slice(&[0; 100]);
-        let e = DepthInput::sniffed(b).decode("depth").unwrap_err();
+        let e = DepthInput::sniffed(b)
+            .decode("depth", DEFAULT_MAX_PIXELS)
+            .unwrap_err();
         assert!(
             matches!(&e, Error::Invalid { field, .. } if field == "depth"),
             "{e}"

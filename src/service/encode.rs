@@ -39,6 +39,19 @@ pub struct Encoded {
     pub points: Option<EncodedCloud>,
 }
 
+impl Encoded {
+    /// Bytes of payload (before any base64).
+    pub fn bytes(&self) -> usize {
+        let depth = |d: &Option<EncodedDepth>| d.as_ref().map_or(0, |d| d.data.len());
+        depth(&self.depth)
+            + depth(&self.corrected_depth)
+            + self
+                .points
+                .as_ref()
+                .map_or(0, |p| p.xyz.len() + p.rgb.as_ref().map_or(0, Vec::len))
+    }
+}
+
 /// Encodes `d` as asked (`Npy`, refused by validation, falls back to PNG).
 pub fn depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
     let (format, data) = match format {

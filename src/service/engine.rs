@@ -27,6 +27,51 @@ pub struct Engine {
     pub batcher: Batcher,
     pub gdc: GdcPool,
     pub metrics: Arc<Metrics>,
+    /// Set when shutdown begins: in-flight work finishes, readiness is off.
+    pub draining: AtomicBool,
+    /// How long the GDC pool may show no progress with work waiting before
+    /// readiness turns false.
+    pub stall_bound: Duration,
+    /// Largest image (and depth map) accepted, in pixels.
+    pub max_pixels: usize,
+}
+
+/// Whether the service should get traffic, and if not, why.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Readiness {
+    Ready,
+    /// The model is loading or warming up.
+    WarmingUp,
+    /// Shutting down: in-flight requests finish, new ones go elsewhere.
+    Draining,
+    /// Every GDC worker has been busy past the stall bound with work
+    /// waiting.
+    Stalled,
+}
+
+impl Readiness {
+    pub fn reason(self) -> &'static str {
+        match self {
+            Readiness::Ready => "ready",
+            Readiness::WarmingUp => "warming up",
+            Readiness::Draining => "draining",
+            Readiness::Stalled => "GDC workers stalled",
+        }
+    }
+}
+
+impl Engine {
+    pub fn readiness(&self) -> Readiness {
+        if self.draining.load(Ordering::Acquire) {
+            Readiness::Draining
+        } else if !self.batcher.is_ready() {
+            Readiness::WarmingUp
+        } else if self.gdc.stalled(self.stall_bound) {
+            Readiness::Stalled
+        } else {
+            Readiness::Ready
+        }
+    }
 }
 
 fn ms(d: Duration) -> f64 {
@@ -78,12 +123,12 @@ struct Decoded {
     warnings: Vec<String>,
 }
 
-fn decode(job: &Job) -> Result<Decoded> {
+fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
     let calib = job.calib.decode()?;
     let (source, left, size) = match &job.stereo {
         StereoSource::Model { left, right } => {
-            let left = left.decode("left")?;
-            let right = right.decode("right")?;
+            let left = left.decode("left", max_pixels)?;
+            let right = right.decode("right", max_pixels)?;
             crate::rgb::check_pair(&left, &right)?;
             let size = (left.width, left.height);
             let left = Arc::new(left);
@@ -94,9 +139,13 @@ fn decode(job: &Job) -> Result<Decoded> {
             )
         }
         StereoSource::Given(depth) => {
-            let depth = depth.decode("depth")?;
+            let depth = depth.decode("depth", max_pixels)?;
             let size = (depth.width, depth.height);
-            let left = job.colour.as_ref().map(|l| l.decode("left")).transpose()?;
+            let left = job
+                .colour
+                .as_ref()
+                .map(|l| l.decode("left", max_pixels))
+                .transpose()?;
             if let Some(l) = &left {
                 if (l.width, l.height) != size {
                     return Err(Error::invalid(
@@ -150,6 +199,7 @@ impl Engine {
         }
         let job = Arc::new(job);
         let j = job.clone();
+        let max_pixels = self.max_pixels;
         let Decoded {
             calib,
             source,
@@ -157,7 +207,7 @@ impl Engine {
             lidar,
             ground_truth,
             mut warnings,
-        } = blocking(move || decode(&j)).await?;
+        } = blocking(move || decode(&j, max_pixels)).await?;
         let t_decode = t_start.elapsed();
         self.metrics.stage("decode", t_decode.as_secs_f64());
 

@@ -12,7 +12,8 @@
 //! `capacity` requests.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use tokio::sync::{oneshot, OwnedSemaphorePermit, Semaphore};
 
@@ -22,6 +23,10 @@ use crate::error::{Error, Result};
 pub struct GdcPool {
     pool: rayon::ThreadPool,
     busy: Arc<AtomicUsize>,
+    /// Work handed to the pool and not yet started.
+    waiting: Arc<AtomicUsize>,
+    /// Per worker: when its current work started (`None`: idle).
+    started: Arc<Mutex<Vec<Option<Instant>>>>,
     places: Arc<Semaphore>,
     capacity: usize,
     metrics: Arc<Metrics>,
@@ -44,6 +49,8 @@ impl GdcPool {
         Ok(GdcPool {
             pool,
             busy: Arc::new(AtomicUsize::new(0)),
+            waiting: Arc::new(AtomicUsize::new(0)),
+            started: Arc::new(Mutex::new(vec![None; size])),
             places: Arc::new(Semaphore::new(capacity)),
             capacity,
             metrics,
@@ -57,6 +64,19 @@ impl GdcPool {
 
     pub fn capacity(&self) -> usize {
         self.capacity
+    }
+
+    /// True when work waits and every worker has been on its current work
+    /// for longer than `bound`: nothing is moving, and a request now would
+    /// wait at least that long (readiness turns false).
+    pub fn stalled(&self, bound: Duration) -> bool {
+        if self.waiting.load(Ordering::Acquire) == 0 {
+            return false;
+        }
+        let started = self.started.lock().unwrap_or_else(|e| e.into_inner());
+        started
+            .iter()
+            .all(|s| s.is_some_and(|t| t.elapsed() > bound))
     }
 
     /// Refuses early, before a request is read, when no place is free
@@ -94,14 +114,29 @@ impl GdcPool {
     {
         let (tx, rx) = oneshot::channel();
         let busy = self.busy.clone();
+        let waiting = self.waiting.clone();
+        let started = self.started.clone();
         let metrics = self.metrics.clone();
         let span = tracing::Span::current();
+        waiting.fetch_add(1, Ordering::AcqRel);
         self.pool.spawn(move || {
+            let worker = rayon::current_thread_index();
+            let mark = |at: Option<Instant>| {
+                if let Some(w) = worker {
+                    let mut s = started.lock().unwrap_or_else(|e| e.into_inner());
+                    if let Some(slot) = s.get_mut(w) {
+                        *slot = at;
+                    }
+                }
+            };
+            mark(Some(Instant::now()));
+            waiting.fetch_sub(1, Ordering::AcqRel);
             let n = busy.fetch_add(1, Ordering::AcqRel) + 1;
             metrics.gdc_busy(n);
             let out = span.in_scope(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
             let n = busy.fetch_sub(1, Ordering::AcqRel) - 1;
             metrics.gdc_busy(n);
+            mark(None);
             let _ = tx
                 .send(out.unwrap_or_else(|_| Err(Error::Internal("a GDC worker panicked".into()))));
         });
