@@ -21,6 +21,7 @@ pub mod kitti;
 pub mod lidar;
 pub mod npy;
 pub mod picture;
+pub mod relabel;
 pub mod rgb;
 pub mod server;
 pub mod service;

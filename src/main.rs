@@ -6,7 +6,7 @@ fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
     init_logging(args.log_json);
     match cli::run(args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

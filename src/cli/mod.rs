@@ -4,6 +4,7 @@ mod correct;
 mod eval_gdc;
 mod picture;
 mod project;
+mod relabel;
 mod sample;
 mod sparsify;
 mod stats;
@@ -42,11 +43,15 @@ pub enum Command {
     Estimate(plpp::stereo::cli::EstimateArgs),
     /// Run the gRPC + REST inference service until SIGTERM/SIGINT.
     Serve(plpp::server::Config),
+    /// A KITTI-layout dataset in, pseudo-LiDAR out (exit 3: some frames failed).
+    Relabel(relabel::Args),
 }
 
-/// Runs the parsed command.
-pub fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
+/// Runs the parsed command; the exit code of a success (`relabel` exits 3
+/// when some frames failed).
+pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
+    let done = match cli.command {
+        Command::Relabel(a) => return relabel::run(a),
         Command::Sparsify(a) => sparsify::run(a),
         Command::Project(a) => project::run(a),
         Command::Stats(a) => stats::run(a),
@@ -56,7 +61,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sample(a) => sample::run(a),
         Command::Estimate(a) => Ok(a.run()?),
         Command::Serve(c) => Ok(tokio::runtime::Runtime::new()?.block_on(plpp::server::serve(c))?),
-    }
+    };
+    done.map(|()| std::process::ExitCode::SUCCESS)
 }
 
 /// GDC flags shared by `correct` and `eval-gdc`.

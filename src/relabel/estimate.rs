@@ -1,0 +1,53 @@
+//! The stereo stage: the model's depth of a frame's pair.
+
+use std::time::Instant;
+
+use super::failures::{FrameFailure, Stage};
+use super::inputs::Loaded;
+use super::timings::{ms_since, FrameTimings};
+use crate::camera::Calibration;
+use crate::depth::DepthMap;
+use crate::error::Error;
+use crate::lidar::Scan;
+use crate::stereo::{StereoBackend, StereoPair};
+
+/// A frame with its stereo depth (the images are dropped here).
+pub struct Estimated {
+    pub id: String,
+    pub calib: Calibration,
+    pub full: Option<Scan>,
+    pub sparse: Option<Scan>,
+    pub stereo: DepthMap,
+    pub timings: FrameTimings,
+}
+
+/// Runs the model on one pair (a batch of one: the depth of a pair does
+/// not depend on what else is in its batch, and one pair keeps the memory
+/// of the pipeline to a frame per stage).
+pub fn estimate(model: &mut dyn StereoBackend, l: Loaded) -> Result<Estimated, FrameFailure> {
+    let t0 = Instant::now();
+    let pair = StereoPair {
+        left: &l.left,
+        right: &l.right,
+        fb: l.calib.fb() as f32,
+    };
+    let stereo = model
+        .infer(&[pair])
+        .and_then(|mut v| {
+            v.pop()
+                .ok_or_else(|| Error::Model("the backend returned no depth map".into()))
+        })
+        .map_err(|e| FrameFailure::new(&l.id, Stage::Model, e))?;
+    Ok(Estimated {
+        id: l.id,
+        calib: l.calib,
+        full: l.full,
+        sparse: l.sparse,
+        stereo,
+        timings: FrameTimings {
+            read_ms: l.read_ms,
+            model_ms: ms_since(t0),
+            ..FrameTimings::default()
+        },
+    })
+}

@@ -1,0 +1,47 @@
+//! `plpp relabel`: a KITTI-layout dataset in, pseudo-LiDAR out. For every
+//! frame: the model's depth, landmarks from a sparse LiDAR (beams simulated
+//! from the full scan, the user's own sparse scans, or none), GDC, and the
+//! outputs a 3D detector reads ([`outputs`]), with per-frame and pooled
+//! statistics against the full scan under `eval-gdc`'s protocol.
+//!
+//! * [`job`] - one job: which frames, skipping complete ones, the summary;
+//! * [`frames`], [`shard`] - the frame list and its shards;
+//! * [`pipeline`] - the stages on their threads: [`inputs`] (read),
+//!   [`estimate`] (model), [`correct`] (GDC and evaluation), [`write`];
+//! * [`outputs`], [`atomic`], [`manifest`] - the output tree, written whole
+//!   or not at all, and the settings it was made with;
+//! * [`pseudo_lidar`] - the cloud by the published convention;
+//! * [`samples`], [`summary`], [`plot`] - evaluated pixels, pooled tables, the plot;
+//! * [`failures`], [`progress`], [`timings`] - what went wrong, how far, how long.
+//!
+//! Resuming: every file is renamed into place whole, a frame is complete
+//! when all its outputs exist, and a rerun skips complete frames; every
+//! output depends only on its frame and the settings, and the summary is
+//! pooled from the files of every frame, so a job killed at any moment and
+//! rerun gives the same bytes as one uninterrupted run (timings excepted:
+//! they are kept apart in `timings/`).
+
+pub mod atomic;
+pub mod correct;
+pub mod estimate;
+pub mod failures;
+pub mod frames;
+pub mod inputs;
+pub mod job;
+pub mod manifest;
+pub mod outputs;
+pub mod pipeline;
+pub mod plot;
+pub mod progress;
+pub mod pseudo_lidar;
+pub mod samples;
+pub mod shard;
+pub mod summary;
+pub mod timings;
+pub mod write;
+
+pub use inputs::LidarSource;
+pub use job::{run, summarize, Report, Settings};
+pub use outputs::{Output, OutputSet, DEFAULT_OUTPUTS};
+pub use pipeline::Pipelining;
+pub use shard::Shard;

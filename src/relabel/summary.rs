@@ -1,0 +1,131 @@
+//! The dataset summary: every frame's evaluated pixels pooled per range
+//! bin, before and after GDC, as `summary.json`, `summary.csv` and the plot
+//! `summary.svg`. It is computed from the files on disk
+//! (`stats/ID.samples.bin`) of every frame of the job, those done by this
+//! run and those skipped as complete alike, so it is exact and the same
+//! whether the job ran in one go or was interrupted and resumed.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::outputs::Output;
+use super::samples::Samples;
+use crate::error::{Error, Result};
+use crate::gdc::eval::EvalReport;
+use crate::stats::{BinStats, RangeStats, StatsAccumulator};
+
+/// Pooled statistics of a job's frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    /// Frames in the job (its shard of the split).
+    pub frames: usize,
+    /// Frames with statistics (the others failed or are not done).
+    pub frames_with_stats: usize,
+    /// Frames with at least one evaluated pixel (a full scan).
+    pub frames_evaluated: usize,
+    /// The frames without statistics, in order.
+    pub frames_missing: Vec<String>,
+    /// Before GDC (the model's depth) and after, as `eval-gdc` reports them.
+    pub before: RangeStats,
+    pub after: RangeStats,
+}
+
+/// Pools the samples of `ids` found under `out`.
+pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
+    let mut before = StatsAccumulator::with_default_edges();
+    let mut after = StatsAccumulator::with_default_edges();
+    let (mut with_stats, mut evaluated) = (0, 0);
+    let mut missing = Vec::new();
+    for id in ids {
+        let path = out.join(&Output::Stats.files(id)[1]);
+        let bytes = match std::fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                missing.push(id.clone());
+                continue;
+            }
+            Err(e) => return Err(Error::io(&path, e)),
+        };
+        let samples = Samples::decode(&path.display().to_string(), &bytes)?;
+        with_stats += 1;
+        if !samples.is_empty() {
+            evaluated += 1;
+        }
+        samples.add_to(&mut before, &mut after);
+    }
+    Ok(Summary {
+        frames: ids.len(),
+        frames_with_stats: with_stats,
+        frames_evaluated: evaluated,
+        frames_missing: missing,
+        before: before.finish(),
+        after: after.finish(),
+    })
+}
+
+impl Summary {
+    /// The rows of the table: each bin, then `all`, with its label.
+    pub fn rows(&self) -> Vec<(String, &BinStats, &BinStats)> {
+        self.before
+            .bins
+            .iter()
+            .zip(&self.after.bins)
+            .map(|(b, a)| (format!("{}-{}", b.lo, b.hi), b, a))
+            .chain(std::iter::once((
+                "all".to_string(),
+                &self.before.all,
+                &self.after.all,
+            )))
+            .collect()
+    }
+
+    /// The table `eval-gdc` prints, for the logs.
+    pub fn table(&self) -> String {
+        EvalReport {
+            before: self.before.clone(),
+            after: self.after.clone(),
+            frames: Vec::new(),
+        }
+        .to_string()
+    }
+
+    pub fn to_json(&self) -> Result<Vec<u8>> {
+        let mut b = serde_json::to_vec_pretty(self)
+            .map_err(|e| Error::Internal(format!("summary JSON: {e}")))?;
+        b.push(b'\n');
+        Ok(b)
+    }
+
+    /// One row per bin and one for all: medians, means, RMSE and bias
+    /// before and after, in metres; empty cells for empty bins.
+    pub fn to_csv(&self) -> Vec<u8> {
+        let mut s = String::from(
+            "range,lo,hi,pixels,median_before,median_after,median_change_pct,mae_before,mae_after,rmse_before,rmse_after,bias_before,bias_after\n",
+        );
+        let g = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.6}"));
+        for (label, b, a) in self.rows() {
+            let change = match (b.median, a.median) {
+                (Some(x), Some(y)) if x > 0.0 => format!("{:.2}", 100.0 * (y - x) / x),
+                _ => String::new(),
+            };
+            let _ = writeln!(
+                s,
+                "{label},{},{},{},{},{},{change},{},{},{},{},{},{}",
+                b.lo,
+                b.hi,
+                b.count,
+                g(b.median),
+                g(a.median),
+                g(b.mae),
+                g(a.mae),
+                g(b.rmse),
+                g(a.rmse),
+                g(b.bias),
+                g(a.bias)
+            );
+        }
+        s.into_bytes()
+    }
+}
