@@ -446,3 +446,50 @@ fn the_40_kitti_frames_relabel_and_agree_with_eval_gdc() {
     assert_eq!(summary["before"], eval["before"]);
     assert_eq!(summary["after"], eval["after"]);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_remote_engine_writes_the_in_process_bytes() {
+    if !support::ort("the_remote_engine_writes_the_in_process_bytes") {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let kitti = tmp.path().join("kitti");
+    dataset(&kitti, 6);
+    // Batches of one, as the in-process engine runs; the second server
+    // queues one request at most, so concurrent calls find it full.
+    let a = support::start_tiny(|c| c.max_batch_size = 1).await;
+    let b = support::start_tiny(|c| {
+        c.max_batch_size = 1;
+        c.queue_capacity = 1;
+    })
+    .await;
+    let outputs = ["--outputs", "velodyne,depth_png,stereo_npy,stats"];
+    let local = tmp.path().join("local");
+    let remote = tmp.path().join("remote");
+    let mut in_process = relabel(&kitti, &local);
+    in_process.args(outputs);
+    // Nothing listens on port 1: UNAVAILABLE, the next server is tried.
+    let servers = format!("127.0.0.1:1,{},{}", a.grpc_addr, b.grpc_addr);
+    let mut via_servers = relabel(&kitti, &remote);
+    via_servers
+        .args(outputs)
+        .args(["--server", &servers, "--server-in-flight", "3"]);
+    let (o1, o2) =
+        tokio::task::spawn_blocking(move || (run(&mut in_process), run(&mut via_servers)))
+            .await
+            .unwrap();
+    assert_eq!(code(&o1), 0);
+    assert_eq!(code(&o2), 0);
+    assert_same_tree(&local, &remote);
+    let (ma, mb) = (
+        support::metrics(a.http_addr).await,
+        support::metrics(b.http_addr).await,
+    );
+    let runs = |m: &str| support::metric(m, "plpp_batch_size_count");
+    assert!(runs(&ma) > 0.0 && runs(&mb) > 0.0, "both servers took work");
+    assert_eq!(runs(&ma) + runs(&mb), 6.0, "one model run per frame");
+    eprintln!(
+        "refused by the small server: {}",
+        support::metric(&mb, r#"plpp_dropped_total{reason="queue_full"}"#)
+    );
+}

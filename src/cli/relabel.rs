@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use clap::CommandFactory;
 use tracing::info;
@@ -10,7 +11,8 @@ use tracing::info;
 use plpp::relabel::frames::Selection;
 use plpp::relabel::progress::ProgressSettings;
 use plpp::relabel::pseudo_lidar::CloudSettings;
-use plpp::relabel::{LidarSource, Output, OutputSet, Pipelining, Settings, Shard};
+use plpp::relabel::remote::{Remote, RemoteSettings};
+use plpp::relabel::{Engine, LidarSource, Output, OutputSet, Pipelining, Settings, Shard};
 use plpp::stereo::{resolve_model_path, BackendFlags};
 
 use super::GdcFlags;
@@ -107,6 +109,19 @@ pub struct Args {
     /// Without a terminal: a progress line every this many frames.
     #[arg(long, default_value_t = 10)]
     pub log_every: usize,
+    /// Run the model on these `plpp serve` instances (gRPC, host:port,
+    /// comma-separated) instead of in this process: round robin, retries on
+    /// RESOURCE_EXHAUSTED after its retry-after, the next server on
+    /// UNAVAILABLE. GDC and writing stay here; the servers must run the
+    /// same model, with batches of one for bit-identical depth.
+    #[arg(long, value_delimiter = ',', env = "PLPP_RELABEL_SERVERS")]
+    pub server: Option<Vec<String>>,
+    /// With --server: calls in flight per server.
+    #[arg(long, default_value_t = 2, requires = "server")]
+    pub server_in_flight: usize,
+    /// With --server: seconds a frame may take, retries included.
+    #[arg(long, default_value_t = 600.0, requires = "server")]
+    pub frame_deadline_s: f64,
     /// Only pool the statistics on disk into summary.* (no model): after
     /// the shards of a job, unsharded, for the whole split.
     #[arg(long)]
@@ -198,10 +213,26 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         println!("{}", summary.table());
         return Ok(ExitCode::SUCCESS);
     }
-    let model_path = resolve_model_path(a.model.clone());
-    let mut model = a.stereo.load(&model_path)?;
-    info!(model = %model.info().name, backend = %model.backend().backend, "model loaded");
-    let report = plpp::relabel::run(&s, model.as_mut())?;
+    let report = match &a.server {
+        Some(servers) => {
+            if !(a.frame_deadline_s.is_finite() && a.frame_deadline_s > 0.0) {
+                usage("--frame-deadline-s must be a positive number of seconds");
+            }
+            let remote = Remote::connect(RemoteSettings {
+                servers: servers.clone(),
+                in_flight_per_server: a.server_in_flight,
+                deadline: Duration::from_secs_f64(a.frame_deadline_s),
+                max_backoff: Duration::from_secs(10),
+            })?;
+            plpp::relabel::run(&s, Engine::Remote(&remote))?
+        }
+        None => {
+            let model_path = resolve_model_path(a.model.clone());
+            let mut model = a.stereo.load(&model_path)?;
+            info!(model = %model.info().name, backend = %model.backend().backend, "model loaded");
+            plpp::relabel::run(&s, Engine::Local(model.as_mut()))?
+        }
+    };
     if let Some(summary) = &report.summary {
         println!("{}", summary.table());
     }

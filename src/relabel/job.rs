@@ -14,7 +14,7 @@ use super::frames::{self, Selection};
 use super::inputs::LidarSource;
 use super::manifest;
 use super::outputs::{Output, OutputSet};
-use super::pipeline::{self, Pipelining, Stages};
+use super::pipeline::{self, Engine, Pipelining, Stages};
 use super::plot::summary_svg;
 use super::progress::{Progress, ProgressSettings};
 use super::pseudo_lidar::CloudSettings;
@@ -24,7 +24,6 @@ use super::write::{remove_stale, WriteSettings};
 use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
 use crate::kitti::Dataset;
-use crate::stereo::StereoBackend;
 
 /// Everything a job is asked.
 #[derive(Clone, Debug)]
@@ -109,19 +108,36 @@ fn job_file(s: &Settings, stem: &str, ext: &str) -> PathBuf {
     s.out.join(format!("{stem}{}.{ext}", s.shard.suffix()))
 }
 
-/// Runs the job with `model`.
-pub fn run(s: &Settings, model: &mut dyn StereoBackend) -> Result<Report> {
+impl ModelDescription {
+    fn of(engine: &Engine<'_>) -> ModelDescription {
+        match engine {
+            Engine::Local(m) => ModelDescription {
+                name: m.info().name.clone(),
+                version: m.info().version.clone(),
+                backend: m.backend().backend.clone(),
+                precision: m.backend().precision.clone(),
+            },
+            Engine::Remote(r) => {
+                let m = r.model();
+                ModelDescription {
+                    name: m.name.clone(),
+                    version: m.version.clone(),
+                    backend: m.backend.clone(),
+                    precision: m.precision.clone(),
+                }
+            }
+        }
+    }
+}
+
+/// Runs the job with `engine` running the model.
+pub fn run(s: &Settings, engine: Engine<'_>) -> Result<Report> {
     s.cloud.validate()?;
     s.gdc.validate()?;
     let ids = job_frames(s)?;
     create_folders(&s.out, &s.outputs)?;
     let manifest = Manifest {
-        model: ModelDescription {
-            name: model.info().name.clone(),
-            version: model.info().version.clone(),
-            backend: model.backend().backend.clone(),
-            precision: model.backend().precision.clone(),
-        },
+        model: ModelDescription::of(&engine),
         lidar: s.lidar.describe(),
         gdc: &s.gdc,
         cloud: &s.cloud,
@@ -167,7 +183,7 @@ pub fn run(s: &Settings, model: &mut dyn StereoBackend) -> Result<Report> {
     let mut progress = Progress::new(todo.len(), s.progress);
     let mut done = 0;
     let mut log_error = None;
-    pipeline::run(&todo, model, &stages, s.pipelining, |r| match r {
+    pipeline::run(&todo, engine, &stages, s.pipelining, |r| match r {
         Ok((id, t)) => {
             done += 1;
             debug!(

@@ -7,7 +7,8 @@
 //! * [`job`] - one job: which frames, skipping complete ones, the summary;
 //! * [`frames`], [`shard`] - the frame list and its shards;
 //! * [`pipeline`] - the stages on their threads: [`inputs`] (read),
-//!   [`estimate`] (model), [`correct`] (GDC and evaluation), [`write`];
+//!   [`estimate`] (model) or [`remote`] (the model on `plpp serve`
+//!   instances), [`correct`] (GDC and evaluation), [`write`];
 //! * [`outputs`], [`atomic`], [`manifest`] - the output tree, written whole
 //!   or not at all, and the settings it was made with;
 //! * [`pseudo_lidar`] - the cloud by the published convention;
@@ -34,6 +35,7 @@ pub mod pipeline;
 pub mod plot;
 pub mod progress;
 pub mod pseudo_lidar;
+pub mod remote;
 pub mod samples;
 pub mod shard;
 pub mod summary;
@@ -43,5 +45,5 @@ pub mod write;
 pub use inputs::LidarSource;
 pub use job::{run, summarize, Report, Settings};
 pub use outputs::{Output, OutputSet, DEFAULT_OUTPUTS};
-pub use pipeline::Pipelining;
+pub use pipeline::{Engine, Pipelining};
 pub use shard::Shard;

@@ -12,7 +12,8 @@
 //! the results are the same as [`Pipelining::Sequential`]'s, which runs the
 //! four stages one frame at a time on the caller's thread. A failed frame
 //! passes through the later stages as its failure, and is reported in
-//! order. Memory is bounded by a few frames in flight.
+//! order. Memory is bounded by a few frames in flight (with the remote
+//! engine, by its window of calls).
 
 use std::sync::mpsc::sync_channel;
 
@@ -20,11 +21,20 @@ use super::correct::correct;
 use super::estimate::estimate;
 use super::failures::FrameFailure;
 use super::inputs::{load, LidarSource};
+use super::remote::Remote;
 use super::timings::FrameTimings;
 use super::write::{write_frame, WriteSettings};
 use crate::gdc::GdcOptions;
 use crate::kitti::Dataset;
 use crate::stereo::StereoBackend;
+
+/// What runs the model stage.
+pub enum Engine<'a> {
+    /// One model session in this process.
+    Local(&'a mut dyn StereoBackend),
+    /// `plpp serve` instances ([`super::remote`]).
+    Remote(&'a Remote),
+}
 
 /// Whether stages overlap.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -51,7 +61,7 @@ const CHANNEL_FRAMES: usize = 1;
 /// end, in the order of `ids`, on the caller's thread.
 pub fn run(
     ids: &[String],
-    model: &mut dyn StereoBackend,
+    engine: Engine<'_>,
     st: &Stages<'_>,
     mode: Pipelining,
     mut done: impl FnMut(FrameResult),
@@ -61,9 +71,13 @@ pub fn run(
         Ok((c.id, t))
     };
     if mode == Pipelining::Sequential {
+        let mut engine = engine;
         for id in ids {
             let r = load(st.dataset, id, st.lidar)
-                .and_then(|l| estimate(model, l))
+                .and_then(|l| match &mut engine {
+                    Engine::Local(model) => estimate(*model, l),
+                    Engine::Remote(remote) => remote.estimate(l),
+                })
                 .and_then(|e| correct(e, st.gdc))
                 .and_then(write);
             done(r);
@@ -83,12 +97,15 @@ pub fn run(
                 }
             }
         });
-        scope.spawn(move || {
-            for item in from_reader {
-                if to_gdc.send(item.and_then(|l| estimate(model, l))).is_err() {
-                    break;
+        scope.spawn(move || match engine {
+            Engine::Local(model) => {
+                for item in from_reader {
+                    if to_gdc.send(item.and_then(|l| estimate(model, l))).is_err() {
+                        break;
+                    }
                 }
             }
+            Engine::Remote(remote) => remote.stage(from_reader, to_gdc),
         });
         scope.spawn(move || {
             for item in from_model {
