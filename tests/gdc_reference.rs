@@ -1,11 +1,14 @@
 //! GDC under the reference protocol on the 24 frames: the paper mode
 //! reproduces the published code's figures, the default mode meets the
-//! accuracy targets (issue: 10-20 m <= -6%, 20-30 <= -20%, 30-40 <= -6%,
-//! 40-50 <= -3%, no bin worse by more than 0.5%).
+//! accuracy targets, and leave-one-sequence-out cross-validation meets the
+//! bar of settings that generalise (no bin worse than the stereo by more
+//! than 0.3%, every 10-50 m bin reduced by at least 1.5 times what the
+//! published code reduces on the same held-out frames).
 
 mod support;
 
-use plpp::gdc::eval::{evaluate, EvalReport};
+use plpp::gdc::cv::{cross_validate, Candidate};
+use plpp::gdc::eval::{evaluate, frame_files, EvalFrame, EvalReport};
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
 
@@ -74,7 +77,7 @@ fn default_mode_meets_the_accuracy_targets() {
         return;
     };
     eprintln!("{report}");
-    for (bin, target) in [(1, -6.0), (2, -20.0), (3, -6.0), (4, -3.0)] {
+    for (bin, target) in [(1, -12.0), (2, -25.0), (3, -20.0), (4, -15.0)] {
         assert!(
             change(&report, bin) <= target,
             "bin {bin}: {:.1}% > {target}%",
@@ -83,7 +86,7 @@ fn default_mode_meets_the_accuracy_targets() {
     }
     for bin in 0..8 {
         assert!(
-            change(&report, bin) <= 0.5,
+            change(&report, bin) <= 0.3,
             "bin {bin} worse: {:.1}%",
             change(&report, bin)
         );
@@ -98,5 +101,81 @@ fn default_mode_meets_the_accuracy_targets() {
             f.id,
             f.diagnostics
         );
+    }
+}
+
+#[test]
+fn cross_validated_by_sequence_the_defaults_generalise() {
+    let test = "cross_validated_by_sequence_the_defaults_generalise";
+    let (Some(kitti), Some(reference)) = (support::kitti(test), support::reference(test)) else {
+        return;
+    };
+    let dataset = plpp::kitti::Dataset::new(kitti.join("odometry"));
+    let frames: Vec<EvalFrame> = frame_files(&reference.join("psmnet_depth"))
+        .unwrap()
+        .iter()
+        .map(|p| EvalFrame::load(&dataset, p, &BeamFilter::four_beam()).unwrap())
+        .collect();
+    let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
+    let csv = std::fs::read_to_string(kitti.join("odometry/frames.csv")).unwrap();
+    let sequence = plpp::gdc::cv::sequences_of(&ids, Some(&csv)).unwrap();
+    // The default and its neighbours in the built-in grid (a few, for
+    // time): hard landmarks, the narrower band, the looser gate.
+    let base = GdcOptions::default();
+    let candidates = vec![
+        Candidate {
+            name: "default".into(),
+            options: base.clone(),
+        },
+        Candidate {
+            name: "hard landmarks".into(),
+            options: GdcOptions {
+                lidar_noise: None,
+                ..base.clone()
+            },
+        },
+        Candidate {
+            name: "band -1..6".into(),
+            options: GdcOptions {
+                band: Some([-1.0, 6.0]),
+                ..base.clone()
+            },
+        },
+        Candidate {
+            name: "gate 1 m + 0.002 G^2".into(),
+            options: GdcOptions {
+                gate: 1.0,
+                gate_quadratic: 0.002,
+                ..base.clone()
+            },
+        },
+    ];
+    let paper = Candidate {
+        name: "paper".into(),
+        options: GdcOptions::paper(),
+    };
+    let r = cross_validate(&frames, &sequence, &candidates, Some(&paper)).unwrap();
+    eprintln!("{r}");
+    assert_eq!(r.folds.len(), 8);
+    let change = |before: &plpp::stats::RangeStats, after: &plpp::stats::RangeStats, bin: usize| {
+        let (b, a) = (
+            before.bins[bin].median.unwrap(),
+            after.bins[bin].median.unwrap(),
+        );
+        (a - b) / b
+    };
+    let published = &r.baseline.as_ref().unwrap().after;
+    for bin in 0..8 {
+        let ours = change(&r.before, &r.cross_validated, bin);
+        assert!(ours <= 0.003, "bin {bin}: held out {:+.2}%", 100.0 * ours);
+        if (1..5).contains(&bin) {
+            let theirs = change(&r.before, published, bin);
+            assert!(
+                ours <= 1.5 * theirs.min(0.0) && ours < 0.0,
+                "bin {bin}: held out {:+.2}%, published code {:+.2}%",
+                100.0 * ours,
+                100.0 * theirs
+            );
+        }
     }
 }

@@ -42,33 +42,31 @@ pub fn depth_maps(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(files)
 }
 
-/// Runs the protocol over every `<id>.npy` (or `.png`) in `depth_dir` that
-/// has a frame in `kitti`.
-pub fn evaluate(
-    kitti: &Path,
-    depth_dir: &Path,
-    beams: &BeamFilter,
-    opts: &GdcOptions,
-) -> Result<EvalReport> {
-    let dataset = Dataset::new(kitti);
-    let files = depth_maps(depth_dir)?;
-    if files.is_empty() {
-        return Err(Error::invalid(
-            "depth-dir",
-            format!("{}: no .npy or .png depth maps", depth_dir.display()),
-        ));
-    }
-    let mut before = StatsAccumulator::with_default_edges();
-    let mut after = StatsAccumulator::with_default_edges();
-    let mut frames = Vec::new();
-    for path in files {
-        let id = path
+/// One frame prepared for the protocol: its stereo map, landmarks, the
+/// full-scan reference and the evaluated pixels.
+pub struct EvalFrame {
+    pub id: String,
+    pub stereo: DepthMap,
+    pub calib: crate::camera::Calibration,
+    /// The sparse (landmark) LiDAR depth.
+    pub sparse: DepthMap,
+    /// The full scan's depth: the reference.
+    pub full: DepthMap,
+    /// Pixels with a full-scan depth, no landmark and a stereo depth.
+    pub mask: Vec<bool>,
+}
+
+impl EvalFrame {
+    /// Reads `depth_path` (`<id>.npy` or `.png`) and the frame `<id>` of
+    /// `dataset`.
+    pub fn load(dataset: &Dataset, depth_path: &Path, beams: &BeamFilter) -> Result<EvalFrame> {
+        let id = depth_path
             .file_stem()
             .and_then(|s| s.to_str())
             .unwrap_or_default()
             .to_string();
         let f = dataset.frame(&id);
-        let stereo = DepthMap::read(&path)?;
+        let stereo = DepthMap::read(depth_path)?;
         let calib = read_object_calib(&f.calib)?;
         let scan = read_scan(&f.velodyne)?;
         let (w, h) = (stereo.width, stereo.height);
@@ -78,12 +76,53 @@ pub fn evaluate(
         let mask: Vec<bool> = (0..w * h)
             .map(|i| full.data[i] > 0.0 && sparse.data[i] == 0.0 && stereo.data[i] > 0.0)
             .collect();
-        let out = correct(&stereo, &calib, &sparse, opts)?;
-        before.add_maps(&stereo, &full, Some(&mask))?;
-        after.add_maps(&out.depth, &full, Some(&mask))?;
-        frames.push(FrameResult {
+        Ok(EvalFrame {
             id,
-            evaluated_pixels: mask.iter().filter(|m| **m).count(),
+            stereo,
+            calib,
+            sparse,
+            full,
+            mask,
+        })
+    }
+
+    pub fn evaluated_pixels(&self) -> usize {
+        self.mask.iter().filter(|m| **m).count()
+    }
+}
+
+/// The depth maps of `depth_dir`, an error when there are none.
+pub fn frame_files(depth_dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let files = depth_maps(depth_dir)?;
+    if files.is_empty() {
+        return Err(Error::invalid(
+            "depth-dir",
+            format!("{}: no .npy or .png depth maps", depth_dir.display()),
+        ));
+    }
+    Ok(files)
+}
+
+/// Runs the protocol over every `<id>.npy` (or `.png`) in `depth_dir` that
+/// has a frame in `kitti`.
+pub fn evaluate(
+    kitti: &Path,
+    depth_dir: &Path,
+    beams: &BeamFilter,
+    opts: &GdcOptions,
+) -> Result<EvalReport> {
+    let dataset = Dataset::new(kitti);
+    let mut before = StatsAccumulator::with_default_edges();
+    let mut after = StatsAccumulator::with_default_edges();
+    let mut frames = Vec::new();
+    for path in frame_files(depth_dir)? {
+        let f = EvalFrame::load(&dataset, &path, beams)?;
+        let out = correct(&f.stereo, &f.calib, &f.sparse, opts)?;
+        before.add_maps(&f.stereo, &f.full, Some(&f.mask))?;
+        after.add_maps(&out.depth, &f.full, Some(&f.mask))?;
+        frames.push(FrameResult {
+            evaluated_pixels: f.evaluated_pixels(),
+            id: f.id,
             diagnostics: out.diagnostics,
         });
     }

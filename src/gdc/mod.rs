@@ -4,7 +4,7 @@
 //! # Common steps
 //! 1. Back-project the depth map; keep points in the region (rectified
 //!    camera frame: `1 < z < 80`, `-40 <= x < 40`, `-1 <= y < 2.5` m) and,
-//!    by default, the elevation band `asin(y/|p|)` in `[-1, 6)` degrees,
+//!    by default, the elevation band `asin(y/|p|)` in `[-2, 8)` degrees,
 //!    wider than the paper's `[-0.1, 3)` where a 4-beam sensor
 //!    looks (so corrections reach the rows around the beams; `paper()`
 //!    uses the paper's band). Optionally one node per voxel (default
@@ -12,7 +12,7 @@
 //!    representative, and every pixel of the voxel receives its
 //!    correction).
 //! 2. Landmarks: nodes with a LiDAR depth `G` where `|Z - G| < gate +
-//!    gate_relative * G + gate_quadratic * G^2` (default 1 m + 0.002 G^2:
+//!    gate_relative * G + gate_quadratic * G^2` (default 0.5 m + 0.003 G^2:
 //!    stereo error grows with depth squared; the published code: 2 m
 //!    absolute).
 //! 3. Directed k-NN graph (k = 10) on the stereo points; connected
@@ -51,12 +51,29 @@
 //! extrapolated, and the maximum principle bounds every correction by the
 //! landmark corrections. The corrected depth is `1 / (1/Z + c)` (or `Z + c`).
 //!
+//! **Soft landmarks** (default; `lidar_noise: null` fixes all): near the
+//! camera the stereo is the better measurement, so a landmark there should
+//! move the depth only where several agree. With both errors as errors of
+//! inverse depth, the stereo's is `sigma_d / fb` (a disparity noise
+//! `sigma_d`), the LiDAR's `sigma_r / G^2` (a range noise `sigma_r`). As the
+//! MAP estimate of Gaussian errors, a landmark then adds
+//! `rho d (c - c_hat)^2` to the objective, its weight relative to its
+//! degree `d` the variance ratio `rho = (sigma_d G^2 / (fb sigma_r))^2 =
+//! (G / g0)^4`, `g0 = sqrt(fb sigma_r / sigma_d)` (about 6 m on KITTI with
+//! the defaults 0.5 px and 0.05 m): at `g0` a landmark counts as much as its
+//! neighbours, at `g0 / 2` a sixteenth. A landmark with `rho >= 100` is
+//! fixed as before. The system stays symmetric positive definite; CG's
+//! stopping residual is taken relative to the right-hand side a landmark
+//! exerting at most its degree would give, so strong soft rows do not end
+//! CG before the corrections spread.
+//!
 //! In both modes landmark pixels get exactly `G`, pixels outside the kept
 //! set keep their stereo depth, and the output is bit-identical for any
 //! thread count (exact k-NN with index tie-breaks, reductions in a fixed
 //! order).
 
 pub mod csr;
+pub mod cv;
 pub mod dense;
 pub mod eval;
 pub mod graph;
@@ -165,6 +182,24 @@ fn stopped(stage: &str) -> Error {
 /// a car in front of the road behind it 20% or more.
 const IMAGE_EDGE_RELATIVE: f32 = 0.1;
 
+/// A soft landmark whose weight reaches this is fixed instead: its data
+/// term would dominate its row by two orders of magnitude, so fixing it
+/// changes little and keeps the system well conditioned.
+const HARD_LANDMARK: f64 = 100.0;
+
+/// The data weight of a landmark at LiDAR depth `g`, relative to its
+/// node's coupling to the graph: the ratio of the stereo's variance to the
+/// LiDAR's, both as errors of inverse depth (the ratio is the same in
+/// depth): stereo `sigma_d / fb`, the LiDAR `sigma_r / g^2`. So
+/// `(sigma_d g^2 / (fb sigma_r))^2 = (g / g0)^4` with
+/// `g0 = sqrt(fb sigma_r / sigma_d)`, the depth where both are equally
+/// precise: nearer, the stereo is the better measurement and a landmark
+/// moves the depth only where many agree.
+pub fn landmark_weight(g: f64, sigma_r: f64, sigma_d: f64, fb: f64) -> f64 {
+    let r = sigma_d * g * g / (fb * sigma_r);
+    r * r
+}
+
 fn ms(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -260,8 +295,22 @@ fn correct_in_pool(
     diag.points_without_landmark = (0..n)
         .filter(|&i| !has_landmark[labels[i] as usize])
         .count();
+    // Soft landmarks (diffuse mode with a LiDAR noise): a data weight per
+    // landmark node, relative to its coupling to the graph; a landmark
+    // whose weight reaches `HARD_LANDMARK` is fixed, as all are otherwise.
+    let soft: Vec<Option<f64>> = (0..n)
+        .map(|i| match (opts.mode, opts.lidar_noise, nodes.landmark[i]) {
+            (Mode::Diffuse, Some(sigma_r), Some(g)) => {
+                let rho = landmark_weight(g, sigma_r, opts.disparity_noise, calib.fb());
+                (rho < HARD_LANDMARK).then_some(rho)
+            }
+            _ => None,
+        })
+        .collect();
     let is_free: Vec<bool> = (0..n)
-        .map(|i| nodes.landmark[i].is_none() && has_landmark[labels[i] as usize])
+        .map(|i| {
+            (nodes.landmark[i].is_none() || soft[i].is_some()) && has_landmark[labels[i] as usize]
+        })
         .collect();
     let free = FreeSet::new(&is_free);
 
@@ -318,16 +367,42 @@ fn correct_in_pool(
                     None => 0.0,
                 })
                 .collect();
-            let sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
-            let (mg, (product, b)) = rayon::join(
+            let mut sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
+            let mut b = sys.rhs(&fixed);
+            // A soft landmark adds `omega (c - c_hat)^2` to the objective:
+            // `omega` on its diagonal and `omega c_hat` on its right-hand
+            // side. CG starts soft landmarks at `c_hat`, everything else at
+            // zero corrections.
+            let mut x0 = vec![0.0; b.len()];
+            // The right-hand side a landmark exerting at most its graph
+            // coupling would give: CG's stopping residual is taken relative
+            // to it, not to `b`, whose strong soft rows would otherwise
+            // let CG stop before the corrections reach the free nodes.
+            let mut reference = b.clone();
+            for (u, &node) in free.nodes.iter().enumerate() {
+                if let Some(rho) = soft[node as usize] {
+                    let target = fixed[node as usize];
+                    let coupling = sys.matrix.diag[u];
+                    reference[u] += rho.min(1.0) * coupling * target;
+                    sys.add_data_term(&mut b, u, rho * coupling, target);
+                    x0[u] = target;
+                }
+            }
+            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            let (nb, nr) = (norm(&b), norm(&reference));
+            let tolerance = if nb > 0.0 {
+                opts.tolerance * (nr / nb).min(1.0)
+            } else {
+                opts.tolerance
+            };
+            let (mg, product) = rayon::join(
                 || multigrid::Multigrid::new(&sys.matrix),
-                || (sell::Sell::from_csr(&sys.matrix), sys.rhs(&fixed)),
+                || sell::Sell::from_csr(&sys.matrix),
             );
-            // CG starts from zero corrections. Starting from each node's
-            // nearest landmark correction (a breadth-first search) took
-            // more iterations to the same relative residual and its table
-            // was no closer to the converged one (README).
-            let x0 = vec![0.0; b.len()];
+            // Free nodes start from zero corrections: starting from each
+            // node's nearest landmark correction (a breadth-first search)
+            // took more iterations to the same relative residual and its
+            // table was no closer to the converged one (README).
             // The correction's own helper leaves after 2 ms without work
             // (a long sequential stage on a large cloud): CG asks again.
             let out = solve::with_standby_helper(|| {
@@ -336,7 +411,7 @@ fn correct_in_pool(
                     &b,
                     x0,
                     Some(&mg),
-                    opts.tolerance,
+                    tolerance,
                     opts.max_iterations,
                     stop,
                 )

@@ -92,6 +92,14 @@ pub struct GdcOptions {
     pub lambda: f64,
     /// Diffuse mode: the corrected quantity.
     pub domain: Domain,
+    /// Diffuse mode, soft landmarks: the LiDAR's effective range noise
+    /// `sigma_r` (m) as a stereo pixel sees it (sensor noise plus the
+    /// projection's mismatch at surfaces). `None`: every landmark is
+    /// fixed to its LiDAR depth. See the module documentation of `gdc`.
+    pub lidar_noise: Option<f64>,
+    /// Diffuse mode, soft landmarks: the stereo network's disparity noise
+    /// `sigma_d` (px). Only `lidar_noise / disparity_noise` matters.
+    pub disparity_noise: f64,
     /// Paper mode: CG stops when `||r|| <= paper_tolerance * ||b||`
     /// (the published batch script: 5e-4).
     pub paper_tolerance: f64,
@@ -107,23 +115,28 @@ pub struct GdcOptions {
 }
 
 impl Default for GdcOptions {
-    /// The default (diffuse) settings, chosen by the pooled accuracy on the
-    /// 24 reference frames (`plpp eval-gdc`, see the README): a wider band
-    /// than the paper's (corrections reach the 64-beam rows around the
-    /// four beams), 0.1 m voxels, a depth-dependent gate.
+    /// The default (diffuse) settings, chosen by leave-one-sequence-out
+    /// cross-validation over the public frames' eight sequences (`plpp
+    /// eval-gdc --cv-by-sequence`, README): the setting five of the eight
+    /// folds selected and the best over all sequences. A wider band than
+    /// the paper's (corrections reach the 64-beam rows around the four
+    /// beams), 0.1 m voxels, a depth-dependent gate, and soft landmarks
+    /// near the car, where stereo is the better measurement.
     fn default() -> Self {
         GdcOptions {
             mode: Mode::Diffuse,
             k: 10,
             knn: KnnSearch::ImageWindow,
-            band: Some([-1.0, 6.0]),
+            band: Some([-2.0, 8.0]),
             region: Region::default(),
             voxel: Some(0.1),
-            gate: 1.0,
+            gate: 0.5,
             gate_relative: 0.0,
-            gate_quadratic: 0.002,
+            gate_quadratic: 0.003,
             lambda: 1e-4,
             domain: Domain::Inverse,
+            lidar_noise: Some(0.05),
+            disparity_noise: 0.5,
             paper_tolerance: 5e-4,
             tolerance: 1e-2,
             max_iterations: 2000,
@@ -131,6 +144,17 @@ impl Default for GdcOptions {
         }
     }
 }
+
+/// Bounds of the work settings (`validate`), so that no setting asks
+/// for unbounded work: tolerances below f64's reach of a residual norm
+/// only burn iterations, and every iteration is counted.
+pub const MIN_TOLERANCE: f64 = 1e-12;
+pub const MAX_ITERATIONS: usize = 100_000;
+/// Voxels smaller than a pixel's footprint at 1 m keep every point, as
+/// `voxel: null` does, at more cost.
+pub const MIN_VOXEL: f64 = 0.01;
+/// The largest depth or lateral extent of the region (m).
+pub const MAX_DEPTH: f64 = 1000.0;
 
 impl GdcOptions {
     /// The paper's settings (the published code's defaults): its band,
@@ -170,12 +194,20 @@ impl GdcOptions {
                 return bad(name, format!("[{lo}, {hi}) must be finite with lo < hi"));
             }
         }
-        if self.region.z[0] < 0.0 {
-            return bad("region.z", "depths must be >= 0".into());
+        if self.region.z[0] < 0.0 || self.region.z[1] > MAX_DEPTH {
+            return bad("region.z", format!("depths must be in [0, {MAX_DEPTH}] m"));
+        }
+        for (name, [lo, hi]) in [("region.x", self.region.x), ("region.y", self.region.y)] {
+            if lo < -MAX_DEPTH || hi > MAX_DEPTH {
+                return bad(name, format!("must be within +-{MAX_DEPTH} m"));
+            }
         }
         if let Some(v) = self.voxel {
-            if !(v.is_finite() && v > 0.0) {
-                return bad("voxel", format!("{v} must be > 0 (or null for off)"));
+            if !(v.is_finite() && (MIN_VOXEL..=10.0).contains(&v)) {
+                return bad(
+                    "voxel",
+                    format!("{v} not in [{MIN_VOXEL}, 10] m (or null for off)"),
+                );
             }
         }
         for (name, v) in [
@@ -184,23 +216,37 @@ impl GdcOptions {
             ("gate_quadratic", self.gate_quadratic),
             ("lambda", self.lambda),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(name, format!("{v} must be finite and >= 0"));
+            if !(v.is_finite() && (0.0..=1e3).contains(&v)) {
+                return bad(name, format!("{v} not in [0, 1000]"));
             }
         }
-        for (name, v) in [
-            ("paper_tolerance", self.paper_tolerance),
-            ("tolerance", self.tolerance),
-            ("weight_epsilon", self.weight_epsilon),
+        if let Some(v) = self.lidar_noise {
+            if !(v.is_finite() && (1e-4..=10.0).contains(&v)) {
+                return bad(
+                    "lidar_noise",
+                    format!("{v} not in [1e-4, 10] m (or null for off)"),
+                );
+            }
+        }
+        if !(self.disparity_noise.is_finite() && (1e-3..=100.0).contains(&self.disparity_noise)) {
+            return bad(
+                "disparity_noise",
+                format!("{} not in [1e-3, 100] px", self.disparity_noise),
+            );
+        }
+        for (name, v, lo) in [
+            ("paper_tolerance", self.paper_tolerance, MIN_TOLERANCE),
+            ("tolerance", self.tolerance, MIN_TOLERANCE),
+            ("weight_epsilon", self.weight_epsilon, 1e-15),
         ] {
-            if !(v.is_finite() && v > 0.0 && v < 1.0) {
-                return bad(name, format!("{v} must be in (0, 1)"));
+            if !(v.is_finite() && v >= lo && v < 1.0) {
+                return bad(name, format!("{v} not in [{lo:e}, 1)"));
             }
         }
-        if self.max_iterations == 0 || self.max_iterations > 1_000_000 {
+        if self.max_iterations == 0 || self.max_iterations > MAX_ITERATIONS {
             return bad(
                 "max_iterations",
-                format!("{} not in 1..=1000000", self.max_iterations),
+                format!("{} not in 1..={MAX_ITERATIONS}", self.max_iterations),
             );
         }
         Ok(())

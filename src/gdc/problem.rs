@@ -233,6 +233,15 @@ impl DiffusionSystem {
         }
     }
 
+    /// Adds a soft landmark's data term `omega (c_u - target)^2` at unknown
+    /// `u`: `omega` to its diagonal, `omega * target` to its right-hand
+    /// side `b`. The matrix stays symmetric and, for `omega >= 0`, positive
+    /// definite whenever it was.
+    pub fn add_data_term(&mut self, b: &mut [f64], u: usize, omega: f64, target: f64) {
+        self.matrix.diag[u] += omega;
+        b[u] += omega * target;
+    }
+
     /// `out = (L_UU + lambda D_UU) x`.
     pub fn apply(&self, x: &[f64], out: &mut [f64]) {
         self.matrix.apply(x, out);

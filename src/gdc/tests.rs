@@ -9,6 +9,7 @@ use proptest::prelude::*;
 use super::graph::{incoming, knn_graph};
 use super::problem::{DiffusionSystem, FreeSet, PaperSystem};
 use super::solve::conjugate_gradient;
+use super::test_rng;
 use super::weights::reconstruction_weights;
 use super::*;
 use crate::camera::tests::object_calib;
@@ -123,7 +124,8 @@ fn paper_cg_matches_dense_direct_solve() {
 fn diffusion_cg_matches_dense_direct_solve() {
     // 120 points: the preconditioner is one exact coarse solve; 1,500
     // points: it is an f32 V-cycle with smoothing levels, which CG must
-    // converge through to the same f64 answer.
+    // converge through to the same f64 answer. Fixed landmarks and soft
+    // data terms both.
     diffusion_against_direct(12, 10, 1);
     diffusion_against_direct(50, 30, 2);
 }
@@ -139,14 +141,19 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
         .collect();
     let lambda = 0.01;
     let extra = [(0u32, 57u32), (3, 90), (11, 12)];
-    let sys = DiffusionSystem::new(&g, &inc, &extra, &free, lambda);
+    let mut sys = DiffusionSystem::new(&g, &inc, &extra, &free, lambda);
+    let levels = super::multigrid::Multigrid::new(&sys.matrix).level_sizes();
+    assert!(levels.len() >= min_levels, "{levels:?}");
+    let mut b = sys.rhs(&c_fixed);
+    // Soft data terms on a few unknowns (as soft landmarks add them).
+    let soft: Vec<(usize, f64, f64)> = (0..free.nodes.len())
+        .step_by(17)
+        .map(|u| (u, 0.5 + 0.1 * (u % 5) as f64, 0.01 * (u % 3) as f64 - 0.01))
+        .collect();
+    for &(u, omega, target) in &soft {
+        sys.add_data_term(&mut b, u, omega, target);
+    }
     let mg = super::multigrid::Multigrid::new(&sys.matrix);
-    assert!(
-        mg.level_sizes().len() >= min_levels,
-        "{:?}",
-        mg.level_sizes()
-    );
-    let b = sys.rhs(&c_fixed);
     let out = conjugate_gradient(
         &sys.matrix,
         &b,
@@ -169,7 +176,7 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
     }
     let deg: Vec<f64> = (0..n).map(|i| (0..n).map(|j| adj[(i, j)]).sum()).collect();
     let u: Vec<usize> = free.nodes.iter().map(|&m| m as usize).collect();
-    let m = Mat::from_fn(u.len(), u.len(), |p, q| {
+    let mut m = Mat::from_fn(u.len(), u.len(), |p, q| {
         let (i, j) = (u[p], u[q]);
         if i == j {
             deg[i] * (1.0 + lambda) - adj[(i, i)]
@@ -177,10 +184,14 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
             -adj[(i, j)]
         }
     });
-    let bd: Vec<f64> = u
+    let mut bd: Vec<f64> = u
         .iter()
         .map(|&i| (0..n).map(|j| adj[(i, j)] * c_fixed[j]).sum())
         .collect();
+    for &(p, omega, target) in &soft {
+        m[(p, p)] += omega;
+        bd[p] += omega * target;
+    }
     let direct = dense_solve(&m, &bd);
     let d = rel_diff(&out.x, &direct);
     assert!(d <= 1e-8, "CG vs direct ({n} points): {d}");
@@ -243,6 +254,69 @@ fn both_modes_correct_a_disparity_bias() {
             Mode::Paper => assert!(after < 0.85 * before, "paper: {before} -> {after}"),
         }
     }
+}
+
+/// Mean absolute error over pixels with `lo <= truth < hi` and no LiDAR.
+fn band_error(a: &DepthMap, truth: &DepthMap, lidar: &DepthMap, lo: f32, hi: f32) -> f64 {
+    let mut s = 0.0;
+    let mut n = 0;
+    for i in 0..a.data.len() {
+        let t = truth.data[i];
+        if t >= lo && t < hi && lidar.data[i] == 0.0 && a.data[i] > 0.0 {
+            s += (a.data[i] - t).abs() as f64;
+            n += 1;
+        }
+    }
+    assert!(n > 100, "{n} pixels in {lo}..{hi} m");
+    s / n as f64
+}
+
+#[test]
+fn soft_landmarks_leave_good_near_stereo_alone_and_still_correct_far() {
+    let c = object_calib();
+    let (w, h) = (1242, 375);
+    let truth = crate::synthetic::plane_and_box_depth(&c, w, h);
+    // LiDAR with range noise, uniform +-0.1 m (sd 5.8 cm), on beam-like rows.
+    let mut rng = test_rng::Lcg::new(7);
+    let mut lidar = DepthMap::zeros(w, h);
+    for v in (0..h).step_by(7) {
+        for u in (0..w).step_by(2) {
+            let t = truth.data[v * w + u];
+            if t > 0.0 {
+                lidar.data[v * w + u] = t + 0.2 * (rng.f32() - 0.5);
+            }
+        }
+    }
+    let hard = GdcOptions {
+        band: None,
+        gate: 10.0,
+        ..GdcOptions::default()
+    };
+    let soft = GdcOptions {
+        lidar_noise: Some(0.058),
+        disparity_noise: 0.3,
+        ..hard.clone()
+    };
+    let run = |stereo: &DepthMap, o: &GdcOptions| correct(stereo, &c, &lidar, o).unwrap().depth;
+    // Exact stereo: hard landmarks import the LiDAR's noise near the
+    // camera, where stereo is the better measurement; soft ones mostly not.
+    let exact = truth.clone();
+    let near_hard = band_error(&run(&exact, &hard), &truth, &lidar, 2.0, 10.0);
+    let near_soft = band_error(&run(&exact, &soft), &truth, &lidar, 2.0, 10.0);
+    assert!(
+        near_soft < 0.6 * near_hard,
+        "near error with exact stereo: hard {near_hard}, soft {near_soft}"
+    );
+    // A disparity bias: far away the LiDAR is the better measurement and
+    // soft landmarks correct as hard ones do.
+    let biased = crate::synthetic::disparity_biased(&truth, c.fb(), 0.4);
+    let far_before = band_error(&biased, &truth, &lidar, 20.0, 60.0);
+    let far_hard = band_error(&run(&biased, &hard), &truth, &lidar, 20.0, 60.0);
+    let far_soft = band_error(&run(&biased, &soft), &truth, &lidar, 20.0, 60.0);
+    assert!(
+        far_soft < 0.3 * far_before && far_soft < 1.2 * far_hard,
+        "far error with biased stereo: before {far_before}, hard {far_hard}, soft {far_soft}"
+    );
 }
 
 #[test]
@@ -387,6 +461,46 @@ fn rejects_bad_options_and_sizes() {
             },
             "gdc.tolerance",
         ),
+        // Work bounds: a tolerance no residual reaches, endless iterations,
+        // voxels that keep every point, a region past any sensor.
+        (
+            GdcOptions {
+                paper_tolerance: 1e-300,
+                ..Default::default()
+            },
+            "gdc.paper_tolerance",
+        ),
+        (
+            GdcOptions {
+                max_iterations: 1_000_000,
+                ..Default::default()
+            },
+            "gdc.max_iterations",
+        ),
+        (
+            GdcOptions {
+                voxel: Some(1e-6),
+                ..Default::default()
+            },
+            "gdc.voxel",
+        ),
+        (
+            GdcOptions {
+                region: Region {
+                    z: [1.0, 1e9],
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            "gdc.region.z",
+        ),
+        (
+            GdcOptions {
+                lidar_noise: Some(0.0),
+                ..Default::default()
+            },
+            "gdc.lidar_noise",
+        ),
     ] {
         let e = correct(&d, &c, &d, &opts).unwrap_err().to_string();
         assert!(e.contains(field), "{e}");
@@ -439,8 +553,8 @@ fn a_stop_request_ends_the_correction_between_stages_or_within_cg() {
     // correction ends well before its iteration limit.
     let polls = std::sync::atomic::AtomicUsize::new(0);
     let slow = GdcOptions {
-        paper_tolerance: 1e-300,
-        max_iterations: 1_000_000,
+        paper_tolerance: 1e-12,
+        max_iterations: 100_000,
         ..opts.clone()
     };
     let t0 = std::time::Instant::now();
