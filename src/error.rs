@@ -23,6 +23,9 @@ pub enum Error {
     /// The request's deadline passed before its work started.
     #[error("deadline exceeded: {0}")]
     DeadlineExceeded(String),
+    /// The client did not send its request within the read timeout.
+    #[error("request timeout: {0}")]
+    ReadTimeout(String),
     /// The stereo model failed to load or run.
     #[error("model: {0}")]
     Model(String),

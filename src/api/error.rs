@@ -1,7 +1,8 @@
 //! The one mapping from library errors to gRPC statuses and to HTTP
 //! responses: `Invalid` -> INVALID_ARGUMENT / 400, `Overloaded` ->
 //! RESOURCE_EXHAUSTED / 429 (with Retry-After), `DeadlineExceeded` ->
-//! DEADLINE_EXCEEDED / 504, anything else INTERNAL / 500. HTTP bodies are
+//! DEADLINE_EXCEEDED / 504, `ReadTimeout` (REST only: a body that did not
+//! arrive in time) -> 408, anything else INTERNAL / 500. HTTP bodies are
 //! `{"error": {"code", "field", "message"}}`.
 
 use axum::http::{header, HeaderValue, StatusCode};
@@ -17,7 +18,8 @@ pub const RETRY_AFTER_S: u32 = 1;
 /// The error as the API shows it.
 #[derive(Clone, Debug, Serialize, PartialEq, utoipa::ToSchema)]
 pub struct ErrorBody {
-    /// INVALID_ARGUMENT, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED or INTERNAL.
+    /// INVALID_ARGUMENT, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED,
+    /// REQUEST_TIMEOUT or INTERNAL.
     pub code: &'static str,
     /// The request field at fault (INVALID_ARGUMENT), else empty.
     pub field: String,
@@ -30,6 +32,7 @@ impl ErrorBody {
             Error::Invalid { field, .. } => ("INVALID_ARGUMENT", field.clone()),
             Error::Overloaded(_) => ("RESOURCE_EXHAUSTED", String::new()),
             Error::DeadlineExceeded(_) => ("DEADLINE_EXCEEDED", String::new()),
+            Error::ReadTimeout(_) => ("REQUEST_TIMEOUT", "body".to_string()),
             Error::Io { .. } | Error::Model(_) | Error::Internal(_) => ("INTERNAL", String::new()),
         };
         ErrorBody {
@@ -51,7 +54,9 @@ pub fn grpc_status(e: &Error) -> tonic::Status {
             s.metadata_mut().insert("retry-after", RETRY_AFTER_S.into());
             s
         }
-        Error::DeadlineExceeded(_) => tonic::Status::new(Code::DeadlineExceeded, msg),
+        Error::DeadlineExceeded(_) | Error::ReadTimeout(_) => {
+            tonic::Status::new(Code::DeadlineExceeded, msg)
+        }
         Error::Io { .. } | Error::Model(_) | Error::Internal(_) => {
             tonic::Status::new(Code::Internal, msg)
         }
@@ -97,6 +102,7 @@ impl IntoResponse for ApiError {
             Error::Invalid { .. } => StatusCode::BAD_REQUEST,
             Error::Overloaded(_) => StatusCode::TOO_MANY_REQUESTS,
             Error::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
+            Error::ReadTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Error::Io { .. } | Error::Model(_) | Error::Internal(_) => {
                 StatusCode::INTERNAL_SERVER_ERROR
             }

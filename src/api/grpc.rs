@@ -273,9 +273,9 @@ pub fn serve(
                 req
             },
         ));
+    let limits = state.settings.connections;
     Ok(async move {
-        let r = axum::serve(listener, router)
-            .with_graceful_shutdown(shutdown)
+        let r = super::listener::serve(listener, router, limits, shutdown)
             .await
             .map_err(|e| Error::Internal(format!("gRPC server: {e}")));
         watcher.abort();

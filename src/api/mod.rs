@@ -9,6 +9,7 @@ pub mod call;
 pub mod error;
 pub mod grpc;
 pub mod grpc_convert;
+pub mod listener;
 pub mod model_info;
 pub mod openapi;
 pub mod proto;
@@ -31,6 +32,10 @@ pub struct ApiSettings {
     /// The longest any request may run, whatever deadline it asks for (or
     /// none): the bound on the work one request can cost.
     pub max_request: Duration,
+    /// REST: a request body must arrive within this.
+    pub body_timeout: Duration,
+    /// Each listener's connection bounds.
+    pub connections: listener::ConnectionLimits,
 }
 
 /// What both front ends share.

@@ -62,6 +62,22 @@ enum Payload {
     Artefact(ArtefactKind, Vec<u8>),
 }
 
+/// `parse`, which reads the body, or a `ReadTimeout` (408) when the body
+/// has not arrived within `limit`.
+async fn read_within(
+    limit: Duration,
+    parse: impl std::future::Future<Output = Result<super::call::Parsed>>,
+) -> Result<super::call::Parsed> {
+    tokio::time::timeout(limit, parse)
+        .await
+        .unwrap_or_else(|_| {
+            Err(Error::ReadTimeout(format!(
+                "the request body did not arrive within {} s (--body-timeout-s)",
+                limit.as_secs()
+            )))
+        })
+}
+
 /// Runs an estimate or correct request through the shared wrapper.
 async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static str) -> Response {
     let headers = req.headers().clone();
@@ -88,7 +104,7 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         .run(
             &state,
             deadline,
-            parse(req, endpoint),
+            read_within(state.settings.body_timeout, parse(req, endpoint)),
             move |outcome| {
                 let payload = match kind {
                     Some(k) => Payload::Artefact(k, k.render(outcome)?),
@@ -239,8 +255,8 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
-    axum::serve(listener, router(state))
-        .with_graceful_shutdown(shutdown)
+    let limits = state.settings.connections;
+    super::listener::serve(listener, router(state), limits, shutdown)
         .await
         .map_err(|e| Error::Internal(format!("HTTP server: {e}")))
 }

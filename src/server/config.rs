@@ -62,6 +62,22 @@ pub struct Config {
     /// one request can cost (GDC stops at the deadline).
     #[arg(long, env = "PLPP_MAX_REQUEST_S", default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..=86_400))]
     pub max_request_s: u64,
+    /// REST: a request body must arrive within this (s); else 408.
+    #[arg(long, env = "PLPP_BODY_TIMEOUT_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
+    pub body_timeout_s: u64,
+    /// HTTP/1: request headers must arrive within this (s) of the first
+    /// byte (or of the last response, on a kept-alive connection); else the
+    /// connection is closed.
+    #[arg(long, env = "PLPP_HEADER_TIMEOUT_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub header_timeout_s: u64,
+    /// Open connections per listener; further ones wait in the kernel's
+    /// backlog until one closes.
+    #[arg(long, env = "PLPP_MAX_CONNECTIONS", default_value_t = 1024, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub max_connections: usize,
+    /// HTTP/2 (gRPC and REST): a silent connection is pinged after this
+    /// many seconds and closed if the ping is not answered within as many.
+    #[arg(long, env = "PLPP_KEEPALIVE_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
+    pub keepalive_s: u64,
     /// On SIGTERM/SIGINT, how long in-flight requests may take to finish (s).
     #[arg(long, env = "PLPP_SHUTDOWN_GRACE_S", default_value_t = 30)]
     pub shutdown_grace_s: u64,
@@ -110,6 +126,12 @@ impl Config {
             max_message_bytes: self.max_message_bytes(),
             stream_window: self.stream_window(),
             max_request: Duration::from_secs(self.max_request_s),
+            body_timeout: Duration::from_secs(self.body_timeout_s),
+            connections: crate::api::listener::ConnectionLimits {
+                max_connections: self.max_connections,
+                header_timeout: Duration::from_secs(self.header_timeout_s),
+                keep_alive: Duration::from_secs(self.keepalive_s),
+            },
         }
     }
 }
