@@ -337,6 +337,11 @@ fn usage_errors_exit_2() {
         assert_eq!(code(&o), 2, "{args:?}");
     }
     assert!(!out.exists());
+    // Not a usage error: no server answers.
+    dataset(&kitti, 1);
+    let o = run(relabel(&kitti, &out).args(["--server", "127.0.0.1:1"]));
+    assert_eq!(code(&o), 1);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no server answered"));
     let o = run(Command::new(env!("CARGO_BIN_EXE_plpp")).args(["relabel", "--help"]));
     let help = String::from_utf8_lossy(&o.stdout);
     assert!(

@@ -25,9 +25,9 @@ const AFTER_HELP: &str = "\
 Output tree under --out: velodyne/ID.bin (pseudo-LiDAR, LiDAR frame, float32
 x,y,z,r), velodyne_64/ID.bin, depth/ID.png (16-bit, depth x 256) and ID.npy,
 stereo_depth/ID.npy (before GDC), stats/ID.json and ID.samples.bin,
-summary.json/.csv/.svg (pooled over every frame of the job), failures.jsonl,
-relabel.json (the settings); timings/ID.json holds the timings, the only
-files whose bytes differ between runs.
+summary.json/.csv/.svg (with stats: pooled over every frame of the job),
+failures.jsonl, relabel.json (the settings); timings/ID.json holds the
+timings, the only files whose bytes differ between runs.
 
 Resumable: a rerun skips frames whose outputs all exist (--overwrite redoes
 them); a job killed at any moment and rerun gives the same bytes as one
