@@ -161,6 +161,17 @@ impl Calibration {
     }
 
     fn check(&self, source: &str) -> Result<()> {
+        // Focal lengths first: `bx` and `by` are derived by dividing by them.
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !(positive(self.fu) && positive(self.fv)) {
+            return Err(Error::invalid(
+                format!("{source}: fu"),
+                format!(
+                    "focal lengths must be finite and > 0, got fu={} fv={}",
+                    self.fu, self.fv
+                ),
+            ));
+        }
         let named = [
             ("fu", self.fu),
             ("fv", self.fv),
@@ -413,6 +424,10 @@ pub(crate) mod tests {
         s.fu = f64::NAN;
         let e = Calibration::from_structured(&s).unwrap_err().to_string();
         assert!(e.contains("fu"), "{e}");
+        // fu = 0 is the focal length's fault, not the derived bx's.
+        s.fu = 0.0;
+        let e = Calibration::from_structured(&s).unwrap_err().to_string();
+        assert!(e.contains("fu") && !e.contains("bx"), "{e}");
         s.fu = 700.0;
         s.velo_to_rect.pop();
         let e = Calibration::from_structured(&s).unwrap_err().to_string();

@@ -59,15 +59,17 @@ impl<'a> KeyValues<'a> {
     }
 }
 
-/// Parses a KITTI object-benchmark calibration (`P0..P3`, `R0_rect`,
-/// `Tr_velo_to_cam`, optional `Tr_imu_to_velo`). `source` names the file.
+/// Parses a KITTI object-benchmark calibration (`P2`, `P3`, `R0_rect`,
+/// `Tr_velo_to_cam`; `P0`, `P1`, `Tr_imu_to_velo` optional). `source`
+/// names the file.
 pub fn parse_object_calib(source: &str, text: &str) -> Result<Calibration> {
     let kv = KeyValues::parse(source, text);
-    for key in ["P0", "P1"] {
-        kv.numbers::<12>(key)?;
-    }
-    if kv.has("Tr_imu_to_velo") {
-        kv.numbers::<12>("Tr_imu_to_velo")?;
+    // P0, P1 and Tr_imu_to_velo are unused: optional, but checked when
+    // present, so a damaged file is not half read.
+    for key in ["P0", "P1", "Tr_imu_to_velo"] {
+        if kv.has(key) {
+            kv.numbers::<12>(key)?;
+        }
     }
     let r0 = if kv.has("R0_rect") {
         kv.numbers::<9>("R0_rect")?
@@ -247,6 +249,20 @@ Tr_imu_to_velo: 1 0 0 0 0 1 0 0 0 0 1 0
         let c = parse_object_calib("f.txt", OBJECT).unwrap();
         assert!((c.baseline - 0.532725).abs() < 1e-5, "{}", c.baseline);
         assert_eq!(c.cu, 609.5593);
+    }
+
+    #[test]
+    fn object_calib_needs_only_what_it_uses() {
+        let text: String = OBJECT
+            .lines()
+            .filter(|l| !(l.starts_with("P0") || l.starts_with("P1") || l.starts_with("Tr_imu")))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let c = parse_object_calib("f.txt", &text).unwrap();
+        assert_eq!(c, parse_object_calib("f.txt", OBJECT).unwrap());
+        // Present but damaged still fails.
+        let e = err(&OBJECT.replace("P0: 7.215377e+02 ", "P0: "));
+        assert!(e.contains("P0"), "{e}");
     }
 
     #[test]

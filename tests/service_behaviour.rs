@@ -540,3 +540,32 @@ async fn a_response_over_the_message_limit_is_refused_naming_the_option_both_way
     s.shutdown();
     s.wait().await.unwrap();
 }
+
+#[tokio::test]
+async fn an_idle_open_estimate_stream_does_not_hold_shutdown() {
+    let s = support::start_fake(Default::default(), |c| c.shutdown_grace_s = 20).await;
+    let f = support::synthetic_frame();
+    let mut client = support::grpc_client(s.grpc_addr).await;
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tx.send(support::estimate_request(&f, false)).await.unwrap();
+    let mut out = client
+        .estimate_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .expect("stream")
+        .into_inner();
+    let first = out.message().await.expect("message").expect("a response");
+    assert!(first.error.is_none() && first.depth.is_some());
+    // The client keeps the stream open and sends nothing more.
+    let t0 = std::time::Instant::now();
+    s.shutdown();
+    // The stream ends cleanly, with OK, at once.
+    let end = tokio::time::timeout(Duration::from_secs(5), out.message()).await;
+    assert!(end.expect("ended").expect("OK trailer").is_none());
+    s.wait().await.unwrap();
+    assert!(
+        t0.elapsed() < Duration::from_secs(5),
+        "shutdown waited {:?} for an idle stream",
+        t0.elapsed()
+    );
+    drop(tx);
+}

@@ -159,6 +159,39 @@ async fn bad_input_gets_400_with_the_field_named() {
             "{j}"
         );
     }
+    // A structured calibration missing a field is named as such, over a
+    // multipart part and in a JSON body, not parsed as KITTI text.
+    let structured = r#"{"fu": 707.0, "fv": 707.0, "cu": 600.0, "cv": 180.0, "velo_to_rect": [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]}"#;
+    let partial = support::Frame {
+        calib: structured.into(),
+        ..support::synthetic_frame()
+    };
+    let r = http
+        .post(&url)
+        .multipart(support::form(&partial, false, None))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 400);
+    let j: Value = r.json().await.unwrap();
+    let msg = j["error"]["message"].as_str().unwrap_or_default();
+    assert!(
+        msg.contains("structured calibration") && msg.contains("baseline"),
+        "{j}"
+    );
+    let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
+    let body = serde_json::json!({
+        "left": b64(&f.left), "right": b64(&f.right),
+        "calib": serde_json::from_str::<Value>(structured).unwrap(),
+    });
+    let r = http.post(&url).json(&body).send().await.unwrap();
+    assert_eq!(r.status(), 400);
+    let j: Value = r.json().await.unwrap();
+    let msg = j["error"]["message"].as_str().unwrap_or_default();
+    assert!(
+        msg.contains("structured calibration") && msg.contains("baseline"),
+        "{j}"
+    );
     let r = http
         .post(format!("{url}?output=points_xyz"))
         .multipart(support::form(&f, false, None))
@@ -218,6 +251,19 @@ async fn health_ready_metrics_and_openapi() {
         );
     }
     assert!(doc["components"]["schemas"].get("Options").is_some());
+    // Both bodies, JSON and multipart, and every status a call can get.
+    for p in ["/v1/estimate", "/v1/correct"] {
+        let post = &doc["paths"][p]["post"];
+        let content = &post["requestBody"]["content"];
+        assert!(
+            content.get("application/json").is_some()
+                && content.get("multipart/form-data").is_some(),
+            "{p}: {content}"
+        );
+        for code in ["200", "400", "408", "429", "500", "504"] {
+            assert!(post["responses"].get(code).is_some(), "{p}: no {code}");
+        }
+    }
     let model: Value = reqwest::get(format!("{base}/v1/model"))
         .await
         .unwrap()

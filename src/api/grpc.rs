@@ -139,7 +139,21 @@ impl pb::plpp_server::Plpp for PlppService {
         // `buffered` keeps request order and polls at most `window` requests
         // at once, so they can share model batches; it reads no further
         // ahead, which lets HTTP/2 flow control push back on the client.
+        // On shutdown the stream stops reading: what it has started
+        // finishes and is sent, then it ends with OK, so an idle open
+        // stream does not hold the drain for the whole grace period.
+        let engine = Arc::downgrade(&self.state.engine);
+        let draining = async move {
+            loop {
+                match engine.upgrade() {
+                    Some(e) if !e.draining.load(std::sync::atomic::Ordering::Acquire) => {}
+                    _ => return,
+                }
+                tokio::time::sleep(DRAIN_POLL).await;
+            }
+        };
         let out = inbound
+            .take_until(Box::pin(draining))
             .map(move |msg| {
                 let svc = svc.clone();
                 let header_id = header_id.clone();
@@ -196,6 +210,9 @@ impl pb::plpp_server::Plpp for PlppService {
 /// Serves gRPC on `listener` until `shutdown`: the plpp service, the
 /// standard health service (SERVING once the model is warmed up) and
 /// reflection.
+/// How often an open EstimateStream checks whether shutdown began.
+const DRAIN_POLL: std::time::Duration = std::time::Duration::from_millis(100);
+
 /// How often the gRPC health status is brought in line with readiness.
 const READINESS_POLL: std::time::Duration = std::time::Duration::from_millis(250);
 

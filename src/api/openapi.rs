@@ -18,6 +18,60 @@ pub struct ErrorEnvelope {
     error: ErrorBody,
 }
 
+/// `/v1/estimate` as multipart/form-data: one part per field.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct EstimateForm {
+    /// Left (camera 2) image, PNG or JPEG.
+    #[schema(value_type = String, format = Binary)]
+    left: Vec<u8>,
+    /// Right (camera 3) image, the same size.
+    #[schema(value_type = String, format = Binary)]
+    right: Vec<u8>,
+    /// KITTI object-format calibration text, or the structured form as a
+    /// JSON object.
+    calib: String,
+    /// LiDAR scan, float32 x, y, z, r per point (KITTI .bin).
+    #[schema(value_type = Option<String>, format = Binary)]
+    lidar: Option<Vec<u8>>,
+    /// Sparse LiDAR already projected: 16-bit PNG (depth x 256) or .npy.
+    #[schema(value_type = Option<String>, format = Binary)]
+    lidar_depth: Option<Vec<u8>>,
+    /// A full scan (.bin) to measure against.
+    #[schema(value_type = Option<String>, format = Binary)]
+    ground_truth: Option<Vec<u8>>,
+    /// Options as JSON (the `Options` schema).
+    options: Option<String>,
+    request_id: Option<String>,
+}
+
+/// `/v1/correct` as multipart/form-data: one part per field.
+#[derive(utoipa::ToSchema)]
+#[allow(dead_code)]
+pub struct CorrectForm {
+    /// The depth map to correct: .npy (float32 m) or 16-bit PNG.
+    #[schema(value_type = String, format = Binary)]
+    depth: Vec<u8>,
+    /// KITTI object-format calibration text, or the structured form as a
+    /// JSON object.
+    calib: String,
+    /// LiDAR scan, float32 x, y, z, r per point (KITTI .bin).
+    #[schema(value_type = Option<String>, format = Binary)]
+    lidar: Option<Vec<u8>>,
+    /// Sparse LiDAR already projected: 16-bit PNG (depth x 256) or .npy.
+    #[schema(value_type = Option<String>, format = Binary)]
+    lidar_depth: Option<Vec<u8>>,
+    /// A full scan (.bin) to measure against.
+    #[schema(value_type = Option<String>, format = Binary)]
+    ground_truth: Option<Vec<u8>>,
+    /// Left image, for a coloured cloud.
+    #[schema(value_type = Option<String>, format = Binary)]
+    left: Option<Vec<u8>>,
+    /// Options as JSON (the `Options` schema).
+    options: Option<String>,
+    request_id: Option<String>,
+}
+
 #[derive(OpenApi)]
 #[openapi(
     info(
@@ -32,7 +86,15 @@ pub struct ErrorEnvelope {
         super::rest::readyz,
         super::rest::metrics
     ),
-    components(schemas(EstimateJson, CorrectJson, ImageJson, ErrorBody, ErrorEnvelope))
+    components(schemas(
+        EstimateJson,
+        CorrectJson,
+        EstimateForm,
+        CorrectForm,
+        ImageJson,
+        ErrorBody,
+        ErrorEnvelope
+    ))
 )]
 struct ApiDoc;
 

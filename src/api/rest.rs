@@ -148,10 +148,11 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
     params(("output" = Option<String>, Query, description = "depth_png, points_bin or points_ply: one binary artefact instead of JSON"),
            ("x-request-timeout-ms" = Option<u64>, Header, description = "deadline in ms"),
            ("x-request-id" = Option<String>, Header, description = "request id")),
-    request_body(content = super::rest_body::EstimateJson, description = "JSON, or multipart/form-data with parts left, right, calib, lidar | lidar_depth, ground_truth, options (JSON)",
-                 content_type = "application/json"),
+    request_body(description = "JSON (images base64), or multipart/form-data with one part per field",
+                 content((super::rest_body::EstimateJson = "application/json"), (super::openapi::EstimateForm = "multipart/form-data"))),
     responses((status = 200, description = "statistics, timings, base64 payloads (or the artefact)"),
-              (status = 400, body = super::openapi::ErrorEnvelope), (status = 429, body = super::openapi::ErrorEnvelope),
+              (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
+              (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
               (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn estimate(
     axum::extract::State(state): axum::extract::State<State>,
@@ -162,11 +163,14 @@ async fn estimate(
 
 #[utoipa::path(post, tag = "plpp", path = "/v1/correct",
     params(("output" = Option<String>, Query, description = "depth_png, points_bin or points_ply"),
-           ("x-request-timeout-ms" = Option<u64>, Header, description = "deadline in ms")),
-    request_body(content = super::rest_body::CorrectJson, description = "JSON, or multipart/form-data with parts depth, calib, lidar | lidar_depth, ground_truth, left, options",
-                 content_type = "application/json"),
+           ("x-request-timeout-ms" = Option<u64>, Header, description = "deadline in ms"),
+           ("x-request-id" = Option<String>, Header, description = "request id")),
+    request_body(description = "JSON (maps base64), or multipart/form-data with one part per field",
+                 content((super::rest_body::CorrectJson = "application/json"), (super::openapi::CorrectForm = "multipart/form-data"))),
     responses((status = 200, description = "corrected depth, statistics, timings"),
-              (status = 400, body = super::openapi::ErrorEnvelope), (status = 504, body = super::openapi::ErrorEnvelope)))]
+              (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
+              (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
+              (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn correct(
     axum::extract::State(state): axum::extract::State<State>,
     req: Request,

@@ -171,13 +171,38 @@ fn image_json(field: &str, i: ImageJson) -> Result<ImageInput> {
     })
 }
 
+/// A JSON `calib`: a string is KITTI text, an object the structured form
+/// (its own errors named, e.g. a missing field), anything else refused.
 fn calib_json(v: serde_json::Value) -> Result<CalibInput> {
-    serde_json::from_value(v).map_err(|e| {
-        Error::invalid(
+    match v {
+        serde_json::Value::String(t) => Ok(CalibInput::KittiText(t)),
+        serde_json::Value::Object(_) => structured(serde_json::from_value(v)),
+        other => Err(Error::invalid(
             "calib",
-            format!("neither KITTI calibration text nor structured fields: {e}"),
-        )
-    })
+            format!(
+                "expected KITTI calibration text or an object {{fu, fv, cu, cv, bx, by, baseline, velo_to_rect}}, got {}",
+                json_kind(&other)
+            ),
+        )),
+    }
+}
+
+fn structured(
+    r: std::result::Result<crate::camera::StructuredCalibration, serde_json::Error>,
+) -> Result<CalibInput> {
+    r.map(CalibInput::Structured)
+        .map_err(|e| Error::invalid("calib", format!("structured calibration: {e}")))
+}
+
+fn json_kind(v: &serde_json::Value) -> &'static str {
+    match v {
+        serde_json::Value::Null => "null",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Array(_) => "an array",
+        serde_json::Value::Object(_) => "an object",
+    }
 }
 
 /// The error for a body over the message limit, naming the limit.
@@ -216,7 +241,7 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             "calib" => {
                 let text = String::from_utf8(data)
                     .map_err(|_| Error::invalid("calib", "not UTF-8 text"))?;
-                p.calib = Some(calib_text(text));
+                p.calib = Some(calib_text(text)?);
             }
             "lidar" => p.lidar = Some(data),
             "lidar_depth" => p.lidar_depth = Some(data),
@@ -237,11 +262,13 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
     Ok(p)
 }
 
-fn calib_text(text: String) -> CalibInput {
-    // A JSON object part is the structured form; anything else is KITTI text.
-    match serde_json::from_str::<crate::camera::StructuredCalibration>(&text) {
-        Ok(s) => CalibInput::Structured(s),
-        Err(_) => CalibInput::KittiText(text),
+fn calib_text(text: String) -> Result<CalibInput> {
+    // A part that is a JSON object is the structured form (and its errors
+    // are its own); anything else is KITTI text.
+    if text.trim_start().starts_with('{') {
+        structured(serde_json::from_str(&text))
+    } else {
+        Ok(CalibInput::KittiText(text))
     }
 }
 
