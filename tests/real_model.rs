@@ -177,3 +177,40 @@ fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
     assert!(e.len() > 400_000, "{} pixels", e.len());
     assert!(median <= 2e-3 && p99 <= 5e-2, "median {median}, p99 {p99}");
 }
+
+#[test]
+fn an_onnx_runtime_run_stops_when_asked() {
+    let test = "an_onnx_runtime_run_stops_when_asked";
+    if !support::ort(test) {
+        return;
+    }
+    let flags = plpp::stereo::BackendFlags {
+        backend: plpp::stereo::BackendChoice::Ort,
+        ..Default::default()
+    };
+    let mut model = flags
+        .load(&plpp::stereo::resolve_model_path(None))
+        .expect("ONNX Runtime loads the default model");
+    // The committed frame: a full-size run takes seconds here.
+    let d = support::root().join("tests/data/kitti");
+    let left = plpp::rgb::RgbImage::read(&d.join("image_2/050004.png")).unwrap();
+    let right = plpp::rgb::RgbImage::read(&d.join("image_3/050004.png")).unwrap();
+    let calib = plpp::kitti::read_object_calib(&d.join("calib/050004.txt")).unwrap();
+    let pair = [plpp::stereo::StereoPair {
+        left: &left,
+        right: &right,
+        fb: calib.fb() as f32,
+    }];
+    let t0 = std::time::Instant::now();
+    let stop_at = t0 + std::time::Duration::from_millis(300);
+    let e = model
+        .infer_until(&pair, &|| std::time::Instant::now() >= stop_at)
+        .unwrap_err();
+    let took = t0.elapsed();
+    eprintln!("stopped after {took:?}: {e}");
+    assert!(matches!(e, plpp::error::Error::DeadlineExceeded(_)), "{e}");
+    assert!(took < std::time::Duration::from_millis(2500), "{took:?}");
+    // The backend stays usable: the next run completes.
+    let depth = model.infer_until(&pair, &|| false).unwrap().remove(0);
+    assert_eq!((depth.width, depth.height), (left.width, left.height));
+}

@@ -569,3 +569,79 @@ async fn an_idle_open_estimate_stream_does_not_hold_shutdown() {
     );
     drop(tx);
 }
+
+#[tokio::test]
+async fn a_model_run_nobody_waits_for_stops_and_frees_the_model() {
+    let fake = plpp::stereo::fake::FakeSettings {
+        delay: Duration::from_secs(3),
+        ..Default::default()
+    };
+    let s = support::start_fake(fake, |c| {
+        c.max_batch_size = 1;
+        c.no_warmup = true;
+    })
+    .await;
+    let f = support::synthetic_frame();
+    let http = reqwest::Client::new();
+    for protocol in ["rest", "grpc"] {
+        let t0 = std::time::Instant::now();
+        // A: a 500 ms deadline, its 3 s model run under way when it passes.
+        let a = {
+            let (http, f, addr) = (http.clone(), f.clone(), (s.http_addr, s.grpc_addr));
+            tokio::spawn(async move {
+                if protocol == "rest" {
+                    let r = http
+                        .post(format!("http://{}/v1/estimate", addr.0))
+                        .header("x-request-timeout-ms", "500")
+                        .multipart(support::form(&f, false, None))
+                        .send()
+                        .await
+                        .unwrap();
+                    r.status().as_u16() == 504
+                } else {
+                    let mut client = support::grpc_client(addr.1).await;
+                    let mut req = tonic::Request::new(support::estimate_request(&f, false));
+                    req.set_timeout(Duration::from_millis(500));
+                    let e = client.estimate(req).await.unwrap_err();
+                    matches!(
+                        e.code(),
+                        tonic::Code::DeadlineExceeded | tonic::Code::Cancelled
+                    )
+                }
+            })
+        };
+        tokio::time::sleep(Duration::from_millis(150)).await;
+        // B: no deadline, queued behind A.
+        let r = http
+            .post(format!("http://{}/v1/estimate", s.http_addr))
+            .multipart(support::form(&f, false, None))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200, "{protocol}");
+        assert!(
+            a.await.unwrap(),
+            "{protocol}: A was not refused at its deadline"
+        );
+        // B ran after A's stopped run (~0.5 s) plus its own 3 s, not after
+        // A's whole 3 s.
+        assert!(
+            t0.elapsed() < Duration::from_millis(5000),
+            "{protocol}: B waited {:?}",
+            t0.elapsed()
+        );
+    }
+    let text = reqwest::get(format!("http://{}/metrics", s.http_addr))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(
+        support::metric(&text, r#"plpp_dropped_total{reason="abandoned_run"}"#),
+        2.0,
+        "{text}"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}

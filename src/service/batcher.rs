@@ -284,7 +284,14 @@ impl Worker {
             })
             .collect();
         let t0 = Instant::now();
-        let result = self.model.infer(&pairs);
+        // Stop the run once nobody waits for any of its results: every
+        // request's deadline passed or its caller went away.
+        let abandoned = || {
+            let now = Instant::now();
+            live.iter()
+                .all(|j| j.reply.is_closed() || j.deadline.is_some_and(|d| d <= now))
+        };
+        let result = self.model.infer_until(&pairs, &abandoned);
         let model = t0.elapsed();
         self.metrics
             .model_run(&self.model.backend().backend, model.as_secs_f64());
@@ -298,6 +305,13 @@ impl Worker {
                         model,
                         batch_size: n,
                     }));
+                }
+            }
+            Err(Error::DeadlineExceeded(msg)) => {
+                self.metrics.dropped("abandoned_run");
+                debug!(%msg, "model batch stopped: nobody waits for it");
+                for job in live {
+                    let _ = job.reply.send(Err(Error::DeadlineExceeded(msg.clone())));
                 }
             }
             Err(e) => {

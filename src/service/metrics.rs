@@ -127,15 +127,22 @@ impl Metrics {
     pub fn publish_zeros(&self) {
         self.queue_depth(0);
         self.gdc_busy(0);
-        for reason in ["deadline", "cancelled", "queue_full", "gdc_full"] {
+        for reason in [
+            "deadline",
+            "cancelled",
+            "queue_full",
+            "gdc_full",
+            "abandoned_run",
+        ] {
             self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
                 .increment(0);
         }
     }
 
     /// `plpp_dropped_total{reason}`: queued work never run (`deadline`,
-    /// `cancelled`) or refused (`queue_full` for the model queue,
-    /// `gdc_full` for the GDC stage).
+    /// `cancelled`), a model run stopped midway because nobody waited for
+    /// it any more (`abandoned_run`, one per batch), or work refused
+    /// (`queue_full` for the model queue, `gdc_full` for the GDC stage).
     pub fn dropped(&self, reason: &'static str) {
         self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
             .increment(1);

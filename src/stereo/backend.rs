@@ -32,4 +32,26 @@ pub trait StereoBackend: Send {
     fn backend(&self) -> &BackendInfo;
     /// Runs one batch.
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>>;
+    /// [`Self::infer`] that may give up, with `DeadlineExceeded`, once
+    /// `stop()` turns true (polled from another thread while the model
+    /// runs): nobody waits for the batch any more. A backend that cannot
+    /// stop a run runs it to the end.
+    fn infer_until(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<DepthMap>> {
+        let _ = stop;
+        self.infer(pairs)
+    }
+}
+
+/// How often a running batch checks whether anyone still waits for it.
+pub const STOP_POLL: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// The error of a run stopped because nobody waits for it.
+pub fn stopped_run() -> crate::error::Error {
+    crate::error::Error::DeadlineExceeded(
+        "model run stopped: every request of the batch expired or went away".into(),
+    )
 }

@@ -36,7 +36,7 @@ pub fn depth_at(u: usize, v: usize, w: usize, h: usize, fb: f32, min: f32, max: 
 /// runs.
 #[derive(Clone, Debug, Default)]
 pub struct FakeSettings {
-    /// Slept at the start of every batch.
+    /// Spent at the start of every batch (in steps that check for a stop).
     pub delay: Duration,
     /// While positive, each batch fails and decrements it.
     pub fail_batches: Arc<AtomicUsize>,
@@ -90,9 +90,27 @@ impl StereoBackend for FakeBackend {
     }
 
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+        self.infer_until(pairs, &|| false)
+    }
+
+    /// The delay is spent in steps that check `stop`, like a real backend
+    /// that can terminate its run.
+    fn infer_until(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<DepthMap>> {
         self.settings.batches.fetch_add(1, Ordering::AcqRel);
-        if !self.settings.delay.is_zero() {
-            std::thread::sleep(self.settings.delay);
+        let until = std::time::Instant::now() + self.settings.delay;
+        loop {
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            if left.is_zero() {
+                break;
+            }
+            if stop() {
+                return Err(super::backend::stopped_run());
+            }
+            std::thread::sleep(left.min(super::backend::STOP_POLL));
         }
         let failing =
             self.settings

@@ -121,6 +121,16 @@ impl StereoBackend for OrtBackend {
     /// Runs one batch: pads every pair to the batch's common size, runs the
     /// model once, crops each depth map back to its pair's size.
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+        self.infer_until(pairs, &|| false)
+    }
+
+    /// Runs with ONNX Runtime's run options; a watcher thread sets their
+    /// terminate flag once `stop()` turns true, and the run returns early.
+    fn infer_until(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<DepthMap>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.info)?;
         let shape = [batch.n, 3, batch.height, batch.width];
@@ -129,10 +139,32 @@ impl StereoBackend for OrtBackend {
         let right = Tensor::from_array((shape, batch.right)).map_err(|e| err("right tensor", e))?;
         let fb = Tensor::from_array(([batch.n], batch.fb)).map_err(|e| err("fb tensor", e))?;
         let t_pad = t0.elapsed();
-        let outputs = self
-            .session
-            .run(ort::inputs! { "left" => left, "right" => right, "fb" => fb })
-            .map_err(|e| model_err(&self.path, "run", e))?;
+        let options = ort::session::RunOptions::new().map_err(|e| err("run options", e))?;
+        let done = std::sync::atomic::AtomicBool::new(false);
+        let stopped = std::sync::atomic::AtomicBool::new(false);
+        let (session, path) = (&mut self.session, &self.path);
+        let outputs = std::thread::scope(|scope| {
+            scope.spawn(|| {
+                while !done.load(std::sync::atomic::Ordering::Acquire) {
+                    if stop() {
+                        stopped.store(true, std::sync::atomic::Ordering::Release);
+                        let _ = options.terminate();
+                        return;
+                    }
+                    std::thread::sleep(super::backend::STOP_POLL);
+                }
+            });
+            let out = session.run_with_options(
+                ort::inputs! { "left" => left, "right" => right, "fb" => fb },
+                &options,
+            );
+            done.store(true, std::sync::atomic::Ordering::Release);
+            out
+        });
+        if stopped.load(std::sync::atomic::Ordering::Acquire) {
+            return Err(super::backend::stopped_run());
+        }
+        let outputs = outputs.map_err(|e| model_err(path, "run", e))?;
         let t_run = t0.elapsed() - t_pad;
         let depth = outputs
             .get("depth")
