@@ -3,8 +3,10 @@
 #   docker build -f docker/Dockerfile -t plpp .
 #   docker run --rm -p 8080:8080 -p 50051:50051 plpp
 #
-# Not built or run by the project's CI: the development machines have no
-# container engine. Keep it in step with README's set-up commands.
+# Not built or run by the project's CI. The development machines have no
+# Docker engine and no registry: docker/build-local.sh builds the same
+# runtime stage there with podman from docker/Dockerfile.local (the binary
+# built outside). Keep it in step with README's set-up commands.
 
 # --- build ---------------------------------------------------------------
 FROM rust:1.95-bookworm AS build

@@ -7,8 +7,8 @@
 # root); the lb image plpp-nginx:local is built from docker/nginx/. Only the
 # lb publishes ports; the replicas are reached on the compose network.
 # Checked offline by scripts/lint-deploy.sh (`docker-compose config -q`);
-# not run by the project (the development machines have no container
-# engine; ../shared/containers/README.md has a podman recipe).
+# run on the development machines (no Docker engine) with podman-compose by
+# docker/compose-local.sh, which also relabels frames through the lb.
 name: plpp
 
 x-plpp-server: &plpp-server
@@ -34,8 +34,8 @@ x-plpp-server: &plpp-server
     start_period: 120s
   # plpp drains in-flight requests for up to PLPP_SHUTDOWN_GRACE_S (30 s)
   # after SIGTERM; the default 10 s would SIGKILL it mid-drain. (podman:
-  # `podman stop` ignored this in ../shared/containers/README.md; use
-  # --stop-timeout 35 there.)
+  # podman-compose 1.6 passes it to `podman stop -t`; a plain `podman stop`
+  # needs --time 35, or the container --stop-timeout 35.)
   stop_signal: SIGTERM
   stop_grace_period: 35s
   restart: unless-stopped
@@ -60,9 +60,11 @@ services:
       - ALL
     security_opt:
       - no-new-privileges:true
+    # PLPP_LB_HTTP / PLPP_LB_GRPC: [HOST_IP:]PORT on the host (defaults 8080,
+    # 50051; docker/compose-local.sh uses 127.0.0.1:18180 and :18151).
     ports:
-      - "8080:8080"
-      - "50051:50051"
+      - "${PLPP_LB_HTTP:-8080}:8080"
+      - "${PLPP_LB_GRPC:-50051}:50051"
     # nginx resolves plpp-1 and plpp-2 when it starts: they must exist. Not
     # `service_healthy`: nginx stops sending to a replica that fails (passive
     # checks), and a wait on health checks never ends where the engine runs
