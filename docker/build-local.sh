@@ -253,7 +253,7 @@ esac
 
 if [ "$SMOKE" != 1 ]; then
     summary
-    [ "$COMPOSE" = 1 ] && [ "$FAILS" = 0 ] && exec "$ROOT/docker/compose-local.sh"
+    [ "$COMPOSE" = 1 ] && [ "$FAILS" = 0 ] && { cleanup; trap - EXIT; exec "$ROOT/docker/compose-local.sh"; }
     [ "$FAILS" = 0 ]; exit
 fi
 
@@ -416,6 +416,7 @@ pass "image size" "$IMAGE $(awk -v s="$size" 'BEGIN{printf "%.0f MB (%.0f MiB)",
 summary
 if [ "$COMPOSE" = 1 ]; then
     [ "$FAILS" = 0 ] || exit 1
+    cleanup; trap - EXIT   # exec skips the EXIT trap
     exec "$ROOT/docker/compose-local.sh"
 fi
 [ "$FAILS" = 0 ]
