@@ -290,6 +290,7 @@ fn soft_landmarks_leave_good_near_stereo_alone_and_still_correct_far() {
     let hard = GdcOptions {
         band: None,
         gate: 10.0,
+        lidar_noise: None,
         ..GdcOptions::default()
     };
     let soft = GdcOptions {
