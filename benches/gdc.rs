@@ -127,10 +127,7 @@ fn main() {
                 ..GdcOptions::default()
             },
         ),
-        (
-            "diffuse, default (band -1..6, 0.1 m voxels)",
-            GdcOptions::default(),
-        ),
+        ("diffuse, default settings", GdcOptions::default()),
         (
             "diffuse, whole image, full resolution",
             GdcOptions {
