@@ -61,7 +61,7 @@
 //! degree `d` the variance ratio `rho = (sigma_d G^2 / (fb sigma_r))^2 =
 //! (G / g0)^4`, `g0 = sqrt(fb sigma_r / sigma_d)` (about 6 m on KITTI with
 //! the defaults 0.5 px and 0.05 m): at `g0` a landmark counts as much as its
-//! neighbours, at `g0 / 2` a sixteenth. A landmark with `rho >= 100` is
+//! neighbours, at `g0 / 2` a sixteenth. A landmark with `rho >= 10` is
 //! fixed as before. The system stays symmetric positive definite; CG's
 //! stopping residual is taken relative to the right-hand side a landmark
 //! exerting at most its degree would give, so strong soft rows do not end
@@ -183,9 +183,11 @@ fn stopped(stage: &str) -> Error {
 const IMAGE_EDGE_RELATIVE: f32 = 0.1;
 
 /// A soft landmark whose weight reaches this is fixed instead: its data
-/// term would dominate its row by two orders of magnitude, so fixing it
-/// changes little and keeps the system well conditioned.
-const HARD_LANDMARK: f64 = 100.0;
+/// term would dominate its row tenfold (its correction within 10% of a
+/// fixed one's), and strong diagonal rows slow the multigrid-
+/// preconditioned CG by several iterations for no gain in sample
+/// (docs/measurements.md).
+const HARD_LANDMARK: f64 = 10.0;
 
 /// The data weight of a landmark at LiDAR depth `g`, relative to its
 /// node's coupling to the graph: the ratio of the stereo's variance to the
