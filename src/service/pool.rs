@@ -144,3 +144,37 @@ impl GdcPool {
             .map_err(|_| Error::Internal("the GDC pool dropped the work".into()))?
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_panicking_job_fails_alone_and_the_pool_keeps_its_workers() {
+        let pool = GdcPool::new(2, 8, Arc::new(Metrics::new())).unwrap();
+        let e = pool
+            .run(|| -> Result<()> { panic!("injected GDC fault") })
+            .await
+            .unwrap_err();
+        assert!(matches!(e, Error::Internal(_)), "{e}");
+        // Both workers still run work, at the same time.
+        let barrier = Arc::new(std::sync::Barrier::new(2));
+        let jobs: Vec<_> = (0..2)
+            .map(|i| {
+                let b = barrier.clone();
+                pool.run(move || {
+                    b.wait();
+                    Ok(i)
+                })
+            })
+            .collect();
+        let done = tokio::time::timeout(
+            std::time::Duration::from_secs(10),
+            futures_util::future::join_all(jobs),
+        )
+        .await
+        .expect("two workers ran side by side");
+        let values: Vec<usize> = done.into_iter().map(|r| r.unwrap()).collect();
+        assert_eq!(values, [0, 1]);
+    }
+}
