@@ -77,12 +77,7 @@ async fn full_queue_refuses_at_once_with_retry_after() {
         support::wait_metric(s.http_addr, "plpp_queue_depth", 2.0, Duration::from_secs(5)).await;
     assert_eq!(depth, 2.0);
     let t0 = std::time::Instant::now();
-    let r = http
-        .post(&url)
-        .multipart(support::form(&f, false, None))
-        .send()
-        .await
-        .unwrap();
+    let r = support::post_form(&http, &url, support::form(&f, false, None)).await;
     assert_eq!(r.status(), 429);
     assert_eq!(r.headers()["retry-after"], "1");
     let j: Value = r.json().await.unwrap();
@@ -523,12 +518,7 @@ async fn a_response_over_the_message_limit_is_refused_naming_the_option_both_way
     assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
     assert!(e.message().contains("--max-message-mb"), "{e:?}");
     // Counted as what it was, not as OK.
-    let text = reqwest::get(format!("http://{}/metrics", s.http_addr))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = support::metrics(s.http_addr).await;
     assert_eq!(
         support::metric(
             &text,
@@ -612,12 +602,12 @@ async fn a_model_run_nobody_waits_for_stops_and_frees_the_model() {
         };
         tokio::time::sleep(Duration::from_millis(150)).await;
         // B: no deadline, queued behind A.
-        let r = http
-            .post(format!("http://{}/v1/estimate", s.http_addr))
-            .multipart(support::form(&f, false, None))
-            .send()
-            .await
-            .unwrap();
+        let r = support::post_form(
+            &http,
+            &format!("http://{}/v1/estimate", s.http_addr),
+            support::form(&f, false, None),
+        )
+        .await;
         assert_eq!(r.status(), 200, "{protocol}");
         assert!(
             a.await.unwrap(),
@@ -631,12 +621,7 @@ async fn a_model_run_nobody_waits_for_stops_and_frees_the_model() {
             t0.elapsed()
         );
     }
-    let text = reqwest::get(format!("http://{}/metrics", s.http_addr))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let text = support::metrics(s.http_addr).await;
     assert_eq!(
         support::metric(&text, r#"plpp_dropped_total{reason="abandoned_run"}"#),
         2.0,

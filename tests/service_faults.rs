@@ -52,22 +52,12 @@ async fn a_failing_model_batch_fails_only_its_requests() {
     let f = support::synthetic_frame();
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let http = reqwest::Client::new();
-    let r = http
-        .post(&url)
-        .multipart(support::form(&f, false, None))
-        .send()
-        .await
-        .unwrap();
+    let r = support::post_form(&http, &url, support::form(&f, false, None)).await;
     assert_eq!(r.status(), 500);
     let body: serde_json::Value = r.json().await.unwrap();
     assert_eq!(body["error"]["code"], "INTERNAL", "{body}");
     // The next batch runs, over both protocols.
-    let r = http
-        .post(&url)
-        .multipart(support::form(&f, false, None))
-        .send()
-        .await
-        .unwrap();
+    let r = support::post_form(&http, &url, support::form(&f, false, None)).await;
     assert_eq!(r.status(), 200);
     let mut client = support::grpc_client(s.grpc_addr).await;
     client

@@ -85,24 +85,23 @@ impl GdcFlags {
             serde_json::from_value(serde_json::Value::String(self.mode.clone())).map_err(|_| {
                 anyhow::anyhow!("--mode {:?}: expected diffuse or paper", self.mode)
             })?;
-        let mut base = serde_json::to_value(match mode {
+        let base = match mode {
             plpp::gdc::Mode::Paper => plpp::gdc::GdcOptions::paper(),
             plpp::gdc::Mode::Diffuse => plpp::gdc::GdcOptions::default(),
-        })?;
-        if let Some(text) = &self.gdc_options {
-            let over: serde_json::Value = serde_json::from_str(text)
-                .map_err(|e| anyhow::anyhow!("--gdc-options is not JSON: {e}"))?;
-            let serde_json::Value::Object(over) = over else {
-                anyhow::bail!("--gdc-options must be a JSON object");
-            };
-            if let serde_json::Value::Object(b) = &mut base {
-                b.extend(over);
+        };
+        let over = match &self.gdc_options {
+            None => serde_json::Map::new(),
+            Some(text) => {
+                let over: serde_json::Value = serde_json::from_str(text)
+                    .map_err(|e| anyhow::anyhow!("--gdc-options is not JSON: {e}"))?;
+                let serde_json::Value::Object(over) = over else {
+                    anyhow::bail!("--gdc-options must be a JSON object");
+                };
+                over
             }
-        }
-        let opts: plpp::gdc::GdcOptions =
-            serde_json::from_value(base).map_err(|e| anyhow::anyhow!("--gdc-options: {e}"))?;
-        opts.validate()?;
-        Ok(opts)
+        };
+        base.overridden(over)
+            .map_err(|e| anyhow::anyhow!("--gdc-options: {e}"))
     }
 
     /// Runs `f` on a pool of `--threads` threads (the global pool without

@@ -282,25 +282,13 @@ pub fn parse_candidates(base: &GdcOptions, text: &str) -> Result<Vec<Candidate>>
         .into_iter()
         .map(|e| {
             Ok(Candidate {
-                options: overridden(base, e.options)
+                options: base
+                    .overridden(e.options)
                     .map_err(|err| Error::invalid("candidates", format!("{}: {err}", e.name)))?,
                 name: e.name,
             })
         })
         .collect()
-}
-
-fn overridden(
-    base: &GdcOptions,
-    over: serde_json::Map<String, serde_json::Value>,
-) -> std::result::Result<GdcOptions, String> {
-    let mut v = serde_json::to_value(base).map_err(|e| e.to_string())?;
-    if let serde_json::Value::Object(b) = &mut v {
-        b.extend(over);
-    }
-    let opts: GdcOptions = serde_json::from_value(v).map_err(|e| e.to_string())?;
-    opts.validate().map_err(|e| e.to_string())?;
-    Ok(opts)
 }
 
 /// The built-in grid: soft landmarks (off or three LiDAR noise levels),

@@ -42,6 +42,12 @@ pub fn depth_maps(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(files)
 }
 
+/// Whether pixel `i` is evaluated under the protocol: a full-scan depth,
+/// no landmark, a positive stereo depth (all maps one size).
+pub fn evaluated(i: usize, stereo: &DepthMap, sparse: &DepthMap, full: &DepthMap) -> bool {
+    full.data[i] > 0.0 && sparse.data[i] == 0.0 && stereo.data[i] > 0.0
+}
+
 /// One frame prepared for the protocol: its stereo map, landmarks, the
 /// full-scan reference and the evaluated pixels.
 pub struct EvalFrame {
@@ -74,7 +80,7 @@ impl EvalFrame {
         let full = project_to_depth(&scan, &calib, w, h, po);
         let sparse = project_to_depth(&beams.apply(&scan), &calib, w, h, po);
         let mask: Vec<bool> = (0..w * h)
-            .map(|i| full.data[i] > 0.0 && sparse.data[i] == 0.0 && stereo.data[i] > 0.0)
+            .map(|i| evaluated(i, &stereo, &sparse, &full))
             .collect();
         Ok(EvalFrame {
             id,

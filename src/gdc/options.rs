@@ -171,6 +171,22 @@ impl GdcOptions {
         }
     }
 
+    /// These settings with the fields of `over` (a JSON object of
+    /// `GdcOptions` fields) replacing theirs, validated. The error says
+    /// what is wrong without a field prefix; callers name the source.
+    pub fn overridden(
+        &self,
+        over: serde_json::Map<String, serde_json::Value>,
+    ) -> std::result::Result<GdcOptions, String> {
+        let mut v = serde_json::to_value(self).map_err(|e| e.to_string())?;
+        if let serde_json::Value::Object(b) = &mut v {
+            b.extend(over);
+        }
+        let opts: GdcOptions = serde_json::from_value(v).map_err(|e| e.to_string())?;
+        opts.validate().map_err(|e| e.to_string())?;
+        Ok(opts)
+    }
+
     /// Checks every field; errors name it.
     pub fn validate(&self) -> Result<()> {
         let bad = |f: &str, r: String| Err(Error::invalid(format!("gdc.{f}"), r));

@@ -23,14 +23,6 @@ pub struct Samples {
     pub rows: Vec<[f32; 3]>,
 }
 
-/// Whether pixel `i` is evaluated: `eval-gdc`'s protocol
-/// (`crate::gdc::eval`): a full-scan depth, no landmark, a positive stereo
-/// depth. `tests/relabel.rs` checks the pooled result against `eval-gdc`
-/// itself, so the two definitions cannot drift apart unnoticed.
-fn evaluated(i: usize, stereo: &DepthMap, sparse: &DepthMap, full: &DepthMap) -> bool {
-    full.data[i] > 0.0 && sparse.data[i] == 0.0 && stereo.data[i] > 0.0
-}
-
 impl Samples {
     /// The evaluated pixels of a frame: its model depth `stereo`, GDC's
     /// output `corrected` (the stereo map itself when GDC did not run), the
@@ -54,7 +46,7 @@ impl Samples {
             }
         }
         let rows = (0..stereo.data.len())
-            .filter(|&i| evaluated(i, stereo, sparse, full))
+            .filter(|&i| crate::gdc::eval::evaluated(i, stereo, sparse, full))
             .map(|i| [stereo.data[i], corrected.data[i], full.data[i]])
             .collect();
         Ok(Samples { rows })

@@ -244,6 +244,15 @@ pub fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::Estima
     }
 }
 
+/// POSTs a multipart form to `url`; the response, whatever its status.
+pub async fn post_form(
+    http: &reqwest::Client,
+    url: &str,
+    form: reqwest::multipart::Form,
+) -> reqwest::Response {
+    http.post(url).multipart(form).send().await.unwrap()
+}
+
 /// A multipart form as `curl -F left=@... -F right=@... -F calib=@...` sends it.
 pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart::Form {
     use reqwest::multipart::{Form, Part};
