@@ -29,20 +29,9 @@ export PLPP_LB_HTTP=127.0.0.1:${PLPP_LB_HTTP_PORT:-18180}
 export PLPP_LB_GRPC=127.0.0.1:${PLPP_LB_GRPC_PORT:-18151}
 export PLPP_KITTI=$KITTI
 
-RESULTS=()
-FAILS=0
-step() { echo; echo "== $(date +%T) $*"; }
-pass() { RESULTS+=("PASS  $1: $2"); echo "PASS  $1: $2"; }
-fail() { RESULTS+=("FAIL  $1: $2"); FAILS=$((FAILS + 1)); echo "FAIL  $1: $2"; }
-summary() {
-    echo
-    echo "== summary"
-    printf '%s\n' "${RESULTS[@]}"
-    echo "compose-local: ${#RESULTS[@]} steps, $FAILS failed"
-}
-die() { fail "$1" "$2"; summary; exit 1; }
-now() { date +%s.%N; }
-secs() { python3 -c "import sys; print(f'{float(sys.argv[2]) - float(sys.argv[1]):.1f}')" "$1" "$2"; }
+STEPS_NAME=compose-local
+# shellcheck source=docker/steps.sh
+. "$ROOT/docker/steps.sh"
 
 [ "$(id -u)" = 0 ] || { echo "compose-local.sh: run as root (rootful podman)" >&2; exit 2; }
 TMP=$(mktemp -d)
