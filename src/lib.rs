@@ -16,6 +16,7 @@ pub mod camera;
 pub mod cloud;
 pub mod depth;
 pub mod error;
+pub mod fuzz;
 pub mod gdc;
 pub mod kitti;
 pub mod lidar;

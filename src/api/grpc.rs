@@ -290,9 +290,21 @@ pub fn serve(
                 req
             },
         ));
+    let gate = state.auth.clone().map(|auth| super::auth::Gate {
+        auth,
+        metrics: state.engine.metrics.clone(),
+    });
+    let router = match gate {
+        Some(g) => router.layer(axum::middleware::from_fn_with_state(
+            g,
+            super::auth::grpc_layer,
+        )),
+        None => router,
+    };
     let limits = state.settings.connections;
+    let tls = state.tls.clone();
     Ok(async move {
-        let r = super::listener::serve(listener, router, limits, shutdown)
+        let r = super::listener::serve(listener, router, limits, tls, shutdown)
             .await
             .map_err(|e| Error::Internal(format!("gRPC server: {e}")));
         watcher.abort();

@@ -2,7 +2,8 @@
 //! what it does not bound: connections at once (beyond the limit, new
 //! connections wait in the kernel's backlog until one closes), how long an
 //! HTTP/1 client may take to send its request headers, and how long an
-//! HTTP/2 connection may stay silent to keep-alive pings. Shutdown stops
+//! HTTP/2 connection may stay silent to keep-alive pings. With TLS, the
+//! handshake too must finish within the header timeout. Shutdown stops
 //! accepting and lets open connections finish their requests.
 
 use std::sync::Arc;
@@ -14,6 +15,7 @@ use hyper_util::server::conn::auto::Builder;
 use hyper_util::server::graceful::GracefulShutdown;
 use hyper_util::service::TowerToHyperService;
 use tokio::sync::Semaphore;
+use tokio_rustls::TlsAcceptor;
 use tracing::debug;
 
 /// The bounds of one listener.
@@ -30,12 +32,14 @@ pub struct ConnectionLimits {
     pub keep_alive: Duration,
 }
 
-/// Serves `router` on `listener` within `limits` until `shutdown`, then
-/// waits for open connections to finish their requests.
+/// Serves `router` on `listener` (over TLS when `tls` is given) within
+/// `limits` until `shutdown`, then waits for open connections to finish
+/// their requests.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     router: Router,
     limits: ConnectionLimits,
+    tls: Option<TlsAcceptor>,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let mut builder = Builder::new(TokioExecutor::new());
@@ -73,12 +77,36 @@ pub async fn serve(
         };
         let _ = stream.set_nodelay(true);
         let service = TowerToHyperService::new(router.clone());
-        let conn = builder
-            .serve_connection_with_upgrades(TokioIo::new(stream), service)
-            .into_owned();
-        let conn = graceful.watch(conn);
+        let builder = builder.clone();
+        let watcher = graceful.watcher();
+        let tls = tls.clone();
+        let handshake_timeout = limits.header_timeout;
         tokio::spawn(async move {
-            if let Err(e) = conn.await {
+            let served = match tls {
+                None => {
+                    let conn =
+                        builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+                    watcher.watch(conn.into_owned()).await
+                }
+                Some(tls) => {
+                    let stream =
+                        match tokio::time::timeout(handshake_timeout, tls.accept(stream)).await {
+                            Ok(Ok(s)) => s,
+                            Ok(Err(e)) => {
+                                debug!(%peer, error = %e, "TLS handshake failed");
+                                return;
+                            }
+                            Err(_) => {
+                                debug!(%peer, "TLS handshake timed out");
+                                return;
+                            }
+                        };
+                    let conn =
+                        builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
+                    watcher.watch(conn.into_owned()).await
+                }
+            };
+            if let Err(e) = served {
                 debug!(%peer, error = %e, "connection ended with an error");
             }
             drop(permit);

@@ -5,6 +5,7 @@
 //! each ([`error::grpc_status`], [`error::ApiError`]).
 
 pub mod artefact;
+pub mod auth;
 pub mod call;
 pub mod error;
 pub mod grpc;
@@ -16,6 +17,7 @@ pub mod proto;
 pub mod rest;
 pub mod rest_body;
 pub mod rest_json;
+pub mod tls;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -43,11 +45,30 @@ pub struct ApiSettings {
 pub struct State {
     pub engine: Arc<Engine>,
     pub settings: ApiSettings,
+    /// Both listeners speak TLS when set.
+    pub tls: Option<tokio_rustls::TlsAcceptor>,
+    /// Requests need a bearer token when set.
+    pub auth: Option<Arc<auth::Auth>>,
 }
 
 impl State {
+    /// Plain text, no authentication.
     pub fn new(engine: Arc<Engine>, settings: ApiSettings) -> Self {
-        State { engine, settings }
+        State {
+            engine,
+            settings,
+            tls: None,
+            auth: None,
+        }
+    }
+
+    /// With TLS and authentication as configured.
+    pub fn secured(
+        self,
+        tls: Option<tokio_rustls::TlsAcceptor>,
+        auth: Option<Arc<auth::Auth>>,
+    ) -> Self {
+        State { tls, auth, ..self }
     }
 }
 

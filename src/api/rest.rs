@@ -239,7 +239,11 @@ async fn openapi() -> Response {
 /// The REST routes; the body limit is the configured message size.
 pub fn router(state: State) -> Router {
     let limit = state.settings.max_message_bytes;
-    Router::new()
+    let gate = state.auth.clone().map(|auth| super::auth::Gate {
+        auth,
+        metrics: state.engine.metrics.clone(),
+    });
+    let router = Router::new()
         .route("/v1/estimate", post(estimate))
         .route("/v1/correct", post(correct))
         .route("/v1/model", get(model))
@@ -250,7 +254,16 @@ pub fn router(state: State) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limit))
-        .with_state(state)
+        .with_state(state);
+    // Outermost: a request without a valid token is refused before its
+    // body is read.
+    match gate {
+        Some(g) => router.layer(axum::middleware::from_fn_with_state(
+            g,
+            super::auth::rest_layer,
+        )),
+        None => router,
+    }
 }
 
 /// Serves REST on `listener` until `shutdown`, then lets in-flight requests finish.
@@ -260,7 +273,8 @@ pub async fn serve(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
     let limits = state.settings.connections;
-    super::listener::serve(listener, router(state), limits, shutdown)
+    let tls = state.tls.clone();
+    super::listener::serve(listener, router(state), limits, tls, shutdown)
         .await
         .map_err(|e| Error::Internal(format!("HTTP server: {e}")))
 }

@@ -116,6 +116,13 @@ pub struct Args {
     /// same model, with batches of one for bit-identical depth.
     #[arg(long, value_delimiter = ',', env = "PLPP_RELABEL_SERVERS")]
     pub server: Option<Vec<String>>,
+    /// With --server: the CA certificate (PEM) that `https://` servers'
+    /// certificates chain to.
+    #[arg(long, env = "PLPP_SERVER_CA", requires = "server")]
+    pub server_ca: Option<PathBuf>,
+    /// With --server: a file holding the bearer token the servers expect.
+    #[arg(long, env = "PLPP_SERVER_TOKEN_FILE", requires = "server")]
+    pub server_token_file: Option<PathBuf>,
     /// With --server: calls in flight per server.
     #[arg(long, default_value_t = 2, requires = "server")]
     pub server_in_flight: usize,
@@ -223,6 +230,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 in_flight_per_server: a.server_in_flight,
                 deadline: Duration::from_secs_f64(a.frame_deadline_s),
                 max_backoff: Duration::from_secs(10),
+                tls_ca: a.server_ca.clone(),
+                token: a
+                    .server_token_file
+                    .as_ref()
+                    .map(|p| std::fs::read_to_string(p).map_err(|e| plpp::Error::io(p, e)))
+                    .transpose()?,
             })?;
             plpp::relabel::run(&s, Engine::Remote(&remote))?
         }

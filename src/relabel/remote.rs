@@ -21,7 +21,8 @@ use std::time::{Duration, Instant};
 
 use futures_util::StreamExt;
 use tokio::sync::Semaphore;
-use tonic::transport::{Channel, Endpoint};
+use tonic::metadata::AsciiMetadataValue;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::Code;
 use tracing::{debug, info};
 
@@ -46,6 +47,10 @@ pub struct RemoteSettings {
     /// Per frame, from its first call to its answer.
     pub deadline: Duration,
     pub max_backoff: Duration,
+    /// CA certificate (PEM) that `https://` servers' certificates chain to.
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// Bearer token sent with every call.
+    pub token: Option<String>,
 }
 
 /// What the servers run, from `GetModelInfo`.
@@ -63,6 +68,7 @@ struct Calls {
     slots: Vec<Arc<Semaphore>>,
     next: AtomicUsize,
     settings: RemoteSettings,
+    authorization: Option<AsciiMetadataValue>,
 }
 
 /// Connected servers and the runtime their calls run on.
@@ -79,6 +85,34 @@ fn endpoint(addr: &str) -> Result<Endpoint> {
         format!("http://{addr}")
     };
     Endpoint::from_shared(uri).map_err(|e| Error::invalid("server", format!("{addr:?}: {e}")))
+}
+
+/// The endpoint of `addr`, over TLS (trusting `ca`) when it is `https://`.
+fn secured_endpoint(addr: &str, ca: Option<&[u8]>) -> Result<Endpoint> {
+    let e = endpoint(addr)?;
+    if !addr.starts_with("https://") {
+        return Ok(e);
+    }
+    let Some(ca) = ca else {
+        return Err(Error::invalid(
+            "server",
+            format!("{addr}: https needs --server-ca, the CA certificate to trust"),
+        ));
+    };
+    let tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca));
+    e.tls_config(tls)
+        .map_err(|e| Error::invalid("server-ca", format!("{addr}: {e}")))
+}
+
+/// `authorization: Bearer <token>`, checked once.
+fn authorization(token: Option<&str>) -> Result<Option<AsciiMetadataValue>> {
+    token
+        .map(|t| {
+            format!("Bearer {}", t.trim()).parse().map_err(|_| {
+                Error::invalid("server-token-file", "the token is not printable ASCII")
+            })
+        })
+        .transpose()
 }
 
 impl Remote {
@@ -100,19 +134,31 @@ impl Remote {
             .enable_all()
             .build()
             .map_err(|e| Error::Internal(format!("cannot start the gRPC runtime: {e}")))?;
+        let ca = settings
+            .tls_ca
+            .as_ref()
+            .map(|p| std::fs::read(p).map_err(|e| Error::io(p, e)))
+            .transpose()?;
+        let authorization = authorization(settings.token.as_deref())?;
         let clients = {
             let _g = runtime.enter();
             settings
                 .servers
                 .iter()
                 .map(|a| {
-                    Ok(PlppClient::new(endpoint(a)?.connect_lazy())
-                        .max_decoding_message_size(MAX_MESSAGE)
-                        .max_encoding_message_size(MAX_MESSAGE))
+                    Ok(
+                        PlppClient::new(secured_endpoint(a, ca.as_deref())?.connect_lazy())
+                            .max_decoding_message_size(MAX_MESSAGE)
+                            .max_encoding_message_size(MAX_MESSAGE),
+                    )
                 })
                 .collect::<Result<Vec<_>>>()?
         };
-        let model = runtime.block_on(model_info(&clients, &settings.servers))?;
+        let model = runtime.block_on(model_info(
+            &clients,
+            &settings.servers,
+            authorization.as_ref(),
+        ))?;
         info!(
             servers = settings.servers.len(),
             model = %model.name,
@@ -131,6 +177,7 @@ impl Remote {
                 slots,
                 next: AtomicUsize::new(0),
                 settings,
+                authorization,
             }),
             model,
         })
@@ -195,11 +242,18 @@ impl Remote {
     }
 }
 
-async fn model_info(clients: &[PlppClient<Channel>], addrs: &[String]) -> Result<RemoteModel> {
+async fn model_info(
+    clients: &[PlppClient<Channel>],
+    addrs: &[String],
+    authorization: Option<&AsciiMetadataValue>,
+) -> Result<RemoteModel> {
     let mut errors = Vec::new();
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
         req.set_timeout(Duration::from_secs(10));
+        if let Some(v) = authorization {
+            req.metadata_mut().insert("authorization", v.clone());
+        }
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
@@ -319,6 +373,9 @@ impl Calls {
             };
             let mut call = tonic::Request::new(req.clone());
             call.set_timeout(left);
+            if let Some(v) = &self.authorization {
+                call.metadata_mut().insert("authorization", v.clone());
+            }
             let status = match self.clients[k].clone().estimate(call).await {
                 Ok(r) => {
                     break depth_of(r.into_inner(), l.left.width, l.left.height).map_err(fail)?

@@ -81,6 +81,24 @@ pub struct Config {
     /// On SIGTERM/SIGINT, how long in-flight requests may take to finish (s).
     #[arg(long, env = "PLPP_SHUTDOWN_GRACE_S", default_value_t = 30)]
     pub shutdown_grace_s: u64,
+    /// TLS certificate chain (PEM) for both listeners; needs `--tls-key`.
+    #[arg(long, env = "PLPP_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM, PKCS#8, PKCS#1 or SEC1); needs `--tls-cert`.
+    #[arg(long, env = "PLPP_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Bearer tokens, one a line: every request must send
+    /// `authorization: Bearer <token>` (401 / UNAUTHENTICATED otherwise).
+    #[arg(long, env = "PLPP_AUTH_TOKEN_FILE", conflicts_with = "auth_token")]
+    pub auth_token_file: Option<PathBuf>,
+    /// One bearer token, given directly (prefer the file: an environment
+    /// is easier to leak than a mounted secret).
+    #[arg(long, env = "PLPP_AUTH_TOKEN", hide_env_values = true)]
+    pub auth_token: Option<String>,
+    /// With authentication on, keep `/healthz`, `/readyz` and the gRPC
+    /// health service open (orchestrator probes carry no token).
+    #[arg(long, env = "PLPP_AUTH_HEALTH_OPEN", default_value_t = true, action = clap::ArgAction::Set)]
+    pub auth_health_open: bool,
     /// Skip the warm-up run at start (readiness then means "loaded").
     #[arg(long, env = "PLPP_NO_WARMUP")]
     pub no_warmup: bool,
@@ -118,6 +136,29 @@ impl Config {
             0 => self.max_batch_size.max(1),
             n => n,
         }
+    }
+
+    /// The TLS acceptor, when `--tls-cert` and `--tls-key` are given.
+    pub fn tls(&self) -> crate::Result<Option<tokio_rustls::TlsAcceptor>> {
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(c), Some(k)) => crate::api::tls::acceptor(c, k).map(Some),
+            (None, None) => Ok(None),
+            _ => Err(crate::Error::invalid(
+                "--tls-cert",
+                "--tls-cert and --tls-key go together",
+            )),
+        }
+    }
+
+    /// The accepted tokens, when authentication is configured.
+    pub fn auth(&self) -> crate::Result<Option<std::sync::Arc<crate::api::auth::Auth>>> {
+        use crate::api::auth::Auth;
+        let auth = match (&self.auth_token_file, &self.auth_token) {
+            (Some(f), _) => Auth::from_file(f, self.auth_health_open)?,
+            (None, Some(t)) => Auth::from_text("PLPP_AUTH_TOKEN", t, self.auth_health_open)?,
+            (None, None) => return Ok(None),
+        };
+        Ok(Some(std::sync::Arc::new(auth)))
     }
 
     /// What the front ends need to know.

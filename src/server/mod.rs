@@ -78,6 +78,9 @@ fn bind_err(addr: SocketAddr, e: std::io::Error) -> Error {
 /// Loads the configured model, starts the workers and both servers. Port 0
 /// picks free ports (see `grpc_addr`, `http_addr`).
 pub async fn start(config: &Config) -> Result<RunningServer> {
+    // Bad TLS or token files fail before the model spends seconds loading.
+    config.tls()?;
+    config.auth()?;
     let path = resolve_model_path(config.model.clone());
     let flags = config.stereo.clone();
     let backend = tokio::task::spawn_blocking(move || flags.load(&path))
@@ -89,6 +92,8 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
 /// Starts the workers and both servers around an already loaded backend
 /// (tests pass the fake one).
 pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Result<RunningServer> {
+    let tls = config.tls()?;
+    let auth = config.auth()?;
     let metrics = Arc::new(Metrics::new());
     let settings = BatchSettings {
         max_batch_size: config.max_batch_size,
@@ -125,7 +130,7 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
         .map_err(|e| bind_err(config.http_addr, e))?;
     let (shutdown, _) = watch::channel(false);
 
-    let state = api::State::new(engine.clone(), config.api_settings());
+    let state = api::State::new(engine.clone(), config.api_settings()).secured(tls, auth);
     let grpc = api::grpc::serve(state.clone(), grpc_listener, stopped(&shutdown))?;
     let http = api::rest::serve(state, http_listener, stopped(&shutdown));
     info!(%grpc_addr, %http_addr, "plpp serving");

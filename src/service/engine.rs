@@ -123,6 +123,12 @@ struct Decoded {
     warnings: Vec<String>,
 }
 
+/// A job's inputs decoded as [`Engine::run`] decodes them, the results
+/// dropped: what the fuzz targets check.
+pub fn decode_inputs(job: &Job, max_pixels: usize) -> Result<()> {
+    decode(job, max_pixels).map(drop)
+}
+
 fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
     let calib = job.calib.decode()?;
     let (source, left, size) = match &job.stereo {

@@ -148,6 +148,13 @@ impl Metrics {
             .increment(1);
     }
 
+    /// `plpp_auth_refused_total{reason}`: requests refused for their
+    /// `authorization` header (`missing`, `malformed`, `wrong`).
+    pub fn auth_refused(&self, reason: &'static str) {
+        self.counter("plpp_auth_refused_total", &[("reason", reason.to_string())])
+            .increment(1);
+    }
+
     /// Per-range stereo-vs-LiDAR bias (stereo minus LiDAR, metres):
     /// `plpp_stereo_lidar_bias_metres{range}` (last request) and
     /// `plpp_stereo_lidar_bias_ewma_metres{range}` (moving average). A rig

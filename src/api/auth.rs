@@ -1,0 +1,235 @@
+//! Optional bearer-token authentication for both listeners. Tokens come
+//! from a file (one a line, so a new one can be added before the old one
+//! is removed) or from an environment variable. A request must carry
+//! `authorization: Bearer <token>`; the health endpoints (REST `/healthz`,
+//! `/readyz`; the gRPC health service) stay open unless configured not
+//! to, so that orchestrator probes need no secret.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use axum::extract::{Request, State};
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use subtle::ConstantTimeEq;
+use tracing::warn;
+
+use super::error::http_error;
+use crate::error::{Error, Result};
+use crate::service::metrics::Metrics;
+
+/// Shortest token accepted: a guessable secret is no secret.
+pub const MIN_TOKEN_LEN: usize = 16;
+
+/// The accepted tokens and which paths need none.
+#[derive(Debug)]
+pub struct Auth {
+    tokens: Vec<Vec<u8>>,
+    health_open: bool,
+}
+
+/// Why a request was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refusal {
+    Missing,
+    Malformed,
+    Wrong,
+}
+
+impl Refusal {
+    fn label(self) -> &'static str {
+        match self {
+            Refusal::Missing => "missing",
+            Refusal::Malformed => "malformed",
+            Refusal::Wrong => "wrong",
+        }
+    }
+
+    fn message(self) -> &'static str {
+        match self {
+            Refusal::Missing => "authorization: missing (send 'authorization: Bearer <token>')",
+            Refusal::Malformed => "authorization: not a 'Bearer <token>' header",
+            Refusal::Wrong => "authorization: the token is not accepted",
+        }
+    }
+}
+
+impl Auth {
+    /// Tokens from `text`, one a line (blank lines and `#` comments
+    /// skipped); `source` names where they came from in errors.
+    pub fn from_text(source: &str, text: &str, health_open: bool) -> Result<Self> {
+        let tokens: Vec<Vec<u8>> = text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty() && !l.starts_with('#'))
+            .map(|l| l.as_bytes().to_vec())
+            .collect();
+        if tokens.is_empty() {
+            return Err(Error::invalid(source, "no token (one a line)"));
+        }
+        if let Some(t) = tokens.iter().find(|t| t.len() < MIN_TOKEN_LEN) {
+            return Err(Error::invalid(
+                source,
+                format!(
+                    "a token of {} bytes: each must have at least {MIN_TOKEN_LEN}",
+                    t.len()
+                ),
+            ));
+        }
+        if let Some(t) = tokens
+            .iter()
+            .find(|t| !t.iter().all(|b| b.is_ascii_graphic()))
+        {
+            return Err(Error::invalid(
+                source,
+                format!(
+                    "a token of {} bytes with a character that is not printable ASCII",
+                    t.len()
+                ),
+            ));
+        }
+        Ok(Auth {
+            tokens,
+            health_open,
+        })
+    }
+
+    /// Tokens from a file.
+    pub fn from_file(path: &Path, health_open: bool) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Auth::from_text(&path.display().to_string(), &text, health_open)
+    }
+
+    /// Whether `path` (REST route or gRPC method path) is served without a
+    /// token.
+    pub fn is_open(&self, path: &str) -> bool {
+        self.health_open
+            && (path == "/healthz"
+                || path == "/readyz"
+                || path.starts_with("/grpc.health.v1.Health/"))
+    }
+
+    /// Checks the `authorization` header. Every accepted token is compared
+    /// in constant time, without stopping at a match, so the time taken
+    /// tells nothing of which byte differed (only, as with any comparison
+    /// of unequal lengths, whether the lengths differ).
+    pub fn check(&self, headers: &HeaderMap) -> std::result::Result<(), Refusal> {
+        let Some(value) = headers.get(header::AUTHORIZATION) else {
+            return Err(Refusal::Missing);
+        };
+        let value = value.as_bytes();
+        let Some(token) = value
+            .strip_prefix(b"Bearer ")
+            .or_else(|| value.strip_prefix(b"bearer "))
+        else {
+            return Err(Refusal::Malformed);
+        };
+        let mut ok = subtle::Choice::from(0);
+        for t in &self.tokens {
+            ok |= t.as_slice().ct_eq(token);
+        }
+        if bool::from(ok) {
+            Ok(())
+        } else {
+            Err(Refusal::Wrong)
+        }
+    }
+}
+
+/// What the layers need: the tokens and where refusals are counted.
+#[derive(Clone)]
+pub struct Gate {
+    pub auth: Arc<Auth>,
+    pub metrics: Arc<Metrics>,
+}
+
+impl Gate {
+    fn admit(&self, req: &Request) -> std::result::Result<(), Refusal> {
+        if self.auth.is_open(req.uri().path()) {
+            return Ok(());
+        }
+        self.auth.check(req.headers()).inspect_err(|r| {
+            self.metrics.auth_refused(r.label());
+            // the path only: the header itself is a secret, right or wrong
+            warn!(path = %req.uri().path(), reason = r.label(), "request refused: authorization");
+        })
+    }
+}
+
+/// REST: 401 with the JSON error envelope and `WWW-Authenticate`.
+pub async fn rest_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+    match gate.admit(&req) {
+        Ok(()) => next.run(req).await,
+        Err(r) => {
+            let mut resp = http_error(
+                StatusCode::UNAUTHORIZED,
+                "UNAUTHENTICATED",
+                r.message().to_string(),
+            );
+            resp.headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+            resp
+        }
+    }
+}
+
+/// gRPC: a trailers-only UNAUTHENTICATED status.
+pub async fn grpc_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+    match gate.admit(&req) {
+        Ok(()) => next.run(req).await,
+        Err(r) => tonic::Status::unauthenticated(r.message())
+            .into_http::<axum::body::Body>()
+            .into_response(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn headers(v: &str) -> HeaderMap {
+        let mut h = HeaderMap::new();
+        h.insert(header::AUTHORIZATION, HeaderValue::from_str(v).unwrap());
+        h
+    }
+
+    #[test]
+    fn tokens_are_checked_and_validated() {
+        let a =
+            Auth::from_text("t", "# old\n0123456789abcdef\n\nfedcba9876543210\n", true).unwrap();
+        assert_eq!(a.check(&headers("Bearer 0123456789abcdef")), Ok(()));
+        assert_eq!(a.check(&headers("Bearer fedcba9876543210")), Ok(()));
+        assert_eq!(
+            a.check(&headers("Bearer 0123456789abcdeg")),
+            Err(Refusal::Wrong)
+        );
+        assert_eq!(
+            a.check(&headers("Bearer 0123456789abcde")),
+            Err(Refusal::Wrong)
+        );
+        assert_eq!(
+            a.check(&headers("Basic 0123456789abcdef")),
+            Err(Refusal::Malformed)
+        );
+        assert_eq!(a.check(&HeaderMap::new()), Err(Refusal::Missing));
+        assert!(a.is_open("/readyz") && a.is_open("/grpc.health.v1.Health/Check"));
+        assert!(!a.is_open("/v1/estimate") && !a.is_open("/metrics"));
+        let closed = Auth::from_text("t", "0123456789abcdef", false).unwrap();
+        assert!(!closed.is_open("/healthz"));
+
+        let short = Auth::from_text("file", "short", true)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            short.contains("file") && short.contains("at least 16"),
+            "{short}"
+        );
+        let empty = Auth::from_text("file", "# none\n", true)
+            .unwrap_err()
+            .to_string();
+        assert!(empty.contains("no token"), "{empty}");
+        let spaced = Auth::from_text("f", "0123456789 abcdef", true).unwrap_err();
+        assert!(spaced.to_string().contains("printable"), "{spaced}");
+    }
+}

@@ -1,0 +1,312 @@
+//! TLS and bearer-token authentication on both listeners, with a
+//! certificate made at test time (rcgen): REST over HTTPS and gRPC over
+//! TLS serve a real request; a plain-text client is refused; requests
+//! without the token get 401 / UNAUTHENTICATED while the health endpoints
+//! stay open (unless configured closed); the relabeler's remote engine
+//! connects with a CA and a token; bad TLS or token files stop the server
+//! at start with the file named.
+
+mod support;
+
+use std::path::PathBuf;
+
+use plpp::api::proto as pb;
+use plpp::stereo::fake::FakeSettings;
+use support::*;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig};
+
+const TOKEN: &str = "s3cr3t-token-0123456789";
+
+struct Secrets {
+    _dir: tempfile::TempDir,
+    cert: PathBuf,
+    key: PathBuf,
+    tokens: PathBuf,
+    cert_pem: String,
+}
+
+fn secrets() -> Secrets {
+    let dir = tempfile::tempdir().unwrap();
+    let rcgen::CertifiedKey { cert, signing_key } =
+        rcgen::generate_simple_self_signed(vec!["localhost".to_string()]).unwrap();
+    let cert_pem = cert.pem();
+    let p = |n: &str| dir.path().join(n);
+    std::fs::write(p("cert.pem"), &cert_pem).unwrap();
+    std::fs::write(p("key.pem"), signing_key.serialize_pem()).unwrap();
+    // two tokens: rotation keeps the old one valid while clients move
+    std::fs::write(
+        p("tokens"),
+        format!("# rotated 15 Dec\nold-token-abcdefghijklmnop\n{TOKEN}\n"),
+    )
+    .unwrap();
+    Secrets {
+        cert: p("cert.pem"),
+        key: p("key.pem"),
+        tokens: p("tokens"),
+        cert_pem,
+        _dir: dir,
+    }
+}
+
+fn https_client(ca_pem: &str) -> reqwest::Client {
+    reqwest::Client::builder()
+        .add_root_certificate(reqwest::Certificate::from_pem(ca_pem.as_bytes()).unwrap())
+        .build()
+        .unwrap()
+}
+
+async fn tls_channel(port: u16, ca_pem: &str) -> Channel {
+    Channel::from_shared(format!("https://localhost:{port}"))
+        .unwrap()
+        .tls_config(ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca_pem)))
+        .unwrap()
+        .connect()
+        .await
+        .expect("TLS connect")
+}
+
+#[tokio::test]
+async fn both_listeners_serve_over_tls_and_refuse_plain_text() {
+    let s = secrets();
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.tls_cert = Some(s.cert.clone());
+        c.tls_key = Some(s.key.clone());
+    })
+    .await;
+    let http_port = server.http_addr.port();
+    let f = synthetic_frame_sized(320, 96);
+
+    // REST over HTTPS: health and a real estimate
+    let https = https_client(&s.cert_pem);
+    let base = format!("https://localhost:{http_port}");
+    let r = https.get(format!("{base}/readyz")).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let r = post_form(&https, &format!("{base}/v1/estimate"), form(&f, true, None)).await;
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+    // plain HTTP to the TLS port gets no HTTP answer
+    let plain = reqwest::Client::new()
+        .get(format!("http://localhost:{http_port}/readyz"))
+        .send()
+        .await;
+    assert!(plain.is_err(), "plain text served: {plain:?}");
+    // a client that does not trust the certificate fails the handshake
+    let untrusting = reqwest::Client::builder()
+        .tls_built_in_root_certs(false)
+        .build()
+        .unwrap()
+        .get(format!("{base}/readyz"))
+        .send()
+        .await;
+    assert!(untrusting.is_err());
+
+    // gRPC over TLS (ALPN h2)
+    let ch = tls_channel(server.grpc_addr.port(), &s.cert_pem).await;
+    let mut client = pb::plpp_client::PlppClient::new(ch).max_decoding_message_size(64 << 20);
+    let info = client
+        .get_model_info(pb::GetModelInfoRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(!info.name.is_empty());
+    let out = client
+        .estimate(estimate_request(&f, true))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(out.timings.is_some());
+    // a plain-text gRPC client cannot talk to it
+    let plain = pb::plpp_client::PlppClient::connect(format!("http://{}", server.grpc_addr))
+        .await
+        .map(|mut c| async move { c.get_model_info(pb::GetModelInfoRequest {}).await });
+    match plain {
+        Err(_) => {}
+        Ok(call) => assert!(call.await.is_err()),
+    }
+    server.shutdown();
+    server.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn requests_need_the_token_and_health_stays_open() {
+    let s = secrets();
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.auth_token_file = Some(s.tokens.clone());
+    })
+    .await;
+    let http = reqwest::Client::new();
+    let base = format!("http://{}", server.http_addr);
+    let f = synthetic_frame_sized(320, 96);
+
+    for (auth, want) in [
+        (None, "missing"),
+        (Some("Bearer wrong-token-0123456789"), "not accepted"),
+        (Some(TOKEN), "not a 'Bearer"),
+    ] {
+        let mut req = http.get(format!("{base}/v1/model"));
+        if let Some(a) = auth {
+            req = req.header("authorization", a);
+        }
+        let r = req.send().await.unwrap();
+        assert_eq!(r.status(), 401);
+        assert_eq!(r.headers()["www-authenticate"], "Bearer");
+        let body: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "UNAUTHENTICATED");
+        let msg = body["error"]["message"].as_str().unwrap();
+        assert!(msg.contains(want), "{msg}");
+    }
+    // refused before the body is read: an estimate without a token
+    let r = post_form(&http, &format!("{base}/v1/estimate"), form(&f, true, None)).await;
+    assert_eq!(r.status(), 401);
+    // metrics are not health: closed
+    let r = http.get(format!("{base}/metrics")).send().await.unwrap();
+    assert_eq!(r.status(), 401);
+    for path in ["/healthz", "/readyz"] {
+        let r = http.get(format!("{base}{path}")).send().await.unwrap();
+        assert_eq!(r.status(), 200, "{path}");
+    }
+    for token in [TOKEN, "old-token-abcdefghijklmnop"] {
+        let r = http
+            .post(format!("{base}/v1/estimate"))
+            .bearer_auth(token)
+            .multipart(form(&f, true, None))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status(), 200);
+    }
+    let m = http
+        .get(format!("{base}/metrics"))
+        .bearer_auth(TOKEN)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(metric(&m, "plpp_auth_refused_total{reason=\"missing\"}") >= 2.0);
+
+    // gRPC: UNAUTHENTICATED without the token, served with it, health open
+    let mut client = grpc_client(server.grpc_addr).await;
+    let e = client
+        .get_model_info(pb::GetModelInfoRequest {})
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated);
+    assert!(e.message().contains("missing"), "{}", e.message());
+    let mut req = tonic::Request::new(estimate_request(&f, true));
+    req.metadata_mut()
+        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
+    assert!(client.estimate(req).await.is_ok());
+    let ch = Channel::from_shared(format!("http://{}", server.grpc_addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let health = tonic_health::pb::health_client::HealthClient::new(ch)
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: String::new(),
+        })
+        .await;
+    assert!(health.is_ok(), "{health:?}");
+    server.shutdown();
+    server.wait().await.unwrap();
+
+    // health closed too when configured so
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.auth_token = Some(TOKEN.to_string());
+        c.auth_health_open = false;
+    })
+    .await;
+    let r = http
+        .get(format!("http://{}/readyz", server.http_addr))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 401);
+    server.shutdown();
+    server.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn the_relabelers_remote_engine_connects_with_a_ca_and_a_token() {
+    use plpp::relabel::remote::{Remote, RemoteSettings};
+    let s = secrets();
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.tls_cert = Some(s.cert.clone());
+        c.tls_key = Some(s.key.clone());
+        c.auth_token_file = Some(s.tokens.clone());
+    })
+    .await;
+    let addr = format!("https://localhost:{}", server.grpc_addr.port());
+    let settings = |ca: Option<PathBuf>, token: Option<&str>| RemoteSettings {
+        servers: vec![addr.clone()],
+        in_flight_per_server: 1,
+        deadline: std::time::Duration::from_secs(20),
+        max_backoff: std::time::Duration::from_secs(1),
+        tls_ca: ca,
+        token: token.map(str::to_string),
+    };
+    let ok = settings(Some(s.cert.clone()), Some(TOKEN));
+    let no_token = settings(Some(s.cert.clone()), None);
+    let no_ca = settings(None, Some(TOKEN));
+    // Remote::connect runs its own runtime: off this one's threads
+    let (ok, no_token, no_ca) = tokio::task::spawn_blocking(move || {
+        (
+            Remote::connect(ok).map(|r| r.model().name.clone()),
+            Remote::connect(no_token).err().map(|e| e.to_string()),
+            Remote::connect(no_ca).err().map(|e| e.to_string()),
+        )
+    })
+    .await
+    .unwrap();
+    assert!(!ok.unwrap().is_empty());
+    let no_token = no_token.expect("refused without a token");
+    assert!(no_token.contains("missing"), "{no_token}");
+    let no_ca = no_ca.expect("https without a CA is a usage error");
+    assert!(no_ca.contains("--server-ca"), "{no_ca}");
+    server.shutdown();
+    server.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn bad_tls_or_token_files_stop_the_start_naming_the_file() {
+    let s = secrets();
+    let dir = tempfile::tempdir().unwrap();
+    let garbage = dir.path().join("garbage.pem");
+    std::fs::write(&garbage, "not a certificate").unwrap();
+    let short = dir.path().join("short");
+    std::fs::write(&short, "abc\n").unwrap();
+    type Tweak<'a> = Box<dyn Fn(&mut plpp::server::Config) + 'a>;
+    let cases: Vec<(Tweak, String)> = vec![
+        (
+            Box::new(|c| {
+                c.tls_cert = Some(garbage.clone());
+                c.tls_key = Some(s.key.clone());
+            }),
+            "garbage.pem".into(),
+        ),
+        (
+            Box::new(|c| {
+                c.tls_cert = Some(s.cert.clone());
+                c.tls_key = Some(dir.path().join("absent.pem"));
+            }),
+            "absent.pem".into(),
+        ),
+        (
+            Box::new(|c| c.auth_token_file = Some(short.clone())),
+            "at least 16".into(),
+        ),
+    ];
+    for (tweak, want) in cases {
+        let mut c = plpp::server::Config::from_env();
+        c.grpc_addr = "127.0.0.1:0".parse().unwrap();
+        c.http_addr = "127.0.0.1:0".parse().unwrap();
+        tweak(&mut c);
+        let backend = Box::new(plpp::stereo::fake::FakeBackend::new(FakeSettings::default()));
+        let e = plpp::server::start_with(&c, backend)
+            .await
+            .err()
+            .expect("refused");
+        assert!(e.to_string().contains(&want), "{e}");
+    }
+}
