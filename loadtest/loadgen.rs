@@ -317,9 +317,26 @@ async fn send(s: &mut Sender, ctx: &Ctx, i: usize) -> String {
                     body.and_then(|b| b["error"]["code"].as_str().map(str::to_string))
                         .unwrap_or_else(|| format!("HTTP_{status}"))
                 }
-                Err(_) => "TRANSPORT".into(),
+                Err(e) => {
+                    transport_error(&e);
+                    "TRANSPORT".into()
+                }
             }
         }
+    }
+}
+
+/// Prints the first few transport errors (the rest are only counted).
+fn transport_error(e: &dyn std::error::Error) {
+    static SEEN: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    if SEEN.fetch_add(1, std::sync::atomic::Ordering::Relaxed) < 3 {
+        let mut msg = e.to_string();
+        let mut src = e.source();
+        while let Some(s) = src {
+            msg.push_str(&format!(": {s}"));
+            src = s.source();
+        }
+        eprintln!("transport error: {msg}");
     }
 }
 

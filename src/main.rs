@@ -2,6 +2,13 @@ use clap::Parser;
 
 mod cli;
 
+/// With `--features jemalloc`: jemalloc, whose background threads return
+/// freed pages to the system after bursts (glibc's per-thread arenas keep
+/// them).
+#[cfg(feature = "jemalloc")]
+#[global_allocator]
+static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
     init_logging(args.log_json);

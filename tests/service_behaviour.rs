@@ -630,3 +630,21 @@ async fn a_model_run_nobody_waits_for_stops_and_frees_the_model() {
     s.shutdown();
     s.wait().await.unwrap();
 }
+
+/// Refused before its body was read, a slow large upload still gets its
+/// 429: the server reads and drops the rest of the body instead of closing
+/// the connection under the client, whose kernel would then reset it.
+#[tokio::test]
+async fn an_early_refusal_reaches_a_client_still_uploading() {
+    let s = support::start_fake(Default::default(), |c| c.gdc_queue_capacity = 1).await;
+    let _held = s.engine.gdc.admit().unwrap();
+    let addr = s.http_addr;
+    let status = tokio::task::spawn_blocking(move || {
+        support::slow_upload_status(addr, "/v1/correct", "", 16 << 20)
+    })
+    .await
+    .unwrap();
+    assert_eq!(status, Ok(429));
+    s.shutdown();
+    s.wait().await.unwrap();
+}

@@ -154,9 +154,16 @@ async fn requests_need_the_token_and_health_stays_open() {
         let msg = body["error"]["message"].as_str().unwrap();
         assert!(msg.contains(want), "{msg}");
     }
-    // refused before the body is read: an estimate without a token
+    // refused before the body is read, and the refusal reaches a client
+    // still uploading a large body
     let r = post_form(&http, &format!("{base}/v1/estimate"), form(&f, true, None)).await;
     assert_eq!(r.status(), 401);
+    let addr = server.http_addr;
+    let status =
+        tokio::task::spawn_blocking(move || slow_upload_status(addr, "/v1/estimate", "", 16 << 20))
+            .await
+            .unwrap();
+    assert_eq!(status, Ok(401), "the 401 reaches a client still uploading");
     // metrics are not health: closed
     let r = http.get(format!("{base}/metrics")).send().await.unwrap();
     assert_eq!(r.status(), 401);

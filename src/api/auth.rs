@@ -137,11 +137,14 @@ impl Auth {
     }
 }
 
-/// What the layers need: the tokens and where refusals are counted.
+/// What the layers need: the tokens, where refusals are counted, and the
+/// bounds within which a refused body is read and dropped.
 #[derive(Clone)]
 pub struct Gate {
     pub auth: Arc<Auth>,
     pub metrics: Arc<Metrics>,
+    pub max_body_bytes: usize,
+    pub body_timeout: std::time::Duration,
 }
 
 impl Gate {
@@ -162,6 +165,13 @@ pub async fn rest_layer(State(gate): State<Gate>, req: Request, next: Next) -> R
     match gate.admit(&req) {
         Ok(()) => next.run(req).await,
         Err(r) => {
+            let (parts, body) = req.into_parts();
+            super::discard::in_background(
+                &parts.headers,
+                body,
+                gate.max_body_bytes,
+                gate.body_timeout,
+            );
             let mut resp = http_error(
                 StatusCode::UNAUTHORIZED,
                 "UNAUTHENTICATED",

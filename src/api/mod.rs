@@ -7,6 +7,7 @@
 pub mod artefact;
 pub mod auth;
 pub mod call;
+pub mod discard;
 pub mod error;
 pub mod grpc;
 pub mod grpc_convert;

@@ -100,11 +100,25 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         }
         Ok(d)
     });
+    // Refused: the body is dropped as it arrives, so that the client reads
+    // the refusal instead of a reset connection (see `discard`).
+    let body = if deadline.is_err() {
+        let (parts, body) = req.into_parts();
+        super::discard::in_background(&parts.headers, body, limit, state.settings.body_timeout);
+        futures_util::future::Either::Left(std::future::ready(Err(Error::Internal(
+            "refused before the body was read".into(),
+        ))))
+    } else {
+        futures_util::future::Either::Right(read_within(
+            state.settings.body_timeout,
+            parse(req, endpoint),
+        ))
+    };
     let (id, result) = call
         .run(
             &state,
             deadline,
-            read_within(state.settings.body_timeout, parse(req, endpoint)),
+            body,
             move |outcome| {
                 let payload = match kind {
                     Some(k) => Payload::Artefact(k, k.render(outcome)?),
@@ -242,6 +256,8 @@ pub fn router(state: State) -> Router {
     let gate = state.auth.clone().map(|auth| super::auth::Gate {
         auth,
         metrics: state.engine.metrics.clone(),
+        max_body_bytes: state.settings.max_message_bytes,
+        body_timeout: state.settings.body_timeout,
     });
     let router = Router::new()
         .route("/v1/estimate", post(estimate))

@@ -310,3 +310,47 @@ pub fn correct_form(f: &Frame, depth: &[u8]) -> reqwest::multipart::Form {
         .part("calib", Part::text(f.calib.clone()).file_name("c.txt"))
         .part("lidar", Part::bytes(f.velodyne.clone()).file_name("s.bin"))
 }
+
+/// POSTs a `body_len`-byte body to `path` from a plain TCP socket the way a
+/// slow uploader does: the headers and a first chunk, a pause in which the
+/// server has answered (or not), then the rest; only then reads the
+/// answer. The status line's code, or what broke (a server that closes
+/// the connection under an unread upload makes the kernel reset it, and
+/// the answer is lost).
+pub fn slow_upload_status(
+    addr: std::net::SocketAddr,
+    path: &str,
+    extra_headers: &str,
+    body_len: usize,
+) -> Result<u16, String> {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).map_err(|e| e.to_string())?;
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let head = format!(
+        "POST {path} HTTP/1.1\r\nhost: test\r\ncontent-type: multipart/form-data; boundary=b\r\ncontent-length: {body_len}\r\n{extra_headers}\r\n"
+    );
+    s.write_all(head.as_bytes())
+        .map_err(|e| format!("headers: {e}"))?;
+    let chunk = vec![b'x'; 256 << 10];
+    let mut sent = 0;
+    let mut first = true;
+    while sent < body_len {
+        let n = chunk.len().min(body_len - sent);
+        s.write_all(&chunk[..n])
+            .map_err(|e| format!("body at {sent} bytes: {e}"))?;
+        sent += n;
+        if first {
+            std::thread::sleep(Duration::from_millis(300));
+            first = false;
+        }
+    }
+    let mut buf = [0u8; 64];
+    let n = s
+        .read(&mut buf)
+        .map_err(|e| format!("reading the answer: {e}"))?;
+    let line = String::from_utf8_lossy(&buf[..n]).to_string();
+    line.split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .ok_or_else(|| format!("no status line: {line:?}"))
+}
