@@ -2,9 +2,10 @@ use clap::Parser;
 
 mod cli;
 
-/// With `--features jemalloc`: jemalloc, whose background threads return
-/// freed pages to the system after bursts (glibc's per-thread arenas keep
-/// them).
+/// jemalloc (the default feature `jemalloc`), whose background threads
+/// return freed pages to the system after a burst; glibc's per-thread
+/// arenas keep them (docs/service.md, Memory). Only the Rust heap: the
+/// runtime libraries (ONNX Runtime, OpenVINO) keep their own allocators.
 #[cfg(feature = "jemalloc")]
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;

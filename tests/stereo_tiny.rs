@@ -226,6 +226,28 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     let alone = f32.infer(&[pb]).unwrap().remove(0);
     let again = f32.infer(&[pa, pb]).unwrap().remove(1);
     assert_eq!(alone, again);
+    // two streams: the batch's pairs run as concurrent batch-1 requests,
+    // with the answers of the one-stream batch, in order (three pairs: a
+    // full round of two, then one)
+    let mut streams = plpp::stereo::BackendFlags {
+        ov_streams: 2,
+        ..openvino(Precision::F32)
+    }
+    .load(&support::tiny_model())
+    .unwrap();
+    let one_stream = f32.infer(&[pa, pb, pa]).unwrap();
+    let two_streams = streams.infer(&[pa, pb, pa]).unwrap();
+    assert_eq!(two_streams.len(), 3);
+    for (x, y) in one_stream.iter().zip(&two_streams) {
+        assert_eq!((x.width, x.height), (y.width, y.height));
+        let worst = x
+            .data
+            .iter()
+            .zip(&y.data)
+            .map(|(a, b)| ((a - b) / b).abs())
+            .fold(0f32, f32::max);
+        assert!(worst < 1e-5, "two streams vs one: {worst}");
+    }
     // the contract check refuses the model without its metadata
     let e = openvino(Precision::F32)
         .load(&support::root().join("tests/data/tiny_missing_metadata.onnx"))

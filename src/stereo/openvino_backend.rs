@@ -115,7 +115,9 @@ fn ov_err(path: &Path, what: &str, e: impl std::fmt::Display) -> Error {
 struct Compiled {
     /// `[n, height, width]` of the padded batch.
     shape: [usize; 3],
-    request: openvino::InferRequest,
+    /// One request a stream for batch-1 shapes (a batch of several pairs
+    /// then runs as that many requests at once), else one.
+    requests: Vec<openvino::InferRequest>,
     // The request runs on the compiled model: keep it alive beside it.
     _model: openvino::CompiledModel,
 }
@@ -127,6 +129,9 @@ pub struct OpenVinoBackend {
     info: ModelInfo,
     backend: BackendInfo,
     compiled: Vec<Compiled>,
+    /// Executor streams: with more than one, the pairs of a batch run as
+    /// concurrent batch-1 requests instead of one batch-N request.
+    streams: usize,
 }
 
 impl OpenVinoBackend {
@@ -180,6 +185,7 @@ impl OpenVinoBackend {
                 precision: config.precision.label().into(),
             },
             compiled: Vec::new(),
+            streams: config.streams.max(1),
             info,
         };
         let t0 = Instant::now();
@@ -217,15 +223,20 @@ impl OpenVinoBackend {
             .core
             .compile_model(&model, DeviceType::CPU)
             .map_err(|e| err("compile", e))?;
-        let request = compiled
-            .create_infer_request()
-            .map_err(|e| err("infer request", e))?;
+        let n_requests = if n == 1 { self.streams } else { 1 };
+        let requests = (0..n_requests)
+            .map(|_| {
+                compiled
+                    .create_infer_request()
+                    .map_err(|e| err("infer request", e))
+            })
+            .collect::<Result<Vec<_>>>()?;
         if self.compiled.len() >= MAX_SHAPES {
             self.compiled.remove(0);
         }
         self.compiled.push(Compiled {
             shape,
-            request,
+            requests,
             _model: compiled,
         });
         Ok(self.compiled.len() - 1)
@@ -262,35 +273,71 @@ impl StereoBackend for OpenVinoBackend {
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.info)?;
-        let i = self.compiled_for([batch.n, batch.height, batch.width])?;
+        // Several streams: one batch-1 request a pair, run at once.
+        let per_pair = self.streams > 1 && batch.n > 1;
+        let n = if per_pair { 1 } else { batch.n };
+        let i = self.compiled_for([n, batch.height, batch.width])?;
         let t_compile = t0.elapsed();
         let path = self.path.clone();
-        let image = [batch.n, 3, batch.height, batch.width];
-        let left = tensor(&path, ElementType::U8, &image, &batch.left)?;
-        let right = tensor(&path, ElementType::U8, &image, &batch.right)?;
-        let fb_bytes: Vec<u8> = batch.fb.iter().flat_map(|v| v.to_le_bytes()).collect();
-        let fb = tensor(&path, ElementType::F32, &[batch.n], &fb_bytes)?;
-        let req = &mut self.compiled[i].request;
         let err = |what: &str, e: openvino::InferenceError| ov_err(&path, what, e);
-        req.set_tensor("left", &left)
-            .map_err(|e| err("input left", e))?;
-        req.set_tensor("right", &right)
-            .map_err(|e| err("input right", e))?;
-        req.set_tensor("fb", &fb).map_err(|e| err("input fb", e))?;
+        let plane = 3 * batch.height * batch.width;
+        let image = [n, 3, batch.height, batch.width];
+        let requests = &mut self.compiled[i].requests;
         let t_run = Instant::now();
-        req.infer().map_err(|e| err("run", e))?;
+        let mut data: Vec<f32> = Vec::with_capacity(batch.n * batch.height * batch.width);
+        // Items [k, k + n) go to request j; with per_pair, a round of up to
+        // `streams` pairs runs at once, then the next round.
+        let mut k = 0;
+        while k < batch.n {
+            let round = if per_pair {
+                requests.len().min(batch.n - k)
+            } else {
+                1
+            };
+            for (j, req) in requests.iter_mut().take(round).enumerate() {
+                let item = k + j * n;
+                let left = tensor(
+                    &path,
+                    ElementType::U8,
+                    &image,
+                    &batch.left[item * plane..(item + n) * plane],
+                )?;
+                let right = tensor(
+                    &path,
+                    ElementType::U8,
+                    &image,
+                    &batch.right[item * plane..(item + n) * plane],
+                )?;
+                let fb_bytes: Vec<u8> = batch.fb[item..item + n]
+                    .iter()
+                    .flat_map(|v| v.to_le_bytes())
+                    .collect();
+                let fb = tensor(&path, ElementType::F32, &[n], &fb_bytes)?;
+                req.set_tensor("left", &left)
+                    .map_err(|e| err("input left", e))?;
+                req.set_tensor("right", &right)
+                    .map_err(|e| err("input right", e))?;
+                req.set_tensor("fb", &fb).map_err(|e| err("input fb", e))?;
+                req.infer_async().map_err(|e| err("run", e))?;
+            }
+            for req in requests.iter_mut().take(round) {
+                req.wait(WAIT_MS).map_err(|e| err("run", e))?;
+                let out = req
+                    .get_tensor("depth")
+                    .map_err(|e| err("output depth", e))?;
+                let raw = out.get_raw_data().map_err(|e| err("output depth", e))?;
+                data.extend(
+                    raw.chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+                );
+            }
+            k += round * n;
+        }
         let run = t_run.elapsed();
-        let out = req
-            .get_tensor("depth")
-            .map_err(|e| err("output depth", e))?;
-        let raw = out.get_raw_data().map_err(|e| err("output depth", e))?;
-        let data: Vec<f32> = raw
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
         let maps = crop_batch(&data, batch.width, batch.height, &batch.sizes)?;
         debug!(
             n = batch.n,
+            concurrent = per_pair,
             prepare_ms = t_compile.as_secs_f64() * 1e3,
             run_ms = run.as_secs_f64() * 1e3,
             "stereo batch (OpenVINO)"
@@ -298,3 +345,7 @@ impl StereoBackend for OpenVinoBackend {
         Ok(maps)
     }
 }
+
+/// The longest wait for a started request (ms): far beyond any run; a
+/// request that takes longer fails its batch.
+const WAIT_MS: i64 = 3_600_000;
