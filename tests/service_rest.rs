@@ -260,10 +260,14 @@ async fn health_ready_metrics_and_openapi() {
                 && content.get("multipart/form-data").is_some(),
             "{p}: {content}"
         );
-        for code in ["200", "400", "408", "429", "500", "504"] {
+        for code in ["200", "400", "401", "408", "429", "500", "504"] {
             assert!(post["responses"].get(code).is_some(), "{p}: no {code}");
         }
     }
+    assert_eq!(
+        doc["components"]["securitySchemes"]["bearer"]["scheme"],
+        "bearer"
+    );
     let model: Value = reqwest::get(format!("{base}/v1/model"))
         .await
         .unwrap()

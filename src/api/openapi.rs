@@ -139,5 +139,19 @@ pub fn document() -> utoipa::openapi::OpenApi {
                 .insert(name.to_string(), RefOr::T(schema_of(&v)));
         }
     }
+    // Servers started with --auth-token-file want `authorization: Bearer`
+    // on every route but the health ones (401 otherwise).
+    use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+    components.add_security_scheme(
+        "bearer",
+        SecurityScheme::Http(
+            HttpBuilder::new()
+                .scheme(HttpAuthScheme::Bearer)
+                .description(Some(
+                    "only when the server runs with --auth-token-file or PLPP_AUTH_TOKEN",
+                ))
+                .build(),
+        ),
+    );
     doc
 }

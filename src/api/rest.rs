@@ -166,6 +166,7 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
                  content((super::rest_body::EstimateJson = "application/json"), (super::openapi::EstimateForm = "multipart/form-data"))),
     responses((status = 200, description = "statistics, timings, base64 payloads (or the artefact)"),
               (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
+              (status = 401, body = super::openapi::ErrorEnvelope, description = "authentication on, no valid bearer token"),
               (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
               (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn estimate(
@@ -183,6 +184,7 @@ async fn estimate(
                  content((super::rest_body::CorrectJson = "application/json"), (super::openapi::CorrectForm = "multipart/form-data"))),
     responses((status = 200, description = "corrected depth, statistics, timings"),
               (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
+              (status = 401, body = super::openapi::ErrorEnvelope, description = "authentication on, no valid bearer token"),
               (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
               (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn correct(
