@@ -9,6 +9,7 @@
 mod support;
 
 use std::path::PathBuf;
+use std::time::Duration;
 
 use plpp::api::proto as pb;
 use plpp::stereo::fake::FakeSettings;
@@ -230,6 +231,44 @@ async fn requests_need_the_token_and_health_stays_open() {
         .await
         .unwrap();
     assert_eq!(r.status(), 401);
+    server.shutdown();
+    server.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn a_rotated_token_file_takes_effect_without_a_restart() {
+    let s = secrets();
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.auth_token_file = Some(s.tokens.clone());
+        c.auth_reload_s = 1;
+    })
+    .await;
+    let http = reqwest::Client::new();
+    let url = format!("http://{}/v1/model", server.http_addr);
+    let status = |token: &'static str| {
+        let req = http.get(&url).bearer_auth(token);
+        async move { req.send().await.unwrap().status().as_u16() }
+    };
+    assert_eq!(status(TOKEN).await, 200);
+    let new = "rotated-token-0123456789";
+    // written aside and renamed in, as a secret volume swaps its files
+    let aside = s.tokens.with_extension("new");
+    std::fs::write(&aside, format!("{new}\n")).unwrap();
+    std::fs::rename(&aside, &s.tokens).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while status(new).await != 200 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the new token was not accepted within 10 s"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert_eq!(status(TOKEN).await, 401, "the removed token is refused");
+    // a bad file is refused and the tokens in use stay
+    std::fs::write(&aside, "short\n").unwrap();
+    std::fs::rename(&aside, &s.tokens).unwrap();
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    assert_eq!(status(new).await, 200);
     server.shutdown();
     server.wait().await.unwrap();
 }

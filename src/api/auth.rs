@@ -3,10 +3,14 @@
 //! is removed) or from an environment variable. A request must carry
 //! `authorization: Bearer <token>`; the health endpoints (REST `/healthz`,
 //! `/readyz`; the gRPC health service) stay open unless configured not
-//! to, so that orchestrator probes need no secret.
+//! to, so that orchestrator probes need no secret. A token file is read
+//! again when it changes (a Kubernetes secret volume swaps it in place):
+//! tokens rotate without a restart, and a bad new file keeps the old
+//! tokens (logged).
 
-use std::path::Path;
-use std::sync::Arc;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, SystemTime};
 
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
@@ -25,8 +29,54 @@ pub const MIN_TOKEN_LEN: usize = 16;
 /// The accepted tokens and which paths need none.
 #[derive(Debug)]
 pub struct Auth {
-    tokens: Vec<Vec<u8>>,
+    tokens: RwLock<Vec<Vec<u8>>>,
     health_open: bool,
+    /// The file the tokens come from, and its modification time and size
+    /// when last read.
+    file: Option<(PathBuf, RwLock<Stamp>)>,
+}
+
+/// A file's modification time and size: a change in either means re-read.
+type Stamp = (Option<SystemTime>, u64);
+
+fn stamp(path: &Path) -> Stamp {
+    std::fs::metadata(path)
+        .map(|m| (m.modified().ok(), m.len()))
+        .unwrap_or((None, 0))
+}
+
+fn parse_tokens(source: &str, text: &str) -> Result<Vec<Vec<u8>>> {
+    let tokens: Vec<Vec<u8>> = text
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        .map(|l| l.as_bytes().to_vec())
+        .collect();
+    if tokens.is_empty() {
+        return Err(Error::invalid(source, "no token (one a line)"));
+    }
+    if let Some(t) = tokens.iter().find(|t| t.len() < MIN_TOKEN_LEN) {
+        return Err(Error::invalid(
+            source,
+            format!(
+                "a token of {} bytes: each must have at least {MIN_TOKEN_LEN}",
+                t.len()
+            ),
+        ));
+    }
+    if let Some(t) = tokens
+        .iter()
+        .find(|t| !t.iter().all(|b| b.is_ascii_graphic()))
+    {
+        return Err(Error::invalid(
+            source,
+            format!(
+                "a token of {} bytes with a character that is not printable ASCII",
+                t.len()
+            ),
+        ));
+    }
+    Ok(tokens)
 }
 
 /// Why a request was refused.
@@ -59,46 +109,60 @@ impl Auth {
     /// Tokens from `text`, one a line (blank lines and `#` comments
     /// skipped); `source` names where they came from in errors.
     pub fn from_text(source: &str, text: &str, health_open: bool) -> Result<Self> {
-        let tokens: Vec<Vec<u8>> = text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty() && !l.starts_with('#'))
-            .map(|l| l.as_bytes().to_vec())
-            .collect();
-        if tokens.is_empty() {
-            return Err(Error::invalid(source, "no token (one a line)"));
-        }
-        if let Some(t) = tokens.iter().find(|t| t.len() < MIN_TOKEN_LEN) {
-            return Err(Error::invalid(
-                source,
-                format!(
-                    "a token of {} bytes: each must have at least {MIN_TOKEN_LEN}",
-                    t.len()
-                ),
-            ));
-        }
-        if let Some(t) = tokens
-            .iter()
-            .find(|t| !t.iter().all(|b| b.is_ascii_graphic()))
-        {
-            return Err(Error::invalid(
-                source,
-                format!(
-                    "a token of {} bytes with a character that is not printable ASCII",
-                    t.len()
-                ),
-            ));
-        }
         Ok(Auth {
-            tokens,
+            tokens: RwLock::new(parse_tokens(source, text)?),
             health_open,
+            file: None,
         })
     }
 
-    /// Tokens from a file.
+    /// Tokens from a file, read again by [`Auth::reload`] when it changes.
     pub fn from_file(path: &Path, health_open: bool) -> Result<Self> {
+        let seen = stamp(path);
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        Auth::from_text(&path.display().to_string(), &text, health_open)
+        Ok(Auth {
+            tokens: RwLock::new(parse_tokens(&path.display().to_string(), &text)?),
+            health_open,
+            file: Some((path.to_path_buf(), RwLock::new(seen))),
+        })
+    }
+
+    /// Reads the token file again if its modification time or size
+    /// changed. `Ok(true)`: new tokens in use; an error leaves the old ones.
+    pub fn reload(&self) -> Result<bool> {
+        let Some((path, seen)) = &self.file else {
+            return Ok(false);
+        };
+        let now = stamp(path);
+        if *seen.read().unwrap_or_else(|p| p.into_inner()) == now {
+            return Ok(false);
+        }
+        *seen.write().unwrap_or_else(|p| p.into_inner()) = now;
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let tokens = parse_tokens(&path.display().to_string(), &text)?;
+        *self.tokens.write().unwrap_or_else(|p| p.into_inner()) = tokens;
+        Ok(true)
+    }
+
+    /// Polls the token file every `every` while `self` lives.
+    pub fn watch(self: &Arc<Self>, every: Duration) {
+        if self.file.is_none() {
+            return;
+        }
+        let weak = Arc::downgrade(self);
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(every).await;
+                let Some(auth) = weak.upgrade() else { return };
+                match auth.reload() {
+                    Ok(true) => tracing::info!("authentication: token file read again"),
+                    Ok(false) => {}
+                    Err(e) => {
+                        warn!(error = %e, "authentication: token file not read again; the previous tokens stay")
+                    }
+                }
+            }
+        });
     }
 
     /// Whether `path` (REST route or gRPC method path) is served without a
@@ -126,7 +190,7 @@ impl Auth {
             return Err(Refusal::Malformed);
         };
         let mut ok = subtle::Choice::from(0);
-        for t in &self.tokens {
+        for t in self.tokens.read().unwrap_or_else(|p| p.into_inner()).iter() {
             ok |= t.as_slice().ct_eq(token);
         }
         if bool::from(ok) {
@@ -241,5 +305,35 @@ mod tests {
         assert!(empty.contains("no token"), "{empty}");
         let spaced = Auth::from_text("f", "0123456789 abcdef", true).unwrap_err();
         assert!(spaced.to_string().contains("printable"), "{spaced}");
+    }
+
+    #[test]
+    fn a_changed_token_file_is_read_again_and_a_bad_one_keeps_the_old_tokens() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tokens");
+        let write = |text: &str, secs: u64| {
+            std::fs::write(&path, text).unwrap();
+            // mtime set explicitly: two writes within a second can share it
+            let f = std::fs::File::options().write(true).open(&path).unwrap();
+            f.set_modified(SystemTime::UNIX_EPOCH + Duration::from_secs(secs))
+                .unwrap();
+        };
+        write("first-token-0123456789\n", 1_000);
+        let a = Auth::from_file(&path, true).unwrap();
+        assert!(!a.reload().unwrap(), "unchanged");
+        assert!(a.check(&headers("Bearer first-token-0123456789")).is_ok());
+        write("second-token-0123456789\n", 2_000);
+        assert!(a.reload().unwrap(), "changed");
+        assert_eq!(
+            a.check(&headers("Bearer first-token-0123456789")),
+            Err(Refusal::Wrong)
+        );
+        assert!(a.check(&headers("Bearer second-token-0123456789")).is_ok());
+        write("short\n", 3_000);
+        assert!(a.reload().unwrap_err().to_string().contains("at least 16"));
+        assert!(
+            a.check(&headers("Bearer second-token-0123456789")).is_ok(),
+            "a bad file keeps the tokens in use"
+        );
     }
 }

@@ -95,6 +95,10 @@ pub struct Config {
     /// is easier to leak than a mounted secret).
     #[arg(long, env = "PLPP_AUTH_TOKEN", hide_env_values = true)]
     pub auth_token: Option<String>,
+    /// How often the token file is checked for changes (s); a changed
+    /// file's tokens replace the old ones without a restart.
+    #[arg(long, env = "PLPP_AUTH_RELOAD_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub auth_reload_s: u64,
     /// With authentication on, keep `/healthz`, `/readyz` and the gRPC
     /// health service open (orchestrator probes carry no token).
     #[arg(long, env = "PLPP_AUTH_HEALTH_OPEN", default_value_t = true, action = clap::ArgAction::Set)]

@@ -94,6 +94,9 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
 pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Result<RunningServer> {
     let tls = config.tls()?;
     let auth = config.auth()?;
+    if let Some(a) = &auth {
+        a.watch(Duration::from_secs(config.auth_reload_s));
+    }
     let metrics = Arc::new(Metrics::new());
     let settings = BatchSettings {
         max_batch_size: config.max_batch_size,
