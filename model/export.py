@@ -232,6 +232,10 @@ def main():
             e = mp.metadata_props.add()
             e.key, e.value = k, v
         mp.producer_name = "plpp model/export.py"
+        if getattr(args, "conv2d", False):
+            # exact; keeps OpenVINO's bf16 within the accuracy gate (model/center_cost.py)
+            from center_cost import center
+            mp = center(mp)
         onnx.checker.check_model(mp)
 
         # parity check on a real KITTI crop (random pattern if no KITTI data)

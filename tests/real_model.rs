@@ -135,11 +135,12 @@ async fn psmnet_on_one_frame_matches_reference_and_lidar() {
 }
 
 /// The default model on OpenVINO bf16 against the committed reference map
-/// of this model file (made by ONNX Runtime fp32's twin, model/eval.py).
+/// of this model file (made by ONNX Runtime fp32's twin, model/eval.py,
+/// before the cost centring, which moves fp32 depth by under 1e-6).
 /// Bounds from `examples/backend_gate.rs` on the 40 public frames: the
-/// bf16 maps differ from ONNX Runtime fp32 by a median 6.9e-4 and a 99th
-/// percentile 2.1e-2 (relative); the test allows about 2.5 times that for
-/// the spread between frames.
+/// bf16 maps differ from ONNX Runtime fp32 by a median 5.3e-4 (6.9e-4
+/// before centring) and a 99th percentile 2.1e-2 (relative); the test
+/// allows about 2.5 times that for the spread between frames.
 #[test]
 fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
     let test = "psmnet_on_openvino_bf16_stays_near_the_reference_map";

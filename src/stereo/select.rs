@@ -3,10 +3,11 @@
 //! computes bf16 natively and the library loads, else ONNX Runtime fp32),
 //! which logs one line saying what it chose and why.
 //!
-//! The default is ONNX Runtime fp32, not `auto`: a default must pass the
-//! accuracy gate (every 10 m bin's median error within 1% of ONNX Runtime
-//! fp32 at 0-50 m, 2% beyond, `examples/backend_gate.rs`), and bf16 does not
-//! at 40-50 m (model/README.md). `--backend auto` is the opt-in.
+//! The default is `auto`: a default must pass the accuracy gate (every
+//! 10 m bin's median error within 1% of ONNX Runtime fp32 at 0-50 m, 2%
+//! beyond, `examples/backend_gate.rs`), and the default model in bf16 does
+//! (model/README.md). The gate belongs to a model: another model file should
+//! be checked with the same example before it runs in bf16.
 
 use std::path::{Path, PathBuf};
 
@@ -34,10 +35,9 @@ pub enum BackendChoice {
 /// Stereo backend flags, each also a `PLPP_*` variable.
 #[derive(Args, Clone, Debug)]
 pub struct BackendFlags {
-    /// Stereo runtime: ort, openvino, or auto (OpenVINO bf16 where the CPU
-    /// has AMX or AVX-512 BF16, about 4x faster, outside the accuracy gate
-    /// at 40-50 m: model/README.md).
-    #[arg(long, env = "PLPP_BACKEND", value_enum, default_value_t = BackendChoice::Ort)]
+    /// Stereo runtime: auto (OpenVINO bf16 where the CPU has AMX or AVX-512
+    /// BF16 and the library loads, else ONNX Runtime fp32), openvino or ort.
+    #[arg(long, env = "PLPP_BACKEND", value_enum, default_value_t = BackendChoice::Auto)]
     pub backend: BackendChoice,
     /// OpenVINO inference precision [default: bf16 where the CPU computes it natively, else f32].
     #[arg(long, env = "PLPP_PRECISION", value_enum)]
@@ -63,7 +63,7 @@ pub struct BackendFlags {
 impl Default for BackendFlags {
     fn default() -> Self {
         BackendFlags {
-            backend: BackendChoice::Ort,
+            backend: BackendChoice::Auto,
             precision: None,
             ov_streams: 1,
             intra_op_threads: 0,
