@@ -179,6 +179,29 @@ fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
     assert!(median <= 2e-3 && p99 <= 5e-2, "median {median}, p99 {p99}");
 }
 
+/// `auto` runs the default model on OpenVINO bf16 where the CPU computes
+/// bf16: the model records its passed gate in its metadata.
+#[test]
+fn auto_chooses_openvino_bf16_for_the_default_model() {
+    let test = "auto_chooses_openvino_bf16_for_the_default_model";
+    if !support::openvino(test) {
+        return;
+    }
+    let model = plpp::stereo::BackendFlags::default()
+        .load(&plpp::stereo::resolve_model_path(None))
+        .expect("the default model loads");
+    let b = model.backend();
+    if plpp::stereo::openvino_backend::cpu_has_bf16() {
+        assert_eq!(
+            (b.backend.as_str(), b.precision.as_str()),
+            ("openvino", "bf16"),
+            "{b:?}"
+        );
+    } else {
+        assert_eq!(b.backend, "ort", "{b:?}");
+    }
+}
+
 #[test]
 fn an_onnx_runtime_run_stops_when_asked() {
     let test = "an_onnx_runtime_run_stops_when_asked";

@@ -287,9 +287,15 @@ fn auto_backend_says_what_it_chose_and_falls_back_without_openvino() {
         "{log}"
     );
     if support::openvino(test) {
+        // the tiny model records no bf16 gate: fp32, saying why (the default
+        // model, which does, is chosen for OpenVINO in tests/real_model.rs)
         let log = run(None);
+        assert!(
+            log.contains("stereo backend: ONNX Runtime fp32 (auto)"),
+            "{log}"
+        );
         if plpp::stereo::openvino_backend::cpu_has_bf16() {
-            assert!(log.contains("stereo backend: OpenVINO"), "{log}");
+            assert!(log.contains(plpp::stereo::BF16_GATE_KEY), "{log}");
         } else {
             assert!(log.contains("neither AMX nor AVX-512 BF16"), "{log}");
         }

@@ -28,7 +28,7 @@ pub use onnxruntime::OrtBackend;
 pub use openvino_backend::{OpenVinoBackend, Precision};
 pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
 pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
-pub use select::{BackendChoice, BackendFlags};
+pub use select::{BackendChoice, BackendFlags, BF16_GATE_KEY};
 
 /// The built-in default model, relative to the crate root.
 pub const DEFAULT_MODEL: &str = "models/psmnet_kitti2015.onnx";

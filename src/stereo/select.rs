@@ -6,8 +6,9 @@
 //! The default is `auto`: a default must pass the accuracy gate (every
 //! 10 m bin's median error within 1% of ONNX Runtime fp32 at 0-50 m, 2%
 //! beyond, `examples/backend_gate.rs`), and the default model in bf16 does
-//! (model/README.md). The gate belongs to a model: another model file should
-//! be checked with the same example before it runs in bf16.
+//! (model/README.md). The gate belongs to a model file, so `auto` runs bf16
+//! only for a model whose metadata records it passed ([`BF16_GATE_KEY`]);
+//! any other model gets ONNX Runtime fp32, with the reason logged.
 
 use std::path::{Path, PathBuf};
 
@@ -21,6 +22,10 @@ use super::openvino_backend::{
 };
 use super::runtime::{plpp_cache, ExecutionProvider, OptLevel, SessionConfig};
 use crate::error::Result;
+
+/// The ONNX metadata key that records a passed bf16 accuracy gate (its
+/// value says where and by how much); `auto` needs it to choose bf16.
+pub const BF16_GATE_KEY: &str = "bf16_gate";
 
 /// The stereo runtime.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -117,6 +122,12 @@ impl BackendFlags {
             Some("this CPU has neither AMX nor AVX-512 BF16".to_string())
         } else if let Err(e) = library_path() {
             Some(e.to_string())
+        } else if self.precision.unwrap_or(Precision::Bf16) == Precision::Bf16
+            && !bf16_gate_passed(path)
+        {
+            Some(format!(
+                "the model's metadata records no passed bf16 accuracy gate (key {BF16_GATE_KEY}; examples/backend_gate.rs measures it)"
+            ))
         } else {
             let mut ov = self.openvino();
             ov.precision = self.precision.unwrap_or(Precision::Bf16);
@@ -125,7 +136,7 @@ impl BackendFlags {
                     info!(
                         backend = "openvino",
                         precision = ?ov.precision,
-                        "stereo backend: OpenVINO (auto: the CPU computes bf16 natively and the library loaded)"
+                        "stereo backend: OpenVINO (auto: the CPU computes bf16 natively, the library loaded and the model records a passed bf16 gate)"
                     );
                     return Ok(Box::new(b));
                 }
@@ -139,4 +150,12 @@ impl BackendFlags {
         info!(backend = "ort", %reason, "stereo backend: ONNX Runtime fp32 (auto)");
         Ok(Box::new(OrtBackend::load(path, &self.session())?))
     }
+}
+
+/// Whether the model at `path` records a passed bf16 gate (an unreadable
+/// file answers no: loading it reports the error).
+fn bf16_gate_passed(path: &Path) -> bool {
+    super::onnx_metadata::read(path)
+        .map(|m| m.get(BF16_GATE_KEY).is_some_and(|v| v.starts_with("met")))
+        .unwrap_or(false)
 }
