@@ -78,29 +78,20 @@ def is_centred(model: onnx.ModelProto) -> bool:
 
 
 def parity(before: Path, after: Path, kitti: Path, frame: str) -> np.ndarray:
-    import onnxruntime as ort
+    """Relative fp32 depth change from `before` to `after` on one input."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from plpp_models import kitti as k
+    from plpp_models.parity import kitti_sample, ort_session, random_sample, rel_err
 
     if (kitti / "image_2" / f"{frame}.png").exists():
-        L, R = (k.read_rgb(kitti / d / f"{frame}.png") for d in ("image_2", "image_3"))
-        fu, b = k.focal_baseline(k.read_calib(kitti / "calib" / f"{frame}.txt"))
-        h, w = L.shape[1:]
-        H, W = max(384, k.round_up(h, 16)), max(1248, k.round_up(w, 16))
-        L, R = k.pad_top_right(L, H, W)[None], k.pad_top_right(R, H, W)[None]
-        print(f"parity on KITTI {kitti.name}/{frame} {W}x{H}", file=sys.stderr)
+        # the server's size for KITTI frames: 384 x 1248 (model/README.md)
+        left, right, fb = kitti_sample(kitti, frame, 384, 1248)
+        print(f"parity on KITTI {kitti.name}/{frame} 1248x384", file=sys.stderr)
     else:
-        rng = np.random.default_rng(1)
-        L = rng.integers(0, 256, (1, 3, 256, 512), dtype=np.uint8)
-        R = np.roll(L, -8, axis=3)
-        fu, b = 721.0, 0.54
+        left, right, fb = random_sample(256, 512, seed=1)
         print(f"parity on a random 512x256 pair (KITTI not found at {kitti})", file=sys.stderr)
-    feeds = {"left": L, "right": R, "fb": np.array([fu * b], np.float32)}
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = 2
-    d0, d1 = (ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"]).run(["depth"], feeds)[0]
-              for p in (before, after))
-    return np.abs(d1.astype(np.float64) - d0) / np.maximum(d0, 1e-6)
+    feeds = {"left": left, "right": right, "fb": fb}
+    d0, d1 = (ort_session(p).run(["depth"], feeds)[0] for p in (before, after))
+    return rel_err(d1, d0)
 
 
 def main():

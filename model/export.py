@@ -31,7 +31,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plpp_models import kitti, psmnet, tiny, weights  # noqa: E402
+from plpp_models import psmnet, tiny, weights  # noqa: E402
+from plpp_models.parity import kitti_sample, ort_session, random_sample, rel_err  # noqa: E402
 
 DEPTH_MIN = 1.0
 DEPTH_MAX = 400.0
@@ -100,25 +101,6 @@ def build(args):
     return model, meta
 
 
-def kitti_sample(root: Path, fid: str, H: int, W: int):
-    """A real KITTI pair cut/padded to H x W (bottom-left crop, pad top/right)."""
-    L = kitti.read_rgb(root / "image_2" / f"{fid}.png")
-    R = kitti.read_rgb(root / "image_3" / f"{fid}.png")
-    fu, b = kitti.focal_baseline(kitti.read_calib(root / "calib" / f"{fid}.txt"))
-    h, w = L.shape[1:]
-    L, R = L[:, max(0, h - H):, :W], R[:, max(0, h - H):, :W]
-    L = kitti.pad_top_right(L, H, W)
-    R = kitti.pad_top_right(R, H, W)
-    return L[None], R[None], np.array([fu * b], np.float32)
-
-
-def random_sample(H, W, seed=0):
-    rng = np.random.default_rng(seed)
-    L = rng.integers(0, 256, (1, 3, H, W), dtype=np.uint8)
-    R = np.roll(L, -8, axis=3)
-    return L, R, np.array([380.0], np.float32)
-
-
 def to_fp16_initializers(model_proto):
     """Store float32 initialisers (>= 16 elements) as float16 + a Cast to float32."""
     import onnx
@@ -140,18 +122,6 @@ def to_fp16_initializers(model_proto):
     del g.node[:]
     g.node.extend(casts + nodes)
     return model_proto
-
-
-def ort_session(path, threads=2):
-    import onnxruntime as ort
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-
-
-def rel_err(a, b):
-    return np.abs(a.astype(np.float64) - b) / np.maximum(np.abs(b.astype(np.float64)), 1e-12)
 
 
 def main():

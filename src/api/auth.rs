@@ -79,6 +79,11 @@ fn parse_tokens(source: &str, text: &str) -> Result<Vec<Vec<u8>>> {
     Ok(tokens)
 }
 
+fn read_tokens(path: &Path) -> Result<Vec<Vec<u8>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_tokens(&path.display().to_string(), &text)
+}
+
 /// Why a request was refused.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Refusal {
@@ -119,9 +124,8 @@ impl Auth {
     /// Tokens from a file, read again by [`Auth::reload`] when it changes.
     pub fn from_file(path: &Path, health_open: bool) -> Result<Self> {
         let seen = stamp(path);
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Ok(Auth {
-            tokens: RwLock::new(parse_tokens(&path.display().to_string(), &text)?),
+            tokens: RwLock::new(read_tokens(path)?),
             health_open,
             file: Some((path.to_path_buf(), RwLock::new(seen))),
         })
@@ -138,8 +142,7 @@ impl Auth {
             return Ok(false);
         }
         *seen.write().unwrap_or_else(|p| p.into_inner()) = now;
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let tokens = parse_tokens(&path.display().to_string(), &text)?;
+        let tokens = read_tokens(path)?;
         *self.tokens.write().unwrap_or_else(|p| p.into_inner()) = tokens;
         Ok(true)
     }

@@ -116,21 +116,20 @@ impl BackendFlags {
     }
 
     fn load_auto(&self, path: &Path) -> Result<Box<dyn StereoBackend>> {
+        let precision = self.precision.unwrap_or(Precision::Bf16);
         let why_not = if self.execution_provider != ExecutionProvider::Cpu {
             Some("an ONNX Runtime execution provider was asked for".to_string())
         } else if !cpu_has_bf16() {
             Some("this CPU has neither AMX nor AVX-512 BF16".to_string())
         } else if let Err(e) = library_path() {
             Some(e.to_string())
-        } else if self.precision.unwrap_or(Precision::Bf16) == Precision::Bf16
-            && !bf16_gate_passed(path)
-        {
+        } else if precision == Precision::Bf16 && !bf16_gate_passed(path) {
             Some(format!(
                 "the model's metadata records no passed bf16 accuracy gate (key {BF16_GATE_KEY}; examples/backend_gate.rs measures it)"
             ))
         } else {
             let mut ov = self.openvino();
-            ov.precision = self.precision.unwrap_or(Precision::Bf16);
+            ov.precision = precision;
             match OpenVinoBackend::load(path, &ov) {
                 Ok(b) => {
                     info!(
