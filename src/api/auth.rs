@@ -215,6 +215,16 @@ pub struct Gate {
 }
 
 impl Gate {
+    /// The gate in front of `state`'s listeners, when authentication is on.
+    pub fn of(state: &super::State) -> Option<Gate> {
+        state.auth.clone().map(|auth| Gate {
+            auth,
+            metrics: state.engine.metrics.clone(),
+            max_body_bytes: state.settings.max_message_bytes,
+            body_timeout: state.settings.body_timeout,
+        })
+    }
+
     fn admit(&self, req: &Request) -> std::result::Result<(), Refusal> {
         if self.auth.is_open(req.uri().path()) {
             return Ok(());

@@ -290,12 +290,7 @@ pub fn serve(
                 req
             },
         ));
-    let gate = state.auth.clone().map(|auth| super::auth::Gate {
-        auth,
-        metrics: state.engine.metrics.clone(),
-        max_body_bytes: state.settings.max_message_bytes,
-        body_timeout: state.settings.body_timeout,
-    });
+    let gate = super::auth::Gate::of(&state);
     let router = match gate {
         Some(g) => router.layer(axum::middleware::from_fn_with_state(
             g,

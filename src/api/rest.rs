@@ -255,12 +255,7 @@ async fn openapi() -> Response {
 /// The REST routes; the body limit is the configured message size.
 pub fn router(state: State) -> Router {
     let limit = state.settings.max_message_bytes;
-    let gate = state.auth.clone().map(|auth| super::auth::Gate {
-        auth,
-        metrics: state.engine.metrics.clone(),
-        max_body_bytes: state.settings.max_message_bytes,
-        body_timeout: state.settings.body_timeout,
-    });
+    let gate = super::auth::Gate::of(&state);
     let router = Router::new()
         .route("/v1/estimate", post(estimate))
         .route("/v1/correct", post(correct))
