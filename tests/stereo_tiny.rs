@@ -70,12 +70,7 @@ fn batch_of_two_sizes_matches_single_runs() {
     let alone_a = model.infer(&[pa]).unwrap().remove(0);
     let alone_b = model.infer(&[pb]).unwrap().remove(0);
     for (batched, alone) in [(&both[0], &alone_a), (&both[1], &alone_b)] {
-        let worst = batched
-            .data
-            .iter()
-            .zip(&alone.data)
-            .map(|(x, y)| ((x - y) / y).abs())
-            .fold(0f32, f32::max);
+        let worst = support::max_relative_difference(&batched.data, &alone.data);
         assert!(worst < 1e-5, "batched vs alone: {worst}");
         assert!(alone
             .data
@@ -210,9 +205,9 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     let worst = |got: &[plpp::depth::DepthMap]| {
         got.iter()
             .zip(&want)
-            .flat_map(|(g, w)| {
+            .map(|(g, w)| {
                 assert_eq!((g.width, g.height), (w.width, w.height));
-                g.data.iter().zip(&w.data).map(|(x, y)| ((x - y) / y).abs())
+                support::max_relative_difference(&g.data, &w.data)
             })
             .fold(0f32, f32::max)
     };
@@ -240,12 +235,7 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     assert_eq!(two_streams.len(), 3);
     for (x, y) in one_stream.iter().zip(&two_streams) {
         assert_eq!((x.width, x.height), (y.width, y.height));
-        let worst = x
-            .data
-            .iter()
-            .zip(&y.data)
-            .map(|(a, b)| ((a - b) / b).abs())
-            .fold(0f32, f32::max);
+        let worst = support::max_relative_difference(&x.data, &y.data);
         assert!(worst < 1e-5, "two streams vs one: {worst}");
     }
     // the contract check refuses the model without its metadata

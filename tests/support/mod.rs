@@ -90,6 +90,15 @@ pub fn openvino(test: &str) -> bool {
     library(test, plpp::stereo::openvino_backend::library_path())
 }
 
+/// The largest |got - want| / want over two depth maps of the same size.
+pub fn max_relative_difference(got: &[f32], want: &[f32]) -> f32 {
+    assert_eq!(got.len(), want.len());
+    got.iter()
+        .zip(want)
+        .map(|(x, y)| ((x - y) / y).abs())
+        .fold(0f32, f32::max)
+}
+
 pub fn tiny_model() -> PathBuf {
     root().join("models/tiny_random.onnx")
 }
