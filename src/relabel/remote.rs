@@ -115,6 +115,13 @@ fn authorization(token: Option<&str>) -> Result<Option<AsciiMetadataValue>> {
         .transpose()
 }
 
+/// Adds the bearer token, when there is one, to a call.
+fn authorize<T>(call: &mut tonic::Request<T>, authorization: Option<&AsciiMetadataValue>) {
+    if let Some(v) = authorization {
+        call.metadata_mut().insert("authorization", v.clone());
+    }
+}
+
 impl Remote {
     /// Prepares a channel to every server (connected on first use, so a
     /// server that is down at the start is only skipped) and asks the
@@ -251,9 +258,7 @@ async fn model_info(
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
         req.set_timeout(Duration::from_secs(10));
-        if let Some(v) = authorization {
-            req.metadata_mut().insert("authorization", v.clone());
-        }
+        authorize(&mut req, authorization);
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
@@ -373,9 +378,7 @@ impl Calls {
             };
             let mut call = tonic::Request::new(req.clone());
             call.set_timeout(left);
-            if let Some(v) = &self.authorization {
-                call.metadata_mut().insert("authorization", v.clone());
-            }
+            authorize(&mut call, self.authorization.as_ref());
             let status = match self.clients[k].clone().estimate(call).await {
                 Ok(r) => {
                     break depth_of(r.into_inner(), l.left.width, l.left.height).map_err(fail)?
