@@ -6,8 +6,11 @@
 //! and the model time per frame (the first frame of each backend counted
 //! apart: it includes one-off set-up).
 //!
-//! `cargo run --release --example backend_gate -- [KITTI_ODOMETRY_DIR] [MODEL] [PRECISION] [MAX_FRAMES]`
-//! (defaults: ../shared/kitti/odometry, the default model, bf16, all).
+//! `cargo run --release --example backend_gate -- [KITTI_ODOMETRY_DIR] [MODEL] [PRECISION] [MAX_FRAMES] [OPENVINO_MODEL]`
+//! (defaults: ../shared/kitti/odometry, the default model, bf16, all, and
+//! for OpenVINO the file the backend itself picks for MODEL: a variant
+//! named by the model's metadata, else MODEL). An OPENVINO_MODEL measures
+//! a candidate variant against MODEL on ONNX Runtime.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -47,7 +50,11 @@ fn main() -> anyhow::Result<()> {
         precision: Some(precision),
         ..BackendFlags::default()
     };
-    let mut backends = [ort.load(&model)?, ov.load(&model)?];
+    let ov_model = args
+        .get(5)
+        .filter(|s| !s.is_empty())
+        .map_or_else(|| model.clone(), PathBuf::from);
+    let mut backends = [ort.load(&model)?, ov.load(&ov_model)?];
     let ds = Dataset::new(&dir);
     let ids: Vec<String> = ds.frame_ids()?.into_iter().take(max).collect();
     let mut acc = [
@@ -93,9 +100,10 @@ fn main() -> anyhow::Result<()> {
     }
     let (a, b) = (acc[0].finish(), acc[1].finish());
     println!(
-        "{} frames, model {}, OpenVINO {precision:?} against ONNX Runtime fp32",
+        "{} frames, OpenVINO {precision:?} (running {}) against ONNX Runtime fp32 (running {})",
         ids.len(),
-        model.display()
+        backends[1].backend().model_file,
+        backends[0].backend().model_file
     );
     println!("| range (m) | pixels | ORT fp32 median (m) | OpenVINO median (m) | change |");
     println!("| --- | --- | --- | --- | --- |");

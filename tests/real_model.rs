@@ -180,7 +180,9 @@ fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
 }
 
 /// `auto` runs the default model on OpenVINO bf16 where the CPU computes
-/// bf16: the model records its passed gate in its metadata.
+/// bf16, as its OpenVINO variant (the plain 3D-convolution graph), which
+/// records its passed gate in its metadata; ONNX Runtime runs the file
+/// asked for.
 #[test]
 fn auto_chooses_openvino_bf16_for_the_default_model() {
     let test = "auto_chooses_openvino_bf16_for_the_default_model";
@@ -197,9 +199,18 @@ fn auto_chooses_openvino_bf16_for_the_default_model() {
             ("openvino", "bf16"),
             "{b:?}"
         );
+        assert_eq!(b.model_file, "psmnet_kitti2015_conv3d.onnx", "{b:?}");
     } else {
         assert_eq!(b.backend, "ort", "{b:?}");
     }
+    let ort = plpp::stereo::BackendFlags {
+        backend: plpp::stereo::BackendChoice::Ort,
+        ..Default::default()
+    }
+    .load(&plpp::stereo::resolve_model_path(None))
+    .expect("the default model loads");
+    assert_eq!(ort.backend().model_file, "psmnet_kitti2015.onnx");
+    assert_eq!(ort.info(), model.info(), "one contract on both files");
 }
 
 #[test]

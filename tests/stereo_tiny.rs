@@ -291,3 +291,59 @@ fn auto_backend_says_what_it_chose_and_falls_back_without_openvino() {
         }
     }
 }
+
+/// A model may name its OpenVINO variant: OpenVINO runs that file, ONNX
+/// Runtime the one asked for, and `auto` takes the bf16 gate from the file
+/// that would run in bf16.
+#[test]
+fn openvino_runs_the_variant_a_model_names_and_auto_reads_its_gate() {
+    let test = "openvino_runs_the_variant_a_model_names_and_auto_reads_its_gate";
+    if !support::ort(test) || !support::openvino(test) {
+        return;
+    }
+    use plpp::stereo::{
+        BackendChoice, BackendFlags, Precision, BF16_GATE_KEY, OPENVINO_VARIANT_KEY,
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let gate = (BF16_GATE_KEY, "met: test");
+    let a = support::tiny_model_with(dir.path(), "a.onnx", &[(OPENVINO_VARIANT_KEY, "b.onnx")]);
+    support::tiny_model_with(dir.path(), "b.onnx", &[gate]);
+    let ov = openvino(Precision::F32).load(&a).unwrap();
+    assert_eq!(ov.backend().model_file, "b.onnx");
+    let ort = BackendFlags {
+        backend: BackendChoice::Ort,
+        intra_op_threads: 1,
+        ..Default::default()
+    };
+    assert_eq!(ort.load(&a).unwrap().backend().model_file, "a.onnx");
+    let auto = BackendFlags {
+        backend: BackendChoice::Auto,
+        ..ort.clone()
+    };
+    let chosen = |path: &std::path::Path| {
+        let b = auto.load(path).unwrap();
+        let b = b.backend();
+        (b.backend.clone(), b.model_file.clone())
+    };
+    if plpp::stereo::openvino_backend::cpu_has_bf16() {
+        // the gate is the variant's: b has one, so a runs on OpenVINO as b
+        assert_eq!(chosen(&a), ("openvino".into(), "b.onnx".into()));
+        // a gate on the named file alone does not count
+        let c = support::tiny_model_with(
+            dir.path(),
+            "c.onnx",
+            &[(OPENVINO_VARIANT_KEY, "d.onnx"), gate],
+        );
+        support::tiny_model_with(dir.path(), "d.onnx", &[]);
+        assert_eq!(chosen(&c), ("ort".into(), "c.onnx".into()));
+    }
+    // a variant that cannot run: OpenVINO refuses naming it, auto falls back
+    let e = support::tiny_model_with(dir.path(), "e.onnx", &[(OPENVINO_VARIANT_KEY, "gone.onnx")]);
+    let err = openvino(Precision::F32)
+        .load(&e)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(err.contains("gone.onnx"), "{err}");
+    assert_eq!(chosen(&e), ("ort".into(), "e.onnx".into()));
+}

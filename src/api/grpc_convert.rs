@@ -308,5 +308,6 @@ pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
         backend: b.backend,
         device: b.device,
         precision: b.precision,
+        model_file: b.model_file,
     }
 }

@@ -82,6 +82,8 @@ struct ModelDescription {
     version: String,
     backend: String,
     precision: String,
+    /// The model file the backend runs (a variant of the one asked for, for OpenVINO).
+    model_file: String,
 }
 
 /// The job's frames: the selection, then the shard.
@@ -116,6 +118,7 @@ impl ModelDescription {
                 version: m.info().version.clone(),
                 backend: m.backend().backend.clone(),
                 precision: m.backend().precision.clone(),
+                model_file: m.backend().model_file.clone(),
             },
             Engine::Remote(r) => {
                 let m = r.model();
@@ -124,6 +127,7 @@ impl ModelDescription {
                     version: m.version.clone(),
                     backend: m.backend.clone(),
                     precision: m.precision.clone(),
+                    model_file: m.model_file.clone(),
                 }
             }
         }

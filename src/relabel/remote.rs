@@ -60,6 +60,7 @@ pub struct RemoteModel {
     pub version: String,
     pub backend: String,
     pub precision: String,
+    pub model_file: String,
 }
 
 /// The shared state of the calls.
@@ -267,6 +268,7 @@ async fn model_info(
                     version: m.version,
                     backend: m.backend,
                     precision: m.precision,
+                    model_file: m.model_file,
                 });
             }
             Err(s) => errors.push(format!("{a}: {}", s.message())),

@@ -22,6 +22,9 @@ pub struct BackendInfo {
     pub device: String,
     /// `fp32`, `bf16`, ...
     pub precision: String,
+    /// The file name of the model file the backend runs: the model asked
+    /// for, or its OpenVINO variant (`stereo::variant`).
+    pub model_file: String,
 }
 
 /// A stereo depth backend (see the module doc for the contract).

@@ -74,6 +74,7 @@ impl FakeBackend {
                 backend: "fake".into(),
                 device: "cpu".into(),
                 precision: "fp32".into(),
+                model_file: String::new(),
             },
             settings,
         }

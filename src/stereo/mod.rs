@@ -4,6 +4,7 @@
 //! * [`contract`] - the model contract (ONNX metadata), checked at load;
 //! * [`onnxruntime`] - the ONNX Runtime backend; [`openvino_backend`] - the OpenVINO one;
 //! * [`select`] - which backend runs (`--backend auto|openvino|ort`);
+//! * [`variant`] - a model's OpenVINO variant (the same network as a graph OpenVINO runs faster);
 //! * [`onnx_metadata`] - the contract's ONNX metadata, read without a runtime;
 //! * [`fake`] - a deterministic backend for tests (depth from a closed-form disparity);
 //! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
@@ -19,6 +20,7 @@ pub mod openvino_backend;
 pub mod pad;
 pub mod runtime;
 pub mod select;
+pub mod variant;
 
 use std::path::PathBuf;
 
@@ -29,6 +31,7 @@ pub use openvino_backend::{OpenVinoBackend, Precision};
 pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
 pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
 pub use select::{BackendChoice, BackendFlags, BF16_GATE_KEY};
+pub use variant::{ModelFile, OPENVINO_VARIANT_KEY};
 
 /// The built-in default model, relative to the crate root.
 pub const DEFAULT_MODEL: &str = "models/psmnet_kitti2015.onnx";

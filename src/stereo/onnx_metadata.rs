@@ -34,6 +34,27 @@ pub fn read(path: &Path) -> Result<HashMap<String, String>> {
         .collect())
 }
 
+/// `model` (a serialized ONNX model) with `entries` added to its metadata.
+/// A serialized protobuf message followed by more fields is that message
+/// with the fields merged in, so the graph and weights are untouched; a key
+/// given twice reads as its last value. For tests and tools that derive a
+/// model file from another (the model tooling in `model/` edits metadata
+/// with `model/set_metadata.py`).
+pub fn with_entries(model: &[u8], entries: &[(&str, &str)]) -> Vec<u8> {
+    let props = ModelProto {
+        metadata_props: entries
+            .iter()
+            .map(|(k, v)| StringStringEntry {
+                key: k.to_string(),
+                value: v.to_string(),
+            })
+            .collect(),
+    };
+    let mut out = model.to_vec();
+    out.extend(prost::Message::encode_to_vec(&props));
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,5 +69,22 @@ mod tests {
         let md = read(&root.join("tests/data/tiny_missing_metadata.onnx")).unwrap();
         assert!(!md.contains_key("padding"));
         assert!(read(&root.join("Cargo.toml")).is_err());
+    }
+
+    #[test]
+    fn added_entries_are_read_back_and_override_earlier_ones() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let bytes = std::fs::read(root.join("models/tiny_random.onnx")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.onnx");
+        std::fs::write(
+            &path,
+            with_entries(&bytes, &[("name", "other"), ("x", "1")]),
+        )
+        .unwrap();
+        let md = read(&path).unwrap();
+        assert_eq!(md.get("name").map(String::as_str), Some("other"));
+        assert_eq!(md.get("x").map(String::as_str), Some("1"));
+        assert_eq!(md.get("kind").map(String::as_str), Some("psmnet"));
     }
 }

@@ -99,6 +99,7 @@ impl OrtBackend {
                 backend: "ort".into(),
                 device: device.into(),
                 precision: "fp32".into(),
+                model_file: super::variant::file_name(path),
             },
             path: path.to_path_buf(),
         })

@@ -17,6 +17,7 @@ use tracing::{debug, info};
 use super::backend::{BackendInfo, StereoBackend};
 use super::contract::ModelInfo;
 use super::pad::{crop_batch, pad_batch, StereoPair};
+use super::variant::ModelFile;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
@@ -139,14 +140,14 @@ impl OpenVinoBackend {
     /// the model's own input size (batch 1), so that a bad model or a
     /// missing library fails at start, not on the first request.
     pub fn load(path: &Path, config: &OpenVinoConfig) -> Result<Self> {
-        if !path.is_file() {
-            return Err(Error::Model(format!(
-                "model file {} not found (set --model or PLPP_MODEL)",
-                path.display()
-            )));
-        }
-        let md = super::onnx_metadata::read(path)?;
-        let info = ModelInfo::from_metadata(&path.display().to_string(), |k| md.get(k).cloned())?;
+        Self::load_file(ModelFile::read(path)?.openvino_variant()?, config)
+    }
+
+    /// Compiles `file`, the file OpenVINO runs (already resolved to the
+    /// model's variant, [`ModelFile::openvino_variant`]).
+    pub fn load_file(file: ModelFile, config: &OpenVinoConfig) -> Result<Self> {
+        let info = file.contract()?;
+        let path = file.path.as_path();
         let lib = library_path()?;
         openvino_sys::library::load_from(&lib).map_err(|e| {
             Error::Model(format!("cannot load OpenVINO from {}: {e}", lib.display()))
@@ -183,6 +184,7 @@ impl OpenVinoBackend {
                 backend: "openvino".into(),
                 device: "cpu".into(),
                 precision: config.precision.label().into(),
+                model_file: file.file_name(),
             },
             compiled: Vec::new(),
             streams: config.streams.max(1),

@@ -21,6 +21,7 @@ use super::openvino_backend::{
     cpu_has_bf16, library_path, OpenVinoBackend, OpenVinoConfig, Precision,
 };
 use super::runtime::{plpp_cache, ExecutionProvider, OptLevel, SessionConfig};
+use super::variant::ModelFile;
 use crate::error::Result;
 
 /// The ONNX metadata key that records a passed bf16 accuracy gate (its
@@ -123,25 +124,36 @@ impl BackendFlags {
             Some("this CPU has neither AMX nor AVX-512 BF16".to_string())
         } else if let Err(e) = library_path() {
             Some(e.to_string())
-        } else if precision == Precision::Bf16 && !bf16_gate_passed(path) {
-            Some(format!(
-                "the model's metadata records no passed bf16 accuracy gate (key {BF16_GATE_KEY}; examples/backend_gate.rs measures it)"
-            ))
         } else {
-            let mut ov = self.openvino();
-            ov.precision = precision;
-            match OpenVinoBackend::load(path, &ov) {
-                Ok(b) => {
-                    info!(
-                        backend = "openvino",
-                        precision = ?ov.precision,
-                        "stereo backend: OpenVINO (auto: the CPU computes bf16 natively, the library loaded and the model records a passed bf16 gate)"
-                    );
-                    return Ok(Box::new(b));
+            // The gate belongs to the file OpenVINO runs: the model's variant
+            // when it names one.
+            match ModelFile::read(path).and_then(ModelFile::openvino_variant) {
+                Err(e) => Some(e.to_string()),
+                Ok(file) if precision == Precision::Bf16 && !bf16_gate_passed(&file) => {
+                    Some(format!(
+                        "{} records no passed bf16 accuracy gate in its metadata (key {BF16_GATE_KEY}; examples/backend_gate.rs measures it)",
+                        file.file_name()
+                    ))
                 }
-                Err(e) => {
-                    warn!(error = %e, "OpenVINO did not load");
-                    Some(format!("OpenVINO did not load: {e}"))
+                Ok(file) => {
+                    let mut ov = self.openvino();
+                    ov.precision = precision;
+                    let name = file.file_name();
+                    match OpenVinoBackend::load_file(file, &ov) {
+                        Ok(b) => {
+                            info!(
+                                backend = "openvino",
+                                precision = ?ov.precision,
+                                model_file = %name,
+                                "stereo backend: OpenVINO (auto: the CPU computes bf16 natively, the library loaded and the model records a passed bf16 gate)"
+                            );
+                            return Ok(Box::new(b));
+                        }
+                        Err(e) => {
+                            warn!(error = %e, "OpenVINO did not load");
+                            Some(format!("OpenVINO did not load: {e}"))
+                        }
+                    }
                 }
             }
         };
@@ -151,10 +163,9 @@ impl BackendFlags {
     }
 }
 
-/// Whether the model at `path` records a passed bf16 gate (an unreadable
-/// file answers no: loading it reports the error).
-fn bf16_gate_passed(path: &Path) -> bool {
-    super::onnx_metadata::read(path)
-        .map(|m| m.get(BF16_GATE_KEY).is_some_and(|v| v.starts_with("met")))
-        .unwrap_or(false)
+/// Whether the model file records a passed bf16 gate.
+fn bf16_gate_passed(file: &ModelFile) -> bool {
+    file.metadata
+        .get(BF16_GATE_KEY)
+        .is_some_and(|v| v.starts_with("met"))
 }

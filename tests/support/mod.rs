@@ -103,6 +103,19 @@ pub fn tiny_model() -> PathBuf {
     root().join("models/tiny_random.onnx")
 }
 
+/// A copy of the tiny model in `dir`, named `name`, with `entries` added
+/// to its metadata.
+pub fn tiny_model_with(dir: &Path, name: &str, entries: &[(&str, &str)]) -> PathBuf {
+    let bytes = std::fs::read(tiny_model()).unwrap();
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        plpp::stereo::onnx_metadata::with_entries(&bytes, entries),
+    )
+    .unwrap();
+    path
+}
+
 fn test_config(tweak: impl FnOnce(&mut Config)) -> Config {
     let mut c = Config::from_env();
     c.grpc_addr = "127.0.0.1:0".parse().unwrap();
