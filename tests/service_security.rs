@@ -292,7 +292,10 @@ async fn the_relabelers_remote_engine_connects_with_a_ca_and_a_token() {
         tls_ca: ca,
         token: token.map(str::to_string),
     };
-    let ok = settings(Some(s.cert.clone()), Some(TOKEN));
+    // the server's own token file serves the client: its first token
+    let first = plpp::relabel::remote::read_token_file(&s.tokens).unwrap();
+    assert_eq!(first, "old-token-abcdefghijklmnop");
+    let ok = settings(Some(s.cert.clone()), Some(first.as_str()));
     let no_token = settings(Some(s.cert.clone()), None);
     let no_ca = settings(None, Some(TOKEN));
     // Remote::connect runs its own runtime: off this one's threads

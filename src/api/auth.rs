@@ -79,7 +79,10 @@ fn parse_tokens(source: &str, text: &str) -> Result<Vec<Vec<u8>>> {
     Ok(tokens)
 }
 
-fn read_tokens(path: &Path) -> Result<Vec<Vec<u8>>> {
+/// The tokens of a token file: one a line, blank lines and `#` comments
+/// skipped, each at least MIN_TOKEN_LEN bytes of printable ASCII (the file
+/// names itself in the error otherwise).
+pub fn read_tokens(path: &Path) -> Result<Vec<Vec<u8>>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     parse_tokens(&path.display().to_string(), &text)
 }

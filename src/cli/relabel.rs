@@ -120,7 +120,9 @@ pub struct Args {
     /// certificates chain to.
     #[arg(long, env = "PLPP_SERVER_CA", requires = "server")]
     pub server_ca: Option<PathBuf>,
-    /// With --server: a file holding the bearer token the servers expect.
+    /// With --server: a file holding the bearer token the servers expect,
+    /// in the servers' format (one a line, `#` comments; the first is sent),
+    /// so the server's own token file serves.
     #[arg(long, env = "PLPP_SERVER_TOKEN_FILE", requires = "server")]
     pub server_token_file: Option<PathBuf>,
     /// With --server: calls in flight per server.
@@ -233,8 +235,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 tls_ca: a.server_ca.clone(),
                 token: a
                     .server_token_file
-                    .as_ref()
-                    .map(|p| std::fs::read_to_string(p).map_err(|e| plpp::Error::io(p, e)))
+                    .as_deref()
+                    .map(plpp::relabel::remote::read_token_file)
                     .transpose()?,
             })?;
             plpp::relabel::run(&s, Engine::Remote(&remote))?

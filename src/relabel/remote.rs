@@ -105,6 +105,15 @@ fn secured_endpoint(addr: &str, ca: Option<&[u8]>) -> Result<Endpoint> {
         .map_err(|e| Error::invalid("server-ca", format!("{addr}: {e}")))
 }
 
+/// The token a client sends, from a token file in the server's format (one
+/// token a line, `#` comments, validated as the server validates it): the
+/// first one, so that a client and a server can read the same file.
+pub fn read_token_file(path: &std::path::Path) -> Result<String> {
+    let first = crate::api::auth::read_tokens(path)?.swap_remove(0);
+    // read_tokens admits printable ASCII only, so this never replaces bytes
+    Ok(String::from_utf8_lossy(&first).into_owned())
+}
+
 /// `authorization: Bearer <token>`, checked once.
 fn authorization(token: Option<&str>) -> Result<Option<AsciiMetadataValue>> {
     token
