@@ -17,8 +17,11 @@ COPY . .
 # protoc comes from the protoc-bin-vendored crate; nothing else is fetched
 # by build scripts.
 RUN cargo build --release --locked --bin plpp
-# ONNX Runtime shared library (CPU) from the onnxruntime wheel on PyPI.
-RUN PLPP_CACHE=/opt/plpp-cache scripts/setup-ort.sh
+# ONNX Runtime shared library (CPU) from the onnxruntime wheel on PyPI, and
+# OpenVINO's CPU runtime from the openvino wheel (`--backend auto` runs it in
+# bf16 on CPUs with AMX or AVX-512 BF16, else ONNX Runtime).
+RUN PLPP_CACHE=/opt/plpp-cache scripts/setup-ort.sh \
+    && PLPP_CACHE=/opt/plpp-cache scripts/setup-openvino.sh
 
 # --- run -----------------------------------------------------------------
 FROM debian:bookworm-slim
@@ -28,8 +31,13 @@ RUN apt-get update && apt-get install -y --no-install-recommends ca-certificates
     && useradd --system --uid 10001 --gid 10001 --no-create-home plpp
 COPY --from=build /src/target/release/plpp /usr/local/bin/plpp
 COPY --from=build /opt/plpp-cache/ort/libonnxruntime.so.1.32.0 /opt/plpp/lib/libonnxruntime.so.1.32.0
+COPY --from=build /opt/plpp-cache/openvino/2026.5.0/ /opt/plpp/lib/openvino/
 COPY models/ /opt/plpp/models/
+# No compiled-model cache: the root filesystem may be read-only, and
+# compiling the model takes under a second.
 ENV ORT_DYLIB_PATH=/opt/plpp/lib/libonnxruntime.so.1.32.0 \
+    PLPP_OPENVINO_LIB=/opt/plpp/lib/openvino/libopenvino_c.so.2650 \
+    PLPP_MODEL_CACHE=none \
     PLPP_MODEL=/opt/plpp/models/psmnet_kitti2015.onnx \
     PLPP_GRPC_ADDR=0.0.0.0:50051 \
     PLPP_HTTP_ADDR=0.0.0.0:8080 \
@@ -37,8 +45,8 @@ ENV ORT_DYLIB_PATH=/opt/plpp/lib/libonnxruntime.so.1.32.0 \
 # Numeric, so Kubernetes can check runAsNonRoot.
 USER 10001:10001
 EXPOSE 8080 50051
-# /readyz turns 200 after the model is loaded and warmed up (~15 s for
-# PSMNet on 2 cores).
+# /readyz turns 200 after the model is loaded and warmed up (seconds; see
+# docs/containers.md).
 HEALTHCHECK --interval=10s --timeout=3s --start-period=60s \
     CMD curl -fsS http://127.0.0.1:8080/readyz || exit 1
 # plpp drains in-flight requests on SIGTERM (PLPP_SHUTDOWN_GRACE_S, 30 s).

@@ -1,4 +1,5 @@
-# The default: CPU image plpp:latest (docker/Dockerfile), ONNX Runtime CPU.
+# The default: CPU image plpp:latest (docker/Dockerfile): OpenVINO bf16 on
+# nodes whose CPU computes bf16 (AMX or AVX-512 BF16), else ONNX Runtime CPU.
 #
 #   kubectl apply -k docker/k8s/overlays/cpu -n NAMESPACE
 #
