@@ -13,6 +13,12 @@ Held-out frames (--holdout, default: ids ending in "08") are never trained
 on; every --val-every steps and at the end the median / mean absolute depth
 error on their bottom-centre crops is printed.
 
+--time-budget S stops after S seconds of training (the cosine schedule then
+follows the larger of the step and the time fraction), for a machine lent
+for a fixed time. The folder may be one written by model/pack_training.py
+(depth/<id>.npz instead of velodyne/). --weights-out also writes the model's
+weights alone (no optimiser state: a third of the checkpoint's size).
+
   python model/train_sdn.py --kitti ../shared/kitti/odometry --steps 200 --out /tmp/sdn_ckpt
   python model/export.py --kind sdn --checkpoint /tmp/sdn_ckpt/sdn_last.pt --out /tmp/sdn.onnx
 """
@@ -46,7 +52,13 @@ class Frames:
             cal = kitti.read_calib(root / "calib" / f"{fid}.txt")
             fu, b = kitti.focal_baseline(cal)
             h, w = L.shape[1:]
-            z = kitti.lidar_depth_map(kitti.read_velodyne(root / "velodyne" / f"{fid}.bin"), cal, h, w)
+            packed = root / "depth" / f"{fid}.npz"        # model/pack_training.py
+            if packed.exists():
+                z = kitti.read_depth_points(packed)
+                if z.shape != (h, w):
+                    raise ValueError(f"{packed}: depth {z.shape} for a {h}x{w} image")
+            else:
+                z = kitti.lidar_depth_map(kitti.read_velodyne(root / "velodyne" / f"{fid}.bin"), cal, h, w)
             z[z > max_depth] = 0
             self.items.append((fid, ((L / 255.0 - MEAN) / STD).astype(np.float32),
                                ((R / 255.0 - MEAN) / STD).astype(np.float32), z, fu * b))
@@ -108,6 +120,8 @@ def main():
     ap.add_argument("--resume")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--time-budget", type=float, help="stop after this many seconds of training")
+    ap.add_argument("--weights-out", help="also save the model's state_dict alone here at the end")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -152,9 +166,17 @@ def main():
         log.write(json.dumps({"step": step0, "val_median": med, "val_mean": mean}) + "\n")
     set_train_mode(model, args.train_features)
     t0 = time.time()
+    last = step0
     for step in range(step0 + 1, step0 + args.steps + 1):
+        elapsed = time.time() - t0
+        if args.time_budget is not None and elapsed >= args.time_budget:
+            print(f"time budget of {args.time_budget:.0f} s reached after {step - 1 - step0} steps", flush=True)
+            break
+        last = step
         if args.lr_schedule == "cosine":
             frac = (step - step0 - 1) / max(args.steps - 1, 1)
+            if args.time_budget is not None:
+                frac = min(1.0, max(frac, elapsed / args.time_budget))
             lr = args.lr_min + 0.5 * (args.lr - args.lr_min) * (1.0 + math.cos(math.pi * frac))
             for g in opt.param_groups:
                 g["lr"] = lr
@@ -174,13 +196,21 @@ def main():
             log.flush()
         if step % args.save_every == 0:
             save(step, "sdn_last.pt")
-        if step % args.val_every == 0 or step == step0 + args.steps:
+        if step % args.val_every == 0:
             med, mean, n = validate(model, va, ch, cw, device)
             print(f"step {step}: held-out median abs err {med:.3f} m, mean {mean:.3f} m ({n} px)", flush=True)
             log.write(json.dumps({"step": step, "val_median": med, "val_mean": mean}) + "\n")
             set_train_mode(model, args.train_features)
-    save(step0 + args.steps, "sdn_last.pt")
-    print(f"saved {out / 'sdn_last.pt'}")
+    if last % args.val_every != 0:
+        med, mean, n = validate(model, va, ch, cw, device)
+        print(f"step {last}: held-out median abs err {med:.3f} m, mean {mean:.3f} m ({n} px)", flush=True)
+        log.write(json.dumps({"step": last, "val_median": med, "val_mean": mean}) + "\n")
+    log.flush()
+    save(last, "sdn_last.pt")
+    print(f"saved {out / 'sdn_last.pt'} (step {last})")
+    if args.weights_out:
+        torch.save({"model": model.state_dict(), "step": last, "holdout": val_ids}, args.weights_out)
+        print(f"saved {args.weights_out}")
 
 
 if __name__ == "__main__":

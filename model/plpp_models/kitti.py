@@ -90,5 +90,13 @@ def lidar_depth_map(points: np.ndarray, cal: dict, h: int, w: int) -> np.ndarray
     return dm
 
 
+def read_depth_points(path) -> np.ndarray:
+    """A depth map stored by model/pack_training.py: the pixels that have a point."""
+    with np.load(path) as f:
+        dm = np.zeros(tuple(int(x) for x in f["shape"]), dtype=np.float32)
+        dm[f["v"].astype(np.int64), f["u"].astype(np.int64)] = f["z"]
+    return dm
+
+
 def frame_ids(root) -> list[str]:
     return sorted(p.stem for p in (Path(root) / "image_2").glob("*.png"))
