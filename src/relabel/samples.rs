@@ -14,7 +14,7 @@
 
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use crate::stats::{RangeStats, StatsAccumulator};
+use crate::stats::{PairSink, RangeStats, StatsAccumulator};
 
 /// The evaluated pixels of a frame.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -61,7 +61,7 @@ impl Samples {
     }
 
     /// Adds the pixels to the before and after accumulators.
-    pub fn add_to(&self, before: &mut StatsAccumulator, after: &mut StatsAccumulator) {
+    pub fn add_to<S: PairSink>(&self, before: &mut S, after: &mut S) {
         for r in &self.rows {
             before.add_pair(r[0], r[2]);
             after.add_pair(r[1], r[2]);

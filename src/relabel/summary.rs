@@ -14,7 +14,7 @@ use super::outputs::Output;
 use super::samples::Samples;
 use crate::error::{Error, Result};
 use crate::gdc::eval::EvalReport;
-use crate::stats::{BinStats, RangeStats, StatsAccumulator};
+use crate::stats::{BinStats, RangeStats, TwoPassStats};
 
 /// Pooled statistics of a job's frames.
 #[derive(Clone, Debug, Serialize)]
@@ -32,37 +32,62 @@ pub struct Summary {
     pub after: RangeStats,
 }
 
-/// Pools the samples of `ids` found under `out`.
+/// Pools the samples of `ids` found under `out`: exact medians over the
+/// whole job in bounded memory, reading the files twice (pass one counts,
+/// pass two keeps the errors near each median; [`TwoPassStats`]).
 pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
-    let mut before = StatsAccumulator::with_default_edges();
-    let mut after = StatsAccumulator::with_default_edges();
+    let mut before = TwoPassStats::with_default_edges();
+    let mut after = TwoPassStats::with_default_edges();
     let (mut with_stats, mut evaluated) = (0, 0);
     let mut missing = Vec::new();
+    let mut present = Vec::with_capacity(ids.len());
     for id in ids {
-        let path = out.join(&Output::Stats.files(id)[1]);
-        let bytes = match std::fs::read(&path) {
-            Ok(b) => b,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                missing.push(id.clone());
-                continue;
+        let samples = read_samples(out, id)?;
+        present.push(samples.is_some());
+        match samples {
+            None => missing.push(id.clone()),
+            Some(samples) => {
+                with_stats += 1;
+                if !samples.is_empty() {
+                    evaluated += 1;
+                }
+                samples.add_to(&mut before, &mut after);
             }
-            Err(e) => return Err(Error::io(&path, e)),
-        };
-        let samples = Samples::decode(&path.display().to_string(), &bytes)?;
-        with_stats += 1;
-        if !samples.is_empty() {
-            evaluated += 1;
         }
+    }
+    before.second_pass();
+    after.second_pass();
+    for (id, _) in ids.iter().zip(&present).filter(|(_, &p)| p) {
+        let samples = read_samples(out, id)?.ok_or_else(|| changed(out, id))?;
         samples.add_to(&mut before, &mut after);
     }
+    let changed_any = |_| changed(out, "some frame");
     Ok(Summary {
         frames: ids.len(),
         frames_with_stats: with_stats,
         frames_evaluated: evaluated,
         frames_missing: missing,
-        before: before.finish(),
-        after: after.finish(),
+        before: before.finish().map_err(changed_any)?,
+        after: after.finish().map_err(changed_any)?,
     })
+}
+
+/// A frame's samples, `None` when it has none on disk.
+fn read_samples(out: &Path, id: &str) -> Result<Option<Samples>> {
+    let path = out.join(&Output::Stats.files(id)[1]);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(Error::io(&path, e)),
+    };
+    Samples::decode(&path.display().to_string(), &bytes).map(Some)
+}
+
+fn changed(out: &Path, id: &str) -> Error {
+    Error::Internal(format!(
+        "the statistics under {} ({id}) changed while the summary was computed; run it again",
+        out.display()
+    ))
 }
 
 impl Summary {

@@ -8,6 +8,12 @@ use serde::{Deserialize, Serialize};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
+mod moments;
+mod two_pass;
+
+use moments::{median_in_place, Moments};
+pub use two_pass::TwoPassStats;
+
 /// The default bin edges, 0 to 80 m in 10 m steps.
 pub const DEFAULT_EDGES: [f64; 9] = [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0];
 
@@ -36,29 +42,90 @@ pub struct RangeStats {
     pub all: BinStats,
 }
 
-/// Collects errors, possibly over many frames, and summarises them.
+/// Collects errors, possibly over many frames, and summarises them. Holds
+/// every absolute error (8 bytes a sample) for the exact medians; for more
+/// samples than memory allows, [`TwoPassStats`] gives the same figures.
 #[derive(Clone, Debug)]
 pub struct StatsAccumulator {
     edges: Vec<f64>,
-    /// Per bin: (signed error, reference depth) pairs.
-    samples: Vec<Vec<(f64, f64)>>,
+    /// Per bin, then one over all bins, in the order the samples came.
+    moments: Vec<Moments>,
+    /// Per bin: the absolute errors.
+    abs: Vec<Vec<f64>>,
+}
+
+/// Checks bin edges: at least two, finite, strictly increasing.
+fn check_edges(edges: &[f64]) -> Result<()> {
+    if edges.len() < 2
+        || edges.windows(2).any(|w| !(w[0] < w[1]))
+        || edges.iter().any(|e| !e.is_finite())
+    {
+        return Err(Error::invalid(
+            "bin_edges",
+            "need at least two finite, strictly increasing edges",
+        ));
+    }
+    Ok(())
+}
+
+/// The bin of reference depth `r` under `edges`, if any.
+fn bin_of(edges: &[f64], r: f64) -> Option<usize> {
+    if r < edges[0] || r >= *edges.last()? {
+        return None;
+    }
+    Some(edges.partition_point(|&e| e <= r) - 1)
+}
+
+/// The (bin, signed error, reference) of a (predicted, reference) pair,
+/// unless either is not a valid depth or the reference is in no bin.
+#[inline]
+fn sample(edges: &[f64], predicted: f32, reference: f32) -> Option<(usize, f64, f64)> {
+    if !DepthMap::valid(predicted) || !DepthMap::valid(reference) {
+        return None;
+    }
+    let r = reference as f64;
+    bin_of(edges, r).map(|b| (b, predicted as f64 - r, r))
+}
+
+/// The figures of every bin and of all, from their moments and medians.
+fn range_stats_of(edges: &[f64], moments: &[Moments], medians: &[Option<f64>]) -> RangeStats {
+    let nb = edges.len() - 1;
+    let bins = (0..nb)
+        .map(|b| moments[b].stats(edges[b], edges[b + 1], medians[b]))
+        .collect();
+    RangeStats {
+        bins,
+        all: moments[nb].stats(edges[0], edges[nb], medians[nb]),
+    }
+}
+
+/// What takes (predicted, reference) depth pairs one at a time.
+pub trait PairSink {
+    fn add_pair(&mut self, predicted: f32, reference: f32);
+}
+
+impl PairSink for StatsAccumulator {
+    #[inline]
+    fn add_pair(&mut self, predicted: f32, reference: f32) {
+        StatsAccumulator::add_pair(self, predicted, reference)
+    }
+}
+
+impl PairSink for TwoPassStats {
+    #[inline]
+    fn add_pair(&mut self, predicted: f32, reference: f32) {
+        TwoPassStats::add_pair(self, predicted, reference)
+    }
 }
 
 impl StatsAccumulator {
     /// Bins with the given increasing edges (at least two).
     pub fn new(edges: &[f64]) -> Result<Self> {
-        if edges.len() < 2
-            || edges.windows(2).any(|w| !(w[0] < w[1]))
-            || edges.iter().any(|e| !e.is_finite())
-        {
-            return Err(Error::invalid(
-                "bin_edges",
-                "need at least two finite, strictly increasing edges",
-            ));
-        }
+        check_edges(edges)?;
         Ok(StatsAccumulator {
             edges: edges.to_vec(),
-            samples: vec![Vec::new(); edges.len() - 1],
+            moments: vec![Moments::default(); edges.len()],
+            abs: vec![Vec::new(); edges.len() - 1],
         })
     }
 
@@ -67,23 +134,15 @@ impl StatsAccumulator {
         Self::new(&DEFAULT_EDGES).expect("default edges are valid")
     }
 
-    fn bin_of(&self, r: f64) -> Option<usize> {
-        if r < self.edges[0] || r >= *self.edges.last()? {
-            return None;
-        }
-        Some(self.edges.partition_point(|&e| e <= r) - 1)
-    }
-
     /// Adds one (predicted, reference) pair; ignored unless both are valid
     /// depths and the reference falls in a bin.
     #[inline]
     pub fn add_pair(&mut self, predicted: f32, reference: f32) {
-        if !DepthMap::valid(predicted) || !DepthMap::valid(reference) {
-            return;
-        }
-        let r = reference as f64;
-        if let Some(b) = self.bin_of(r) {
-            self.samples[b].push((predicted as f64 - r, r));
+        if let Some((b, e, r)) = sample(&self.edges, predicted, reference) {
+            let all = self.abs.len();
+            self.moments[b].add(e, r);
+            self.moments[all].add(e, r);
+            self.abs[b].push(e.abs());
         }
     }
 
@@ -122,57 +181,14 @@ impl StatsAccumulator {
 
     /// The summary.
     pub fn finish(&self) -> RangeStats {
-        let bins = self
-            .samples
+        let mut medians: Vec<Option<f64>> = self
+            .abs
             .iter()
-            .enumerate()
-            .map(|(b, s)| summarise(self.edges[b], self.edges[b + 1], s.clone()))
+            .map(|v| median_in_place(&mut v.clone()))
             .collect();
-        let all: Vec<(f64, f64)> = self.samples.iter().flatten().copied().collect();
-        RangeStats {
-            bins,
-            all: summarise(self.edges[0], *self.edges.last().unwrap_or(&0.0), all),
-        }
-    }
-}
-
-fn summarise(lo: f64, hi: f64, mut s: Vec<(f64, f64)>) -> BinStats {
-    let n = s.len();
-    if n == 0 {
-        return BinStats {
-            lo,
-            hi,
-            count: 0,
-            mae: None,
-            median: None,
-            rmse: None,
-            bias: None,
-            rel: None,
-        };
-    }
-    let nf = n as f64;
-    let mae = s.iter().map(|(e, _)| e.abs()).sum::<f64>() / nf;
-    let rmse = (s.iter().map(|(e, _)| e * e).sum::<f64>() / nf).sqrt();
-    let bias = s.iter().map(|(e, _)| e).sum::<f64>() / nf;
-    let rel = s.iter().map(|(e, r)| e.abs() / r).sum::<f64>() / nf;
-    let mut abs: Vec<f64> = s.drain(..).map(|(e, _)| e.abs()).collect();
-    let mid = n / 2;
-    let (_, &mut upper, _) = abs.select_nth_unstable_by(mid, f64::total_cmp);
-    let median = if n % 2 == 1 {
-        upper
-    } else {
-        let lower = abs[..mid].iter().copied().fold(f64::MIN, f64::max);
-        0.5 * (lower + upper)
-    };
-    BinStats {
-        lo,
-        hi,
-        count: n,
-        mae: Some(mae),
-        median: Some(median),
-        rmse: Some(rmse),
-        bias: Some(bias),
-        rel: Some(rel),
+        let mut all: Vec<f64> = self.abs.iter().flatten().copied().collect();
+        medians.push(median_in_place(&mut all));
+        range_stats_of(&self.edges, &self.moments, &medians)
     }
 }
 
