@@ -29,7 +29,10 @@ pub const MIN_TOKEN_LEN: usize = 16;
 /// The accepted tokens and which paths need none.
 #[derive(Debug)]
 pub struct Auth {
-    tokens: RwLock<Vec<Vec<u8>>>,
+    /// SHA-256 of each accepted token: what a presented token's digest is
+    /// compared with, so every comparison is of 32 bytes whatever the
+    /// lengths (the time tells nothing of a token's length either).
+    tokens: RwLock<Vec<Digest>>,
     health_open: bool,
     /// The file the tokens come from, and its modification time and size
     /// when last read.
@@ -38,6 +41,19 @@ pub struct Auth {
 
 /// A file's modification time and size: a change in either means re-read.
 type Stamp = (Option<SystemTime>, u64);
+
+type Digest = [u8; 32];
+
+fn digest(token: &[u8]) -> Digest {
+    let d = ring::digest::digest(&ring::digest::SHA256, token);
+    let mut out = [0u8; 32];
+    out.copy_from_slice(d.as_ref());
+    out
+}
+
+fn digests(tokens: Vec<Vec<u8>>) -> Vec<Digest> {
+    tokens.iter().map(|t| digest(t)).collect()
+}
 
 fn stamp(path: &Path) -> Stamp {
     std::fs::metadata(path)
@@ -118,7 +134,7 @@ impl Auth {
     /// skipped); `source` names where they came from in errors.
     pub fn from_text(source: &str, text: &str, health_open: bool) -> Result<Self> {
         Ok(Auth {
-            tokens: RwLock::new(parse_tokens(source, text)?),
+            tokens: RwLock::new(digests(parse_tokens(source, text)?)),
             health_open,
             file: None,
         })
@@ -128,7 +144,7 @@ impl Auth {
     pub fn from_file(path: &Path, health_open: bool) -> Result<Self> {
         let seen = stamp(path);
         Ok(Auth {
-            tokens: RwLock::new(read_tokens(path)?),
+            tokens: RwLock::new(digests(read_tokens(path)?)),
             health_open,
             file: Some((path.to_path_buf(), RwLock::new(seen))),
         })
@@ -145,7 +161,7 @@ impl Auth {
             return Ok(false);
         }
         *seen.write().unwrap_or_else(|p| p.into_inner()) = now;
-        let tokens = read_tokens(path)?;
+        let tokens = digests(read_tokens(path)?);
         *self.tokens.write().unwrap_or_else(|p| p.into_inner()) = tokens;
         Ok(true)
     }
@@ -180,10 +196,10 @@ impl Auth {
                 || path.starts_with("/grpc.health.v1.Health/"))
     }
 
-    /// Checks the `authorization` header. Every accepted token is compared
-    /// in constant time, without stopping at a match, so the time taken
-    /// tells nothing of which byte differed (only, as with any comparison
-    /// of unequal lengths, whether the lengths differ).
+    /// Checks the `authorization` header. The presented token's SHA-256 is
+    /// compared with every accepted token's in constant time, without
+    /// stopping at a match: the time taken tells nothing of which byte
+    /// differed, nor of the accepted tokens' lengths.
     pub fn check(&self, headers: &HeaderMap) -> std::result::Result<(), Refusal> {
         let Some(value) = headers.get(header::AUTHORIZATION) else {
             return Err(Refusal::Missing);
@@ -195,9 +211,10 @@ impl Auth {
         else {
             return Err(Refusal::Malformed);
         };
+        let presented = digest(token);
         let mut ok = subtle::Choice::from(0);
         for t in self.tokens.read().unwrap_or_else(|p| p.into_inner()).iter() {
-            ok |= t.as_slice().ct_eq(token);
+            ok |= t.ct_eq(&presented);
         }
         if bool::from(ok) {
             Ok(())
@@ -297,6 +314,15 @@ mod tests {
         assert_eq!(
             a.check(&headers("Bearer 0123456789abcde")),
             Err(Refusal::Wrong)
+        );
+        assert_eq!(
+            a.check(&headers("Bearer 0123456789abcdef0")),
+            Err(Refusal::Wrong)
+        );
+        assert_eq!(a.check(&headers("Bearer ")), Err(Refusal::Wrong));
+        assert!(
+            !format!("{a:?}").contains("0123456789abcdef"),
+            "the tokens are held as digests only"
         );
         assert_eq!(
             a.check(&headers("Basic 0123456789abcdef")),
