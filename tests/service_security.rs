@@ -2,7 +2,8 @@
 //! certificate made at test time (rcgen): REST over HTTPS and gRPC over
 //! TLS serve a real request; a plain-text client is refused; requests
 //! without the token get 401 / UNAUTHENTICATED while the health endpoints
-//! stay open (unless configured closed); the relabeler's remote engine
+//! stay open (unless configured closed); a renewed certificate and a
+//! rotated token file take effect without a restart; the relabeler's remote engine
 //! connects with a CA and a token; bad TLS or token files stop the server
 //! at start with the file named.
 
@@ -231,6 +232,71 @@ async fn requests_need_the_token_and_health_stays_open() {
         .await
         .unwrap();
     assert_eq!(r.status(), 401);
+    server.shutdown();
+    server.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn a_renewed_certificate_serves_new_connections_without_a_restart() {
+    let s = secrets();
+    let server = start_fake(FakeSettings::default(), |c| {
+        c.tls_cert = Some(s.cert.clone());
+        c.tls_key = Some(s.key.clone());
+        c.tls_reload_s = 1;
+    })
+    .await;
+    let url = format!("https://localhost:{}/readyz", server.http_addr.port());
+    // a new client each time: a new connection, a new handshake
+    let ok = |ca: String| {
+        let url = url.clone();
+        async move {
+            https_client(&ca)
+                .get(&url)
+                .send()
+                .await
+                .is_ok_and(|r| r.status() == 200)
+        }
+    };
+    assert!(ok(s.cert_pem.clone()).await);
+    // renewal: a new key and certificate, each written aside and renamed
+    // in, the key first (a moment where the two do not fit)
+    let rcgen::CertifiedKey { cert, signing_key } =
+        rcgen::generate_simple_self_signed(vec!["localhost".to_string()]).unwrap();
+    let new_pem = cert.pem();
+    let swap = |path: &PathBuf, text: &str| {
+        let aside = path.with_extension("new");
+        std::fs::write(&aside, text).unwrap();
+        std::fs::rename(&aside, path).unwrap();
+    };
+    swap(&s.key, &signing_key.serialize_pem());
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert!(
+        ok(s.cert_pem.clone()).await,
+        "a key that does not fit keeps the old pair"
+    );
+    swap(&s.cert, &new_pem);
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !ok(new_pem.clone()).await {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the renewed certificate was not served within 10 s"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(
+        !ok(s.cert_pem.clone()).await,
+        "the old certificate is no longer served"
+    );
+    let ch = tls_channel(server.grpc_addr.port(), &new_pem).await;
+    let mut client = pb::plpp_client::PlppClient::new(ch);
+    assert!(client
+        .get_model_info(pb::GetModelInfoRequest {})
+        .await
+        .is_ok());
+    // a broken file is refused and the certificate in use stays
+    swap(&s.cert, "not a certificate\n");
+    tokio::time::sleep(Duration::from_millis(2500)).await;
+    assert!(ok(new_pem.clone()).await);
     server.shutdown();
     server.wait().await.unwrap();
 }

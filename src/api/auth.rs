@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
-use std::time::{Duration, SystemTime};
+use std::time::Duration;
 
 use axum::extract::{Request, State};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
@@ -20,6 +20,7 @@ use subtle::ConstantTimeEq;
 use tracing::warn;
 
 use super::error::http_error;
+use super::file_stamp::{poll, stamp, Messages, Stamp};
 use crate::error::{Error, Result};
 use crate::service::metrics::Metrics;
 
@@ -39,9 +40,6 @@ pub struct Auth {
     file: Option<(PathBuf, RwLock<Stamp>)>,
 }
 
-/// A file's modification time and size: a change in either means re-read.
-type Stamp = (Option<SystemTime>, u64);
-
 type Digest = [u8; 32];
 
 fn digest(token: &[u8]) -> Digest {
@@ -53,12 +51,6 @@ fn digest(token: &[u8]) -> Digest {
 
 fn digests(tokens: Vec<Vec<u8>>) -> Vec<Digest> {
     tokens.iter().map(|t| digest(t)).collect()
-}
-
-fn stamp(path: &Path) -> Stamp {
-    std::fs::metadata(path)
-        .map(|m| (m.modified().ok(), m.len()))
-        .unwrap_or((None, 0))
 }
 
 fn parse_tokens(source: &str, text: &str) -> Result<Vec<Vec<u8>>> {
@@ -171,20 +163,15 @@ impl Auth {
         if self.file.is_none() {
             return;
         }
-        let weak = Arc::downgrade(self);
-        tokio::spawn(async move {
-            loop {
-                tokio::time::sleep(every).await;
-                let Some(auth) = weak.upgrade() else { return };
-                match auth.reload() {
-                    Ok(true) => tracing::info!("authentication: token file read again"),
-                    Ok(false) => {}
-                    Err(e) => {
-                        warn!(error = %e, "authentication: token file not read again; the previous tokens stay")
-                    }
-                }
-            }
-        });
+        poll(
+            self,
+            every,
+            Auth::reload,
+            Messages {
+                reloaded: "authentication: token file read again",
+                kept: "authentication: token file not read again; the previous tokens stay",
+            },
+        );
     }
 
     /// Whether `path` (REST route or gRPC method path) is served without a
@@ -294,6 +281,7 @@ pub async fn grpc_layer(State(gate): State<Gate>, req: Request, next: Next) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::SystemTime;
 
     fn headers(v: &str) -> HeaderMap {
         let mut h = HeaderMap::new();

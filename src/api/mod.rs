@@ -9,6 +9,7 @@ pub mod auth;
 pub mod call;
 pub mod discard;
 pub mod error;
+pub mod file_stamp;
 pub mod grpc;
 pub mod grpc_convert;
 pub mod listener;

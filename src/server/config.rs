@@ -87,6 +87,10 @@ pub struct Config {
     /// TLS private key (PEM, PKCS#8, PKCS#1 or SEC1); needs `--tls-cert`.
     #[arg(long, env = "PLPP_TLS_KEY", requires = "tls_cert")]
     pub tls_key: Option<PathBuf>,
+    /// How often the TLS certificate and key files are checked for changes
+    /// (s); a changed pair serves new connections without a restart.
+    #[arg(long, env = "PLPP_TLS_RELOAD_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub tls_reload_s: u64,
     /// Bearer tokens, one a line: every request must send
     /// `authorization: Bearer <token>` (401 / UNAUTHENTICATED otherwise).
     #[arg(long, env = "PLPP_AUTH_TOKEN_FILE", conflicts_with = "auth_token")]
@@ -142,8 +146,9 @@ impl Config {
         }
     }
 
-    /// The TLS acceptor, when `--tls-cert` and `--tls-key` are given.
-    pub fn tls(&self) -> crate::Result<Option<tokio_rustls::TlsAcceptor>> {
+    /// The TLS acceptor and its files, when `--tls-cert` and `--tls-key`
+    /// are given.
+    pub fn tls(&self) -> crate::Result<Option<crate::api::tls::Tls>> {
         match (&self.tls_cert, &self.tls_key) {
             (Some(c), Some(k)) => crate::api::tls::acceptor(c, k).map(Some),
             (None, None) => Ok(None),

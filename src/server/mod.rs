@@ -93,6 +93,10 @@ pub async fn start(config: &Config) -> Result<RunningServer> {
 /// (tests pass the fake one).
 pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Result<RunningServer> {
     let tls = config.tls()?;
+    if let Some(t) = &tls {
+        t.files.watch(Duration::from_secs(config.tls_reload_s));
+    }
+    let tls = tls.map(|t| t.acceptor);
     let auth = config.auth()?;
     if let Some(a) = &auth {
         a.watch(Duration::from_secs(config.auth_reload_s));
