@@ -377,8 +377,13 @@ async fn the_relabelers_remote_engine_connects_with_a_ca_and_a_token() {
     assert!(!ok.unwrap().is_empty());
     let no_token = no_token.expect("refused without a token");
     assert!(no_token.contains("missing"), "{no_token}");
-    let no_ca = no_ca.expect("https without a CA is a usage error");
-    assert!(no_ca.contains("--server-ca"), "{no_ca}");
+    // without --server-ca the system's roots are trusted, and the test
+    // certificate is in none of them: refused, the error says why and what to do
+    let no_ca = no_ca.expect("a self-signed server is not trusted without --server-ca");
+    assert!(
+        no_ca.contains("certificate") && no_ca.contains("--server-ca"),
+        "{no_ca}"
+    );
     server.shutdown();
     server.wait().await.unwrap();
 }

@@ -117,7 +117,7 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', env = "PLPP_RELABEL_SERVERS")]
     pub server: Option<Vec<String>>,
     /// With --server: the CA certificate (PEM) that `https://` servers'
-    /// certificates chain to.
+    /// certificates chain to [default: the system's CA certificates].
     #[arg(long, env = "PLPP_SERVER_CA", requires = "server")]
     pub server_ca: Option<PathBuf>,
     /// With --server: a file holding the bearer token the servers expect,

@@ -88,19 +88,17 @@ fn endpoint(addr: &str) -> Result<Endpoint> {
     Endpoint::from_shared(uri).map_err(|e| Error::invalid("server", format!("{addr:?}: {e}")))
 }
 
-/// The endpoint of `addr`, over TLS (trusting `ca`) when it is `https://`.
+/// The endpoint of `addr`, over TLS when it is `https://`: trusting `ca`,
+/// or without one the system's CA certificates.
 fn secured_endpoint(addr: &str, ca: Option<&[u8]>) -> Result<Endpoint> {
     let e = endpoint(addr)?;
     if !addr.starts_with("https://") {
         return Ok(e);
     }
-    let Some(ca) = ca else {
-        return Err(Error::invalid(
-            "server",
-            format!("{addr}: https needs --server-ca, the CA certificate to trust"),
-        ));
+    let tls = match ca {
+        Some(ca) => ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca)),
+        None => ClientTlsConfig::new().with_native_roots(),
     };
-    let tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca));
     e.tls_config(tls)
         .map_err(|e| Error::invalid("server-ca", format!("{addr}: {e}")))
 }
@@ -171,11 +169,23 @@ impl Remote {
                 })
                 .collect::<Result<Vec<_>>>()?
         };
-        let model = runtime.block_on(model_info(
-            &clients,
-            &settings.servers,
-            authorization.as_ref(),
-        ))?;
+        let model = runtime
+            .block_on(model_info(
+                &clients,
+                &settings.servers,
+                authorization.as_ref(),
+            ))
+            .map_err(|e| match e {
+                Error::Model(m)
+                    if ca.is_none()
+                        && settings.servers.iter().any(|a| a.starts_with("https://")) =>
+                {
+                    Error::Model(format!(
+                        "{m}; https servers were checked against the system's CA certificates: --server-ca names a private CA"
+                    ))
+                }
+                e => e,
+            })?;
         info!(
             servers = settings.servers.len(),
             model = %model.name,
@@ -280,13 +290,29 @@ async fn model_info(
                     model_file: m.model_file,
                 });
             }
-            Err(s) => errors.push(format!("{a}: {}", s.message())),
+            Err(s) => errors.push(format!("{a}: {}", with_sources(&s))),
         }
     }
     Err(Error::Model(format!(
         "no server answered GetModelInfo ({})",
         errors.join("; ")
     )))
+}
+
+/// A status's message and the errors under it (a transport error's
+/// message alone says little: the TLS or connection error is its source).
+fn with_sources(s: &tonic::Status) -> String {
+    let mut out = s.message().to_string();
+    let mut source = std::error::Error::source(s);
+    while let Some(e) = source {
+        let text = e.to_string();
+        if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+        source = e.source();
+    }
+    out
 }
 
 /// The server's `retry-after` (seconds), if it sent one.
