@@ -9,7 +9,8 @@
 //! (a model run), and keeps it until its GDC and statistics are done; with
 //! no place left it is refused at once (`Overloaded`: 429 /
 //! RESOURCE_EXHAUSTED), so memory for waiting corrections is bounded by
-//! `capacity` requests.
+//! `capacity` requests. Admitted requests then take turns on the workers
+//! in arrival order (`GdcPool::turns`).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -28,6 +29,15 @@ pub struct GdcPool {
     /// Per worker: when its current work started (`None`: idle).
     started: Arc<Mutex<Vec<Option<Instant>>>>,
     places: Arc<Semaphore>,
+    /// Turns on the pool, one per worker, taken in arrival order (tokio's
+    /// semaphore is fair) before a request's work is handed to rayon.
+    /// Without them every waiting request sits in rayon's queue, and a
+    /// worker waiting inside GDC's own parallel work (a `join`) steals a
+    /// whole other request from it and must finish that first: requests
+    /// then finish out of order and the latency tail grows with the load.
+    /// With one turn per worker rayon's queue holds no whole request to
+    /// steal, so requests start in arrival order and none waits for another.
+    turns: Arc<Semaphore>,
     capacity: usize,
     metrics: Arc<Metrics>,
     size: usize,
@@ -52,6 +62,7 @@ impl GdcPool {
             waiting: Arc::new(AtomicUsize::new(0)),
             started: Arc::new(Mutex::new(vec![None; size])),
             places: Arc::new(Semaphore::new(capacity)),
+            turns: Arc::new(Semaphore::new(size)),
             capacity,
             metrics,
             size,
@@ -119,7 +130,15 @@ impl GdcPool {
         let metrics = self.metrics.clone();
         let span = tracing::Span::current();
         waiting.fetch_add(1, Ordering::AcqRel);
+        let turn = match self.turns.clone().acquire_owned().await {
+            Ok(t) => t,
+            Err(_) => {
+                waiting.fetch_sub(1, Ordering::AcqRel);
+                return Err(Error::Internal("the GDC pool is closed".into()));
+            }
+        };
         self.pool.spawn(move || {
+            let _turn = turn;
             let worker = rayon::current_thread_index();
             let mark = |at: Option<Instant>| {
                 if let Some(w) = worker {
@@ -176,5 +195,35 @@ mod tests {
         .expect("two workers ran side by side");
         let values: Vec<usize> = done.into_iter().map(|r| r.unwrap()).collect();
         assert_eq!(values, [0, 1]);
+    }
+
+    // GDC's own parallel work (rayon::join) inside a request must not pick
+    // up another whole request: at most `size` requests are ever between
+    // their start and their end, however many wait.
+    #[tokio::test]
+    async fn a_worker_waiting_inside_a_request_never_starts_another() {
+        let pool = GdcPool::new(2, 64, Arc::new(Metrics::new())).unwrap();
+        let open = Arc::new(AtomicUsize::new(0));
+        let most = Arc::new(AtomicUsize::new(0));
+        let jobs: Vec<_> = (0..48)
+            .map(|i| {
+                let (open, most) = (open.clone(), most.clone());
+                pool.run(move || {
+                    let now = open.fetch_add(1, Ordering::AcqRel) + 1;
+                    most.fetch_max(now, Ordering::AcqRel);
+                    let nap = |ms| std::thread::sleep(Duration::from_millis(ms));
+                    rayon::join(|| nap(1), || nap(3));
+                    open.fetch_sub(1, Ordering::AcqRel);
+                    Ok(i)
+                })
+            })
+            .collect();
+        let done = futures_util::future::join_all(jobs).await;
+        assert!(done.iter().all(|r| r.is_ok()));
+        assert!(
+            most.load(Ordering::Acquire) <= 2,
+            "{} requests open at once on 2 workers",
+            most.load(Ordering::Acquire)
+        );
     }
 }
