@@ -29,10 +29,12 @@ mkdir -p "$OUT"
 MERGED="$(mktemp -d)"
 CKPT="$(mktemp -d)"
 trap 'rm -rf "$MERGED" "$CKPT"' EXIT
-"$PY" - "$PACK" "$MERGED" <<'PYEOF'
-import hashlib, json, os, sys
+"$PY" - "$PACK" "$MERGED" "$ROOT/model" <<'PYEOF'
+import json, os, sys
 from pathlib import Path
 pack, merged = Path(sys.argv[1]), Path(sys.argv[2])
+sys.path.insert(0, sys.argv[3])
+from plpp_models.weights import sha256_file
 parts = sorted(pack.glob("part-*"))
 if not parts:
     sys.exit(f"no part-* folders in {pack}")
@@ -40,7 +42,7 @@ manifest = json.loads((parts[0] / "pack.json").read_text())
 bad = []
 for rel, want in manifest["files"].items():
     src = pack / rel
-    if not src.is_file() or hashlib.sha256(src.read_bytes()).hexdigest() != want:
+    if not src.is_file() or sha256_file(src) != want:
         bad.append(rel)
         continue
     dst = merged / rel.split("/", 1)[1]
@@ -48,7 +50,7 @@ for rel, want in manifest["files"].items():
     os.symlink(src.resolve(), dst)
 if bad:
     sys.exit(f"{len(bad)} packed files missing or changed, first: {bad[0]}")
-(merged / "holdout.txt").write_text(" ".join(manifest["holdout"]))
+(merged / "holdout.txt").write_text(" ".join(manifest["holdout"]) + "\n")
 print(f"pack: {len(manifest['train'])} training frames, held out {' '.join(manifest['holdout'])}")
 PYEOF
 
