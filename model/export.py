@@ -20,7 +20,6 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import hashlib
 import os
 import sys
 import tempfile
@@ -250,7 +249,7 @@ def main():
             print(f"parity check FAILED (tol {args.tol}); nothing written", file=sys.stderr)
             sys.exit(1)
         os.replace(chosen, out) if Path(td).stat().st_dev == out.parent.stat().st_dev else out.write_bytes(chosen.read_bytes())
-    h = hashlib.sha256(out.read_bytes()).hexdigest()
+    h = weights.sha256_file(out)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) sha256 {h}")
 
 

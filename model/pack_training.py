@@ -26,7 +26,6 @@ folder. `model/gpu/sdn.sh` merges the parts and trains.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import sys
@@ -39,10 +38,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from plpp_models import kitti, weights  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-
-
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def depth_points(dm: np.ndarray) -> dict:
@@ -125,7 +120,7 @@ def main():
             dst = args.out / f"part-{n}" / rel
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(src, dst)
-            files[f"part-{n}/{rel}"] = sha256(dst)
+            files[f"part-{n}/{rel}"] = weights.sha256_file(dst)
     shutil.rmtree(tmp)
     sizes = [sum(f.stat().st_size for f in (args.out / f"part-{n}").rglob("*") if f.is_file())
              for n in range(1, len(parts) + 1)]

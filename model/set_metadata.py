@@ -12,10 +12,13 @@ same network as a graph OpenVINO runs faster).
 from __future__ import annotations
 
 import argparse
-import hashlib
+import sys
 from pathlib import Path
 
 import onnx
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plpp_models.weights import sha256_file  # noqa: E402
 
 
 def main():
@@ -45,7 +48,7 @@ def main():
     onnx.checker.check_model(m)
     out = Path(args.out or args.model)
     onnx.save(m, str(out))
-    print(f"wrote {out} sha256 {hashlib.sha256(out.read_bytes()).hexdigest()}")
+    print(f"wrote {out} sha256 {sha256_file(out)}")
 
 
 if __name__ == "__main__":
