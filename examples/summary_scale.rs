@@ -9,6 +9,7 @@
 
 use std::time::Instant;
 
+use plpp::relabel::outputs::Output;
 use plpp::relabel::samples::Samples;
 use plpp::stats::StatsAccumulator;
 
@@ -40,7 +41,9 @@ fn main() {
     let frames = nums.first().copied().unwrap_or(7481);
     let pixels = nums.get(1).copied().unwrap_or(18_500);
     let dir = tempfile::tempdir().expect("temporary folder");
-    std::fs::create_dir_all(dir.path().join("stats")).expect("stats folder");
+    // where `plpp relabel` keeps a frame's evaluated pixels
+    let samples_file = |id: &str| dir.path().join(&Output::Stats.files(id)[1]);
+    std::fs::create_dir_all(samples_file("x").parent().expect("a folder")).expect("stats folder");
     let mut rng = Rng(7);
     let ids: Vec<String> = (0..frames).map(|i| format!("{i:06}")).collect();
     for id in &ids {
@@ -54,8 +57,7 @@ fn main() {
                 [s.max(0.5) as f32, c.max(0.5) as f32, r as f32]
             })
             .collect();
-        let path = dir.path().join("stats").join(format!("{id}.samples.bin"));
-        std::fs::write(path, Samples { rows }.encode()).expect("write samples");
+        std::fs::write(samples_file(id), Samples { rows }.encode()).expect("write samples");
     }
     let rss_written = peak_rss_mib();
     let t = Instant::now();
@@ -63,8 +65,7 @@ fn main() {
         let mut before = StatsAccumulator::with_default_edges();
         let mut after = StatsAccumulator::with_default_edges();
         for id in &ids {
-            let p = dir.path().join("stats").join(format!("{id}.samples.bin"));
-            let bytes = std::fs::read(&p).expect("read samples");
+            let bytes = std::fs::read(samples_file(id)).expect("read samples");
             Samples::decode("samples", &bytes)
                 .expect("decode")
                 .add_to(&mut before, &mut after);

@@ -20,7 +20,7 @@ use subtle::ConstantTimeEq;
 use tracing::warn;
 
 use super::error::http_error;
-use super::file_stamp::{poll, stamp, Messages, Stamp};
+use super::file_stamp::{poll, Messages, Seen};
 use crate::error::{Error, Result};
 use crate::service::metrics::Metrics;
 
@@ -35,9 +35,8 @@ pub struct Auth {
     /// lengths (the time tells nothing of a token's length either).
     tokens: RwLock<Vec<Digest>>,
     health_open: bool,
-    /// The file the tokens come from, and its modification time and size
-    /// when last read.
-    file: Option<(PathBuf, RwLock<Stamp>)>,
+    /// The file the tokens come from, and its stamp when last read.
+    file: Option<(PathBuf, Seen)>,
 }
 
 type Digest = [u8; 32];
@@ -134,11 +133,11 @@ impl Auth {
 
     /// Tokens from a file, read again by [`Auth::reload`] when it changes.
     pub fn from_file(path: &Path, health_open: bool) -> Result<Self> {
-        let seen = stamp(path);
+        let seen = Seen::of(&[path]);
         Ok(Auth {
             tokens: RwLock::new(digests(read_tokens(path)?)),
             health_open,
-            file: Some((path.to_path_buf(), RwLock::new(seen))),
+            file: Some((path.to_path_buf(), seen)),
         })
     }
 
@@ -148,11 +147,9 @@ impl Auth {
         let Some((path, seen)) = &self.file else {
             return Ok(false);
         };
-        let now = stamp(path);
-        if *seen.read().unwrap_or_else(|p| p.into_inner()) == now {
+        if !seen.changed(&[path]) {
             return Ok(false);
         }
-        *seen.write().unwrap_or_else(|p| p.into_inner()) = now;
         let tokens = digests(read_tokens(path)?);
         *self.tokens.write().unwrap_or_else(|p| p.into_inner()) = tokens;
         Ok(true)

@@ -3,15 +3,40 @@
 //! which changes both or at least the time.
 
 use std::path::Path;
+use std::sync::RwLock;
 use std::time::SystemTime;
 
 /// A file's modification time and size (`(None, 0)` when unreadable).
-pub type Stamp = (Option<SystemTime>, u64);
+type Stamp = (Option<SystemTime>, u64);
 
-pub fn stamp(path: &Path) -> Stamp {
+fn stamp(path: &Path) -> Stamp {
     std::fs::metadata(path)
         .map(|m| (m.modified().ok(), m.len()))
         .unwrap_or((None, 0))
+}
+
+/// The stamps of some files when they were last read.
+#[derive(Debug)]
+pub struct Seen(RwLock<Vec<Stamp>>);
+
+impl Seen {
+    /// The files' stamps now: take them before reading the files, so that a
+    /// change during the read is seen next time.
+    pub fn of(paths: &[&Path]) -> Seen {
+        Seen(RwLock::new(paths.iter().map(|p| stamp(p)).collect()))
+    }
+
+    /// Whether any of `paths` (the same files, in the same order) changed
+    /// since last seen; a change is recorded as seen, so a file that then
+    /// fails to load is tried again only when it changes again.
+    pub fn changed(&self, paths: &[&Path]) -> bool {
+        let now: Vec<Stamp> = paths.iter().map(|p| stamp(p)).collect();
+        if *self.0.read().unwrap_or_else(|p| p.into_inner()) == now {
+            return false;
+        }
+        *self.0.write().unwrap_or_else(|p| p.into_inner()) = now;
+        true
+    }
 }
 
 /// What [`poll`] logs: after a reload, and after one that failed.

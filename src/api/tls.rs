@@ -19,7 +19,7 @@ use tokio_rustls::rustls::sign::CertifiedKey;
 use tokio_rustls::rustls::{self, ServerConfig};
 use tokio_rustls::TlsAcceptor;
 
-use super::file_stamp::{poll, stamp, Messages, Stamp};
+use super::file_stamp::{poll, Messages, Seen};
 use crate::error::{Error, Result};
 
 /// The certificate and key files and the pair loaded from them last.
@@ -30,7 +30,7 @@ pub struct CertFiles {
     provider: Arc<CryptoProvider>,
     current: RwLock<Arc<CertifiedKey>>,
     /// Both files' stamps when last read.
-    seen: RwLock<(Stamp, Stamp)>,
+    seen: Seen,
 }
 
 /// What the listeners need: the acceptor, and the files behind it.
@@ -62,13 +62,11 @@ impl CertFiles {
     /// Reads both files again if either changed. `Ok(true)`: the new pair
     /// serves new handshakes; an error leaves the pair in use.
     pub fn reload(&self) -> Result<bool> {
-        let now = (stamp(&self.cert), stamp(&self.key));
-        if *self.seen.read().unwrap_or_else(|p| p.into_inner()) == now {
+        // A pair that fails is tried again when a file changes again (the
+        // other half arriving, say).
+        if !self.seen.changed(&[&self.cert, &self.key]) {
             return Ok(false);
         }
-        // Marked seen before loading: a pair that fails is tried again
-        // only when a file changes again (the other half arriving, say).
-        *self.seen.write().unwrap_or_else(|p| p.into_inner()) = now;
         let pair = load(&self.cert, &self.key, &self.provider)?;
         *self.current.write().unwrap_or_else(|p| p.into_inner()) = Arc::new(pair);
         Ok(true)
@@ -107,14 +105,14 @@ pub fn acceptor(cert: &Path, key: &Path) -> Result<Tls> {
     // which rustls now flags as deprecated; classical ECDHE stays.
     #[allow(deprecated)]
     let provider = Arc::new(rustls::crypto::ring::default_provider());
-    let seen = (stamp(cert), stamp(key));
+    let seen = Seen::of(&[cert, key]);
     let pair = load(cert, key, &provider)?;
     let files = Arc::new(CertFiles {
         cert: cert.to_path_buf(),
         key: key.to_path_buf(),
         provider: provider.clone(),
         current: RwLock::new(Arc::new(pair)),
-        seen: RwLock::new(seen),
+        seen,
     });
     let mut config = ServerConfig::builder_with_provider(provider)
         .with_safe_default_protocol_versions()

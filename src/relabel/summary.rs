@@ -38,35 +38,31 @@ pub struct Summary {
 pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
     let mut before = TwoPassStats::with_default_edges();
     let mut after = TwoPassStats::with_default_edges();
-    let (mut with_stats, mut evaluated) = (0, 0);
-    let mut missing = Vec::new();
+    let mut evaluated = 0;
     let mut present = Vec::with_capacity(ids.len());
     for id in ids {
         let samples = read_samples(out, id)?;
         present.push(samples.is_some());
-        match samples {
-            None => missing.push(id.clone()),
-            Some(samples) => {
-                with_stats += 1;
-                if !samples.is_empty() {
-                    evaluated += 1;
-                }
-                samples.add_to(&mut before, &mut after);
+        if let Some(samples) = samples {
+            if !samples.is_empty() {
+                evaluated += 1;
             }
+            samples.add_to(&mut before, &mut after);
         }
     }
     before.second_pass();
     after.second_pass();
-    for (id, _) in ids.iter().zip(&present).filter(|(_, &p)| p) {
+    let (with_stats, missing): (Vec<_>, Vec<_>) = ids.iter().zip(&present).partition(|(_, &p)| p);
+    for (id, _) in &with_stats {
         let samples = read_samples(out, id)?.ok_or_else(|| changed(out, id))?;
         samples.add_to(&mut before, &mut after);
     }
     let changed_any = |_| changed(out, "some frame");
     Ok(Summary {
         frames: ids.len(),
-        frames_with_stats: with_stats,
+        frames_with_stats: with_stats.len(),
         frames_evaluated: evaluated,
-        frames_missing: missing,
+        frames_missing: missing.into_iter().map(|(id, _)| id.clone()).collect(),
         before: before.finish().map_err(changed_any)?,
         after: after.finish().map_err(changed_any)?,
     })

@@ -56,15 +56,18 @@ impl Moments {
 /// The median of `v` (reordered in place); `None` when empty.
 pub(crate) fn median_in_place(v: &mut [f64]) -> Option<f64> {
     let n = v.len();
-    if n == 0 {
-        return None;
-    }
-    let mid = n / 2;
-    let (below, &mut upper, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
-    Some(if n % 2 == 1 {
-        upper
+    (n > 0).then(|| median_at(v, n / 2, n % 2 == 0))
+}
+
+/// A median from part of the values: `v` holds the values of a run of
+/// consecutive ranks, and `i` is the upper middle rank counted within `v`. The value
+/// there, or with `even` (an even count in all, so the lower middle is
+/// `i - 1`, also in `v`) the mean of the two. `v` is reordered in place.
+pub(crate) fn median_at(v: &mut [f64], i: usize, even: bool) -> f64 {
+    let (below, &mut upper, _) = v.select_nth_unstable_by(i, f64::total_cmp);
+    if even {
+        0.5 * (below.iter().copied().fold(f64::MIN, f64::max) + upper)
     } else {
-        let lower = below.iter().copied().fold(f64::MIN, f64::max);
-        0.5 * (lower + upper)
-    })
+        upper
+    }
 }

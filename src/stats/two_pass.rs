@@ -13,7 +13,7 @@
 //! histograms (fixed) and the kept errors, a small share of the samples
 //! unless most errors are equal (all in one bucket: then all are kept).
 
-use super::moments::Moments;
+use super::moments::{median_at, Moments};
 use super::{check_edges, range_stats_of, sample, RangeStats, DEFAULT_EDGES};
 use crate::error::{Error, Result};
 
@@ -142,9 +142,7 @@ impl TwoPassStats {
             ));
         };
         if seen != self.moments {
-            return Err(Error::Internal(
-                "the second pass saw other samples than the first".into(),
-            ));
+            return Err(other_samples());
         }
         let mut medians = Vec::with_capacity(keep.len());
         for (g, k) in keep.into_iter().enumerate() {
@@ -152,9 +150,7 @@ impl TwoPassStats {
                 None => None,
                 Some(mut k) => {
                     if k.kept.len() as u64 != k.expected {
-                        return Err(Error::Internal(
-                            "the second pass saw other samples than the first".into(),
-                        ));
+                        return Err(other_samples());
                     }
                     Some(median_of_ranks(&mut k, self.moments[g].n as u64))
                 }
@@ -162,6 +158,10 @@ impl TwoPassStats {
         }
         Ok(range_stats_of(&self.edges, &self.moments, &medians))
     }
+}
+
+fn other_samples() -> Error {
+    Error::Internal("the second pass saw other samples than the first".into())
 }
 
 /// The buckets holding the median's rank(s) of `n` errors counted in `h`.
@@ -198,16 +198,10 @@ fn keep_for(h: &[u64], n: u64) -> Option<Keep> {
 
 /// The median from the kept errors: the value the in-memory median of all
 /// `n` errors gives. The kept buckets start at the bucket of rank
-/// (n - 1) / 2, so every rank asked for is at or after `k.below`.
+/// (n - 1) / 2, so every rank asked for is at or after `k.below` (for an
+/// even `n`, rank n/2 - 1 is kept too).
 fn median_of_ranks(k: &mut Keep, n: u64) -> f64 {
-    let i = (n / 2 - k.below) as usize;
-    let (below, &mut upper, _) = k.kept.select_nth_unstable_by(i, f64::total_cmp);
-    if n % 2 == 1 {
-        upper
-    } else {
-        // Rank n/2 - 1 is kept too (i >= 1): the largest of those before i.
-        0.5 * (below.iter().copied().fold(f64::MIN, f64::max) + upper)
-    }
+    median_at(&mut k.kept, (n / 2 - k.below) as usize, n % 2 == 0)
 }
 
 #[cfg(test)]
