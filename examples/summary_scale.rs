@@ -9,8 +9,8 @@
 
 use std::time::Instant;
 
+use plpp::correction::Samples;
 use plpp::relabel::outputs::Output;
-use plpp::relabel::samples::Samples;
 use plpp::stats::StatsAccumulator;
 
 fn peak_rss_mib() -> f64 {

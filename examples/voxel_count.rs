@@ -17,7 +17,7 @@ fn median(mut v: Vec<usize>) -> usize {
 
 fn main() {
     let dir = std::path::Path::new("../shared/reference/psmnet_depth");
-    let Ok(files) = plpp::gdc::eval::depth_maps(dir) else {
+    let Ok(files) = plpp::protocol::depth_maps(dir) else {
         println!("SKIPPED: {} not found", dir.display());
         return;
     };

@@ -701,8 +701,7 @@ async fn main_async(a: Args) {
             c.stereo.intra_op_threads = a.threads;
             c.stereo.backend = a.backend;
             let s = plpp::server::start(&c).await.expect("server starts");
-            let mut ready = s.engine.batcher.readiness();
-            let _ = ready.wait_for(|r| *r).await;
+            s.engine.warmed_up().await;
             let addr = match a.protocol {
                 Protocol::Grpc => s.grpc_addr.to_string(),
                 Protocol::Rest => s.http_addr.to_string(),

@@ -11,7 +11,7 @@
 //! ../shared/kitti/odometry, round robin, with their LiDAR, 4 beams, GDC on).
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use clap::Parser;
 use plpp::api::proto as pb;
@@ -122,9 +122,7 @@ async fn main() {
         c.stereo.backend = a.backend;
         c.queue_capacity = 64;
         let server = plpp::server::start(&c).await.expect("server");
-        while !server.engine.batcher.is_ready() {
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
+        server.engine.warmed_up().await;
         let url = format!("http://{}", server.grpc_addr);
         for &n in &a.concurrency {
             let t0 = Instant::now();

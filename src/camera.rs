@@ -339,7 +339,7 @@ pub(crate) mod tests {
     use proptest::prelude::*;
 
     /// The KITTI object demo frame's calibration (000000.txt).
-    pub fn object_calib() -> Calibration {
+    pub(crate) fn object_calib() -> Calibration {
         let p2 = [
             721.5377,
             0.0,

@@ -113,26 +113,13 @@ pub fn read_object_calib(path: &Path) -> Result<Calibration> {
 /// Decodes a KITTI `.bin` scan (little-endian float32 x, y, z, reflectance).
 /// Points with a non-finite coordinate are dropped and counted in the scan.
 pub fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
-    if bytes.len() % 16 != 0 {
-        return Err(Error::invalid(
-            field,
-            format!(
-                "{} bytes is not a multiple of 16 (4 float32 per point)",
-                bytes.len()
-            ),
-        ));
-    }
-    let mut points = Vec::with_capacity(bytes.len() / 16);
-    let mut dropped = 0;
-    for chunk in bytes.chunks_exact(16) {
-        let f = |i: usize| f32::from_le_bytes([chunk[i], chunk[i + 1], chunk[i + 2], chunk[i + 3]]);
-        let p = [f(0), f(4), f(8), f(12)];
-        if p.iter().all(|v| v.is_finite()) {
-            points.push(p);
-        } else {
-            dropped += 1;
-        }
-    }
+    let all: Vec<[f32; 4]> = crate::records::decode_f32_records(field, bytes, "point")?;
+    let n = all.len();
+    let points: Vec<[f32; 4]> = all
+        .into_iter()
+        .filter(|p| p.iter().all(|v| v.is_finite()))
+        .collect();
+    let dropped = n - points.len();
     Ok(Scan {
         points,
         dropped_non_finite: dropped,

@@ -7,10 +7,10 @@
 
 mod support;
 
-use plpp::gdc::cv::{cross_validate, Candidate};
-use plpp::gdc::eval::{evaluate, frame_files, EvalFrame, EvalReport};
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
+use plpp::protocol::cv::{cross_validate, Candidate};
+use plpp::protocol::{evaluate, frame_files, EvalFrame, EvalReport};
 
 fn run(test: &str, opts: &GdcOptions) -> Option<EvalReport> {
     let kitti = support::kitti(test)?;
@@ -95,11 +95,11 @@ fn default_mode_meets_the_accuracy_targets() {
     // the tolerance the recursive residual was held to.
     let tolerance = GdcOptions::default().tolerance;
     for f in &report.frames {
+        let d = f.diagnostics.as_ref().expect("every frame has landmarks");
         assert!(
-            f.diagnostics.converged && f.diagnostics.true_relative_residual < 2.0 * tolerance,
-            "{}: {:?}",
-            f.id,
-            f.diagnostics
+            d.converged && d.true_relative_residual < 2.0 * tolerance,
+            "{}: {d:?}",
+            f.id
         );
     }
 }
@@ -118,7 +118,7 @@ fn cross_validated_by_sequence_the_defaults_generalise() {
         .collect();
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(kitti.join("odometry/frames.csv")).unwrap();
-    let sequence = plpp::gdc::cv::sequences_of(&ids, Some(&csv)).unwrap();
+    let sequence = plpp::protocol::cv::sequences_of(&ids, Some(&csv)).unwrap();
     // The default and its neighbours in the built-in grid (a few, for
     // time): hard landmarks, the narrower band, the looser gate.
     let base = GdcOptions::default();

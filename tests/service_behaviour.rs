@@ -259,7 +259,10 @@ async fn a_full_gdc_stage_refuses_correct_at_once_over_both_protocols() {
         "refusal counters are published at zero: {m}"
     );
     // Hold both places, as two long corrections would.
-    let held = [s.engine.gdc.admit().unwrap(), s.engine.gdc.admit().unwrap()];
+    let held = [
+        s.engine.hold_gdc_place().unwrap(),
+        s.engine.hold_gdc_place().unwrap(),
+    ];
     let depth = plpp::synthetic::render_frame(1241, 376)
         .unwrap()
         .truth
@@ -637,7 +640,7 @@ async fn a_model_run_nobody_waits_for_stops_and_frees_the_model() {
 #[tokio::test]
 async fn an_early_refusal_reaches_a_client_still_uploading() {
     let s = support::start_fake(Default::default(), |c| c.gdc_queue_capacity = 1).await;
-    let _held = s.engine.gdc.admit().unwrap();
+    let _held = s.engine.hold_gdc_place().unwrap();
     let addr = s.http_addr;
     let status = tokio::task::spawn_blocking(move || {
         support::slow_upload_status(addr, "/v1/correct", "", 16 << 20)

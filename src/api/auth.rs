@@ -223,7 +223,7 @@ impl Gate {
     pub fn of(state: &super::State) -> Option<Gate> {
         state.auth.clone().map(|auth| Gate {
             auth,
-            metrics: state.engine.metrics.clone(),
+            metrics: state.metrics.clone(),
             max_body_bytes: state.settings.max_message_bytes,
             body_timeout: state.settings.body_timeout,
         })

@@ -116,6 +116,7 @@ impl Call {
         let method = self.method;
         let span = info_span!("request", id = %id, method);
         let engine = state.engine.clone();
+        let metrics = state.metrics.clone();
         let work = async move {
             let (deadline, Parsed { mut job, .. }) = parsed?;
             job.deadline = deadline;
@@ -129,7 +130,7 @@ impl Call {
                 .await?;
                 outcome = outcome_back;
                 let encode_s = t_enc.elapsed().as_secs_f64();
-                engine.metrics.stage("encode", encode_s);
+                metrics.stage("encode", encode_s);
                 outcome.timings.encode_ms = encode_s * 1e3;
                 Ok::<_, Error>((outcome, payload))
             };
@@ -147,7 +148,7 @@ impl Call {
         let result = work.instrument(span.clone()).await;
         let secs = self.started.elapsed().as_secs_f64();
         let status = result.as_ref().map_or_else(status_label, |_| "OK");
-        state.engine.metrics.request(method, status, secs);
+        state.metrics.request(method, status, secs);
         span.in_scope(|| match &result {
             Ok(_) => info!(status, ms = secs * 1e3, "done"),
             Err(e) => info!(status, ms = secs * 1e3, error = %e, "failed"),

@@ -1,7 +1,6 @@
 //! The gRPC front end (package plpp.v1), health and reflection.
 
 use std::pin::Pin;
-use std::sync::Arc;
 use std::time::Instant;
 
 use futures_util::{Stream, StreamExt};
@@ -17,6 +16,7 @@ use super::proto as pb;
 use super::{grpc_deadline, State};
 use crate::error::{Error, Result};
 use crate::service::encode::{self, Encoded};
+use crate::service::engine::Readiness;
 use crate::service::Outcome;
 
 /// When a call's headers arrived (stamped before the body is read).
@@ -142,15 +142,10 @@ impl pb::plpp_server::Plpp for PlppService {
         // On shutdown the stream stops reading: what it has started
         // finishes and is sent, then it ends with OK, so an idle open
         // stream does not hold the drain for the whole grace period.
-        let engine = Arc::downgrade(&self.state.engine);
+        let mut readiness = self.state.engine.watch_readiness();
         let draining = async move {
-            loop {
-                match engine.upgrade() {
-                    Some(e) if !e.draining.load(std::sync::atomic::Ordering::Acquire) => {}
-                    _ => return,
-                }
-                tokio::time::sleep(DRAIN_POLL).await;
-            }
+            // Err: the engine is gone, which ends the stream too.
+            let _ = readiness.wait_for(|r| *r == Readiness::Draining).await;
         };
         let out = inbound
             .take_until(Box::pin(draining))
@@ -208,14 +203,8 @@ impl pb::plpp_server::Plpp for PlppService {
 }
 
 /// Serves gRPC on `listener` until `shutdown`: the plpp service, the
-/// standard health service (SERVING once the model is warmed up) and
+/// standard health service (SERVING while the engine is ready) and
 /// reflection.
-/// How often an open EstimateStream checks whether shutdown began.
-const DRAIN_POLL: std::time::Duration = std::time::Duration::from_millis(100);
-
-/// How often the gRPC health status is brought in line with readiness.
-const READINESS_POLL: std::time::Duration = std::time::Duration::from_millis(250);
-
 pub fn serve(
     state: State,
     listener: tokio::net::TcpListener,
@@ -240,25 +229,13 @@ pub fn serve(
     let reflection_v1alpha = reflection()
         .build_v1alpha()
         .map_err(|e| Error::Internal(format!("reflection service: {e}")))?;
-    let mut ready = state.engine.batcher.readiness();
-    let engine = Arc::downgrade(&state.engine);
+    let mut readiness = state.engine.watch_readiness();
     let watcher = tokio::spawn(async move {
-        reporter
-            .set_not_serving::<pb::plpp_server::PlppServer<PlppService>>()
-            .await;
-        if ready.wait_for(|r| *r).await.is_err() {
-            // The model thread is gone before it was ready: never serving.
-            return;
-        }
-        // The health status follows the engine's readiness (a stalled GDC
-        // pool, draining), polled: neither announces itself.
+        // The health status follows the engine's readiness; the channel
+        // closes when the engine is gone.
         let mut serving = None;
         loop {
-            let Some(engine) = engine.upgrade() else {
-                return;
-            };
-            let now = engine.readiness() == crate::service::engine::Readiness::Ready;
-            drop(engine);
+            let now = *readiness.borrow_and_update() == Readiness::Ready;
             if serving != Some(now) {
                 if now {
                     reporter
@@ -271,7 +248,9 @@ pub fn serve(
                 }
                 serving = Some(now);
             }
-            tokio::time::sleep(READINESS_POLL).await;
+            if readiness.changed().await.is_err() {
+                return;
+            }
         }
     });
     // Served by hyper through axum, not tonic's transport: the transport

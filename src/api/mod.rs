@@ -24,6 +24,7 @@ pub mod tls;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::service::metrics::Metrics;
 use crate::service::Engine;
 
 /// What the front ends need from the server's configuration.
@@ -46,6 +47,8 @@ pub struct ApiSettings {
 #[derive(Clone)]
 pub struct State {
     pub engine: Arc<Engine>,
+    /// The server's metrics (the engine reports to the same recorder).
+    pub metrics: Arc<Metrics>,
     pub settings: ApiSettings,
     /// Both listeners speak TLS when set.
     pub tls: Option<tokio_rustls::TlsAcceptor>,
@@ -55,9 +58,10 @@ pub struct State {
 
 impl State {
     /// Plain text, no authentication.
-    pub fn new(engine: Arc<Engine>, settings: ApiSettings) -> Self {
+    pub fn new(engine: Arc<Engine>, metrics: Arc<Metrics>, settings: ApiSettings) -> Self {
         State {
             engine,
+            metrics,
             settings,
             tls: None,
             auth: None,

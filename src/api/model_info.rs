@@ -25,16 +25,15 @@ pub struct ModelDescription {
 
 impl ModelDescription {
     pub fn of(state: &State) -> Self {
-        let b = &state.engine.batcher;
-        let s = b.settings();
+        let e = state.engine.description();
         ModelDescription {
-            model: b.info().clone(),
-            backend: b.backend().clone(),
-            max_batch_size: s.max_batch_size,
-            max_queue_delay_ms: s.max_queue_delay.as_millis() as u64,
-            queue_capacity: s.capacity,
-            gdc_workers: state.engine.gdc.size(),
-            gdc_queue_capacity: state.engine.gdc.capacity(),
+            model: e.model,
+            backend: e.backend,
+            max_batch_size: e.batch.max_batch_size,
+            max_queue_delay_ms: e.batch.max_queue_delay.as_millis() as u64,
+            queue_capacity: e.batch.capacity,
+            gdc_workers: e.gdc_workers,
+            gdc_queue_capacity: e.gdc_capacity,
             stream_window: state.settings.stream_window,
             max_message_bytes: state.settings.max_message_bytes,
         }

@@ -27,6 +27,7 @@ use super::rest_json::ResponseJson;
 use super::State;
 use crate::error::{Error, Result};
 use crate::service::encode;
+use crate::service::engine::Admission;
 
 /// The header carrying a REST request's time budget in milliseconds.
 pub const TIMEOUT_HEADER: &str = "x-request-timeout-ms";
@@ -95,8 +96,8 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
     };
     let deadline = deadline.and_then(|d| {
         match endpoint {
-            Endpoint::Estimate => state.engine.batcher.check_capacity()?,
-            Endpoint::Correct => state.engine.gdc.check_capacity()?,
+            Endpoint::Estimate => state.engine.check_admission(Admission::Model)?,
+            Endpoint::Correct => state.engine.check_admission(Admission::Correction)?,
         }
         Ok(d)
     });
@@ -219,7 +220,7 @@ async fn readyz(axum::extract::State(state): axum::extract::State<State>) -> Res
 async fn metrics(axum::extract::State(state): axum::extract::State<State>) -> Response {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        state.engine.metrics.render(),
+        state.metrics.render(),
     )
         .into_response()
 }

@@ -8,7 +8,7 @@ use plpp::lidar::{project_to_depth, BeamFilter, ProjectionOptions};
 use super::GdcFlags;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// Stereo (or any) depth map: .npy or KITTI 16-bit .png.
     #[arg(long)]
     pub depth: PathBuf,
@@ -27,7 +27,7 @@ pub struct Args {
     pub gdc: GdcFlags,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let opts = a.gdc.options()?;
     let depth = DepthMap::read(&a.depth)?;
     let calib = read_object_calib(&a.calib)?;

@@ -1,15 +1,15 @@
 use std::path::PathBuf;
 
-use plpp::gdc::cv;
-use plpp::gdc::eval::{evaluate, EvalFrame};
 use plpp::gdc::GdcOptions;
 use plpp::kitti::Dataset;
 use plpp::lidar::BeamFilter;
+use plpp::protocol::cv;
+use plpp::protocol::{evaluate, EvalFrame};
 
 use super::GdcFlags;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// KITTI folder in the object layout (calib/, velodyne/).
     #[arg(long)]
     pub kitti: PathBuf,
@@ -38,7 +38,7 @@ pub struct Args {
     pub gdc: GdcFlags,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     if a.cv_by_sequence {
         return cross_validate(a);
     }
@@ -69,7 +69,7 @@ fn cross_validate(a: Args) -> anyhow::Result<()> {
         }
     };
     let dataset = Dataset::new(&a.kitti);
-    let frames = plpp::gdc::eval::frame_files(&a.depth_dir)?
+    let frames = plpp::protocol::frame_files(&a.depth_dir)?
         .iter()
         .map(|p| EvalFrame::load(&dataset, p, &beams))
         .collect::<Result<Vec<_>, _>>()?;

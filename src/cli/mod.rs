@@ -15,7 +15,7 @@ use clap::{Parser, Subcommand};
 /// per-range error statistics.
 #[derive(Parser, Debug)]
 #[command(name = "plpp", version, about)]
-pub struct Cli {
+pub(crate) struct Cli {
     /// Log as JSON lines instead of text.
     #[arg(long, global = true, env = "PLPP_LOG_JSON")]
     pub log_json: bool,
@@ -24,7 +24,7 @@ pub struct Cli {
 }
 
 #[derive(Subcommand, Debug)]
-pub enum Command {
+pub(crate) enum Command {
     /// Keep the points of a 64-beam scan in a few beams' elevation bands.
     Sparsify(sparsify::Args),
     /// Project a LiDAR scan into the left image as a 16-bit depth PNG.
@@ -49,7 +49,7 @@ pub enum Command {
 
 /// Runs the parsed command; the exit code of a success (`relabel` exits 3
 /// when some frames failed).
-pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
+pub(crate) fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
     let done = match cli.command {
         Command::Relabel(a) => return relabel::run(a),
         Command::Sparsify(a) => sparsify::run(a),
@@ -67,7 +67,7 @@ pub fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
 
 /// GDC flags shared by `correct` and `eval-gdc`.
 #[derive(clap::Args, Debug, Clone)]
-pub struct GdcFlags {
+pub(crate) struct GdcFlags {
     /// `diffuse` (default, well-posed) or `paper` (eq. 11 with early-stopped CG).
     #[arg(long, default_value = "diffuse")]
     pub mode: String,
@@ -80,7 +80,7 @@ pub struct GdcFlags {
 }
 
 impl GdcFlags {
-    pub fn options(&self) -> anyhow::Result<plpp::gdc::GdcOptions> {
+    pub(crate) fn options(&self) -> anyhow::Result<plpp::gdc::GdcOptions> {
         let mode: plpp::gdc::Mode =
             serde_json::from_value(serde_json::Value::String(self.mode.clone())).map_err(|_| {
                 anyhow::anyhow!("--mode {:?}: expected diffuse or paper", self.mode)
@@ -106,7 +106,7 @@ impl GdcFlags {
 
     /// Runs `f` on a pool of `--threads` threads (the global pool without
     /// the flag).
-    pub fn run<T: Send>(&self, f: impl FnOnce() -> T + Send) -> anyhow::Result<T> {
+    pub(crate) fn run<T: Send>(&self, f: impl FnOnce() -> T + Send) -> anyhow::Result<T> {
         match self.threads {
             None => Ok(f()),
             Some(0) => anyhow::bail!("--threads must be at least 1"),

@@ -5,7 +5,7 @@ use plpp::rgb::RgbImage;
 use plpp::stats::RangeStats;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// Left image (PNG/JPEG).
     #[arg(long)]
     pub left: PathBuf,
@@ -24,7 +24,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let left = RgbImage::read(&a.left)?;
     let before = DepthMap::read(&a.depth)?;
     let after = DepthMap::read(&a.corrected)?;

@@ -5,7 +5,7 @@ use plpp::lidar::{project_to_depth, ProjectionOptions};
 use plpp::rgb::RgbImage;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     #[arg(long)]
     pub lidar: PathBuf,
     #[arg(long)]
@@ -18,7 +18,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let calib = read_object_calib(&a.calib)?;
     let scan = read_scan(&a.lidar)?;
     let img = RgbImage::read(&a.image)?;

@@ -12,13 +12,13 @@ use plpp::relabel::frames::Selection;
 use plpp::relabel::progress::ProgressSettings;
 use plpp::relabel::pseudo_lidar::CloudSettings;
 use plpp::relabel::remote::{Remote, RemoteSettings};
-use plpp::relabel::{Engine, LidarSource, Output, OutputSet, Pipelining, Settings, Shard};
+use plpp::relabel::{LidarSource, ModelStage, Output, OutputSet, Pipelining, Settings, Shard};
 use plpp::stereo::{resolve_model_path, BackendFlags};
 
 use super::GdcFlags;
 
 /// Exit code when some frames failed (the others were written).
-pub const EXIT_FRAMES_FAILED: u8 = 3;
+pub(super) const EXIT_FRAMES_FAILED: u8 = 3;
 
 /// The tree, resuming and the exit codes, after the flags in `--help`.
 const AFTER_HELP: &str = "\
@@ -41,7 +41,7 @@ failures.jsonl, the others written); 2 a usage error; 1 any other error
 /// pseudo-LiDAR, depth maps and statistics under --out.
 #[derive(clap::Args, Debug)]
 #[command(after_help = AFTER_HELP)]
-pub struct Args {
+pub(crate) struct Args {
     /// Dataset folder in the KITTI object layout (image_2/, image_3/,
     /// calib/, velodyne/ for simulated beams and statistics).
     #[arg(long)]
@@ -215,7 +215,7 @@ impl Args {
     }
 }
 
-pub fn run(a: Args) -> anyhow::Result<ExitCode> {
+pub(super) fn run(a: Args) -> anyhow::Result<ExitCode> {
     let s = a.settings();
     if a.summary_only {
         let summary = plpp::relabel::summarize(&s)?;
@@ -239,13 +239,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                     .map(plpp::relabel::remote::read_token_file)
                     .transpose()?,
             })?;
-            plpp::relabel::run(&s, Engine::Remote(&remote))?
+            plpp::relabel::run(&s, ModelStage::Remote(&remote))?
         }
         None => {
             let model_path = resolve_model_path(a.model.clone());
             let mut model = a.stereo.load(&model_path)?;
             info!(model = %model.info().name, backend = %model.backend().backend, "model loaded");
-            plpp::relabel::run(&s, Engine::Local(model.as_mut()))?
+            plpp::relabel::run(&s, ModelStage::Local(model.as_mut()))?
         }
     };
     if let Some(summary) = &report.summary {

@@ -1,7 +1,7 @@
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// Output folder (KITTI object layout, frame 000000).
     #[arg(long)]
     pub out: PathBuf,
@@ -11,7 +11,7 @@ pub struct Args {
     pub height: usize,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let truth = plpp::synthetic::write_sample(&a.out, a.width, a.height)?;
     let truth = plpp::depth::DepthMap::from_vec(a.width, a.height, truth)?;
     truth.write(&a.out.join("depth_truth.npy"))?;

@@ -4,7 +4,7 @@ use plpp::kitti::{read_scan, write_scan};
 use plpp::lidar::BeamFilter;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// Input KITTI .bin scan.
     pub input: PathBuf,
     /// `4`, `2`, or elevation intervals in degrees `lo:hi,lo:hi`.
@@ -14,7 +14,7 @@ pub struct Args {
     pub out: PathBuf,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let filter: BeamFilter = a.beams.parse()?;
     let scan = read_scan(&a.input)?;
     let kept = filter.apply(&scan);

@@ -6,7 +6,7 @@ use plpp::lidar::{project_to_depth, ProjectionOptions};
 use plpp::stats::{range_stats, DEFAULT_EDGES};
 
 #[derive(clap::Args, Debug)]
-pub struct Args {
+pub(crate) struct Args {
     /// Predicted depth map (.npy float32 or KITTI 16-bit .png).
     #[arg(long)]
     pub depth: PathBuf,
@@ -20,7 +20,7 @@ pub struct Args {
     pub json: bool,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let depth = DepthMap::read(&a.depth)?;
     let calib = read_object_calib(&a.calib)?;
     let scan = read_scan(&a.lidar)?;

@@ -3,6 +3,8 @@
 
 use rayon::prelude::*;
 
+use super::buckets::bucket_by_key;
+
 /// `n` rows of `k` neighbour indices; row `i` never contains `i`. Rows may
 /// be shorter than `k` when there are fewer than `k + 1` points: the unused
 /// slots hold `u32::MAX`.
@@ -211,31 +213,27 @@ pub struct Incoming {
 }
 
 pub fn incoming(graph: &KnnGraph, n: usize) -> Incoming {
-    let mut counts = vec![0u32; n + 1];
-    for &j in &graph.neighbours {
-        if j != u32::MAX {
-            counts[j as usize + 1] += 1;
-        }
-    }
-    for i in 0..n {
-        counts[i + 1] += counts[i];
-    }
-    let mut fill = counts.clone();
-    let mut entries = vec![0u32; counts[n] as usize];
-    let mut sources = vec![0u32; counts[n] as usize];
     let k = graph.k.max(1);
-    for (row, slots) in graph.neighbours.chunks(k).enumerate() {
-        for (slot, &j) in slots.iter().enumerate() {
-            if j != u32::MAX {
-                let pos = &mut fill[j as usize];
-                entries[*pos as usize] = (row * k + slot) as u32;
-                sources[*pos as usize] = row as u32;
-                *pos += 1;
-            }
-        }
-    }
+    let edges = graph
+        .neighbours
+        .chunks(k)
+        .enumerate()
+        .flat_map(move |(row, slots)| {
+            slots
+                .iter()
+                .enumerate()
+                .filter(|(_, &j)| j != u32::MAX)
+                .map(move |(slot, &j)| (j, ((row * k + slot) as u32, row as u32)))
+        });
+    let total = graph.neighbours.iter().filter(|&&j| j != u32::MAX).count();
+    let mut entries = vec![0u32; total];
+    let mut sources = vec![0u32; total];
+    let offsets = bucket_by_key(n, edges, |pos, (entry, source)| {
+        entries[pos] = entry;
+        sources[pos] = source;
+    });
     Incoming {
-        offsets: counts,
+        offsets,
         entries,
         sources,
     }

@@ -72,10 +72,9 @@
 //! thread count (exact k-NN with index tie-breaks, reductions in a fixed
 //! order).
 
+mod buckets;
 pub mod csr;
-pub mod cv;
 pub mod dense;
-pub mod eval;
 pub mod graph;
 pub mod kdtree;
 pub mod multigrid;
@@ -84,20 +83,21 @@ pub mod problem;
 pub mod select;
 pub mod sell;
 pub mod solve;
+mod stages;
+pub mod standby;
 #[cfg(test)]
 mod test_rng;
 pub mod weights;
 
-use std::time::Instant;
-
 use serde::Serialize;
 
 pub use options::{Domain, GdcOptions, KnnSearch, Mode, Region};
+pub use solve::StopReason;
+pub use stages::landmark_weight;
 
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use problem::{DiffusionSystem, FreeSet, PaperSystem};
 
 /// What GDC did, for logs, responses and tuning.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -117,7 +117,12 @@ pub struct Diagnostics {
     pub iterations: usize,
     /// `||b - A x|| / ||b||` of the final solution, recomputed.
     pub true_relative_residual: f64,
+    /// CG reached its tolerance (`stop` is `Converged`).
     pub converged: bool,
+    /// Why CG stopped. Not serialised: the wire and file formats carry
+    /// `converged`, and a stopped solve is an error, not a result.
+    #[serde(skip)]
+    pub stop: StopReason,
     /// Pixels whose corrected depth was not a positive finite number and
     /// that kept their stereo depth.
     pub rejected_outputs: usize,
@@ -128,9 +133,9 @@ pub struct Diagnostics {
     pub ms_total: f64,
 }
 
-/// The corrected map and what happened.
+/// GDC's output: the corrected map and what happened.
 #[derive(Clone, Debug)]
-pub struct Corrected {
+pub struct Correction {
     pub depth: DepthMap,
     pub diagnostics: Diagnostics,
 }
@@ -143,7 +148,7 @@ pub fn correct(
     calib: &Calibration,
     lidar: &DepthMap,
     opts: &GdcOptions,
-) -> Result<Corrected> {
+) -> Result<Correction> {
     correct_until(depth, calib, lidar, opts, &|| false)
 }
 
@@ -157,7 +162,7 @@ pub fn correct_until(
     lidar: &DepthMap,
     opts: &GdcOptions,
     stop: &(dyn Fn() -> bool + Sync),
-) -> Result<Corrected> {
+) -> Result<Correction> {
     opts.validate()?;
     if (depth.width, depth.height) != (lidar.width, lidar.height) {
         return Err(Error::invalid(
@@ -168,292 +173,13 @@ pub fn correct_until(
             ),
         ));
     }
-    solve::with_standby_helper(|| correct_in_pool(depth, calib, lidar, opts, stop))
-}
-
-fn stopped(stage: &str) -> Error {
-    Error::DeadlineExceeded(format!(
-        "GDC stopped {stage}: the deadline passed or the caller went away"
-    ))
-}
-
-/// Image-adjacent nodes are joined when their distance is under this
-/// fraction of their depth: ground rows are 4% of the depth apart at 50 m,
-/// a car in front of the road behind it 20% or more.
-const IMAGE_EDGE_RELATIVE: f32 = 0.1;
-
-/// A soft landmark whose weight reaches this is fixed instead: its data
-/// term would dominate its row tenfold (its correction within 10% of a
-/// fixed one's), and strong diagonal rows slow the multigrid-
-/// preconditioned CG by several iterations for no gain in sample
-/// (docs/measurements.md).
-const HARD_LANDMARK: f64 = 10.0;
-
-/// The data weight of a landmark at LiDAR depth `g`, relative to its
-/// node's coupling to the graph: the ratio of the stereo's variance to the
-/// LiDAR's, both as errors of inverse depth (the ratio is the same in
-/// depth): stereo `sigma_d / fb`, the LiDAR `sigma_r / g^2`. So
-/// `(sigma_d g^2 / (fb sigma_r))^2 = (g / g0)^4` with
-/// `g0 = sqrt(fb sigma_r / sigma_d)`, the depth where both are equally
-/// precise: nearer, the stereo is the better measurement and a landmark
-/// moves the depth only where many agree.
-pub fn landmark_weight(g: f64, sigma_r: f64, sigma_d: f64, fb: f64) -> f64 {
-    let r = sigma_d * g * g / (fb * sigma_r);
-    r * r
-}
-
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
-fn correct_in_pool(
-    depth: &DepthMap,
-    calib: &Calibration,
-    lidar: &DepthMap,
-    opts: &GdcOptions,
-    stop: &(dyn Fn() -> bool + Sync),
-) -> Result<Corrected> {
-    let t_total = Instant::now();
-    let mut diag = Diagnostics {
-        mode: format!("{:?}", opts.mode).to_lowercase(),
-        converged: true,
-        ..Default::default()
+    let inputs = stages::Inputs {
+        depth,
+        calib,
+        lidar,
+        opts,
     };
-
-    let t = Instant::now();
-    let nodes = select::select_nodes(depth, lidar, calib, opts);
-    let n = nodes.len();
-    diag.ms_select = ms(t);
-    if stop() {
-        return Err(stopped("after node selection"));
-    }
-    diag.kept_pixels = nodes.members.len();
-    diag.points = n;
-    diag.landmarks_used = nodes.landmark_count();
-    diag.landmarks_gated_out = nodes.gated_out;
-    diag.lidar_outside = nodes.lidar_outside;
-
-    let t = Instant::now();
-    // Node of each pixel over the rows the kept pixels span only: in the
-    // band that is a small part of the image, and a whole-image map would
-    // be filled for nothing.
-    let (lo, hi) = nodes
-        .members
-        .iter()
-        .fold((u32::MAX, 0), |(lo, hi), m| (lo.min(m.0), hi.max(m.0)));
-    let (first_row, end_row) = if lo == u32::MAX {
-        (0, 0)
-    } else {
-        (lo as usize / depth.width, hi as usize / depth.width + 1)
-    };
-    let offset = first_row * depth.width;
-    let mut node_of_pixel = vec![u32::MAX; (end_row - first_row) * depth.width];
-    for &(pixel, node) in &nodes.members {
-        node_of_pixel[pixel as usize - offset] = node;
-    }
-    let pixel_in_span: Vec<u32> = match (opts.knn, opts.voxel) {
-        (KnnSearch::ImageWindow, None) => nodes.pixel.iter().map(|&p| p - offset as u32).collect(),
-        _ => Vec::new(),
-    };
-    // Independent stages run side by side: several are sequential inside,
-    // and each is deterministic, so joining them changes no result.
-    let (graph, extra) = rayon::join(
-        || match (opts.knn, opts.voxel) {
-            (KnnSearch::ImageWindow, None) => graph::image_window_graph(
-                &node_of_pixel,
-                depth.width,
-                &pixel_in_span,
-                &nodes.xyz,
-                opts.k,
-                3,
-                7,
-            ),
-            _ => graph::knn_graph(&nodes.xyz, opts.k),
-        },
-        // Diffuse mode adds image-adjacency edges along surfaces (see
-        // `graph::image_edges`); the paper's graph is the k-NN graph alone.
-        || match opts.mode {
-            Mode::Paper => Vec::new(),
-            Mode::Diffuse => {
-                graph::image_edges(&node_of_pixel, depth.width, &nodes.xyz, IMAGE_EDGE_RELATIVE)
-            }
-        },
-    );
-    let (labels, incoming) = rayon::join(
-        || graph::components(&graph, &extra, n),
-        || graph::incoming(&graph, n),
-    );
-    diag.ms_graph = ms(t);
-    if stop() {
-        return Err(stopped("after the graph"));
-    }
-    let mut has_landmark = vec![false; n];
-    for i in 0..n {
-        if nodes.landmark[i].is_some() {
-            has_landmark[labels[i] as usize] = true;
-        }
-    }
-    diag.components = (0..n).filter(|&i| labels[i] as usize == i).count();
-    diag.points_without_landmark = (0..n)
-        .filter(|&i| !has_landmark[labels[i] as usize])
-        .count();
-    // Soft landmarks (diffuse mode with a LiDAR noise): a data weight per
-    // landmark node, relative to its coupling to the graph; a landmark
-    // whose weight reaches `HARD_LANDMARK` is fixed, as all are otherwise.
-    let soft: Vec<Option<f64>> = (0..n)
-        .map(|i| match (opts.mode, opts.lidar_noise, nodes.landmark[i]) {
-            (Mode::Diffuse, Some(sigma_r), Some(g)) => {
-                let rho = landmark_weight(g, sigma_r, opts.disparity_noise, calib.fb());
-                (rho < HARD_LANDMARK).then_some(rho)
-            }
-            _ => None,
-        })
-        .collect();
-    let is_free: Vec<bool> = (0..n)
-        .map(|i| {
-            (nodes.landmark[i].is_none() || soft[i].is_some()) && has_landmark[labels[i] as usize]
-        })
-        .collect();
-    let free = FreeSet::new(&is_free);
-
-    // Per node: the correction in the mode's domain (depth or inverse depth).
-    let (correction, domain) = match opts.mode {
-        Mode::Paper => {
-            let t = Instant::now();
-            let w = weights::reconstruction_weights(&graph, &nodes.depth, opts.weight_epsilon);
-            diag.ms_weights = ms(t);
-            let t = Instant::now();
-            let fixed: Vec<f64> = (0..n)
-                .map(|i| nodes.landmark[i].unwrap_or(nodes.depth[i]))
-                .collect();
-            let sys = PaperSystem {
-                graph: &graph,
-                incoming: &incoming,
-                weights: &w,
-                free: &free,
-            };
-            let b = sys.rhs(&fixed);
-            let x0: Vec<f64> = free
-                .nodes
-                .iter()
-                .map(|&m| nodes.depth[m as usize])
-                .collect();
-            let out = solve::conjugate_gradient_until(
-                &|x: &[f64], y: &mut [f64]| sys.apply(x, y),
-                &b,
-                x0,
-                None,
-                opts.paper_tolerance,
-                opts.max_iterations,
-                stop,
-            );
-            diag.ms_solve = ms(t);
-            diag.iterations = out.iterations;
-            diag.true_relative_residual = out.true_relative_residual;
-            diag.converged = out.converged;
-            let mut z = fixed;
-            for (u, &node) in free.nodes.iter().enumerate() {
-                z[node as usize] = out.x[u];
-            }
-            let c: Vec<f64> = (0..n).map(|i| z[i] - nodes.depth[i]).collect();
-            (c, Domain::Depth)
-        }
-        Mode::Diffuse => {
-            let t = Instant::now();
-            let fixed: Vec<f64> = (0..n)
-                .map(|i| match nodes.landmark[i] {
-                    Some(g) => match opts.domain {
-                        Domain::Inverse => 1.0 / g - 1.0 / nodes.depth[i],
-                        Domain::Depth => g - nodes.depth[i],
-                    },
-                    None => 0.0,
-                })
-                .collect();
-            let mut sys = DiffusionSystem::new(&graph, &incoming, &extra, &free, opts.lambda);
-            let mut b = sys.rhs(&fixed);
-            // A soft landmark adds `omega (c - c_hat)^2` to the objective:
-            // `omega` on its diagonal and `omega c_hat` on its right-hand
-            // side. CG starts soft landmarks at `c_hat`, everything else at
-            // zero corrections.
-            let mut x0 = vec![0.0; b.len()];
-            // The right-hand side a landmark exerting at most its graph
-            // coupling would give: CG's stopping residual is taken relative
-            // to it, not to `b`, whose strong soft rows would otherwise
-            // let CG stop before the corrections reach the free nodes.
-            let mut reference = b.clone();
-            for (u, &node) in free.nodes.iter().enumerate() {
-                if let Some(rho) = soft[node as usize] {
-                    let target = fixed[node as usize];
-                    let coupling = sys.matrix.diag[u];
-                    reference[u] += rho.min(1.0) * coupling * target;
-                    sys.add_data_term(&mut b, u, rho * coupling, target);
-                    x0[u] = target;
-                }
-            }
-            let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-            let (nb, nr) = (norm(&b), norm(&reference));
-            let tolerance = if nb > 0.0 {
-                opts.tolerance * (nr / nb).min(1.0)
-            } else {
-                opts.tolerance
-            };
-            let (mg, product) = rayon::join(
-                || multigrid::Multigrid::new(&sys.matrix),
-                || sell::Sell::from_csr(&sys.matrix),
-            );
-            // Free nodes start from zero corrections: starting from each
-            // node's nearest landmark correction (a breadth-first search)
-            // took more iterations to the same relative residual and its
-            // table was no closer to the converged one (README).
-            // The correction's own helper leaves after 2 ms without work
-            // (a long sequential stage on a large cloud): CG asks again.
-            let out = solve::with_standby_helper(|| {
-                solve::conjugate_gradient_until(
-                    &product,
-                    &b,
-                    x0,
-                    Some(&mg),
-                    tolerance,
-                    opts.max_iterations,
-                    stop,
-                )
-            });
-            diag.ms_solve = ms(t);
-            diag.iterations = out.iterations;
-            diag.true_relative_residual = out.true_relative_residual;
-            diag.converged = out.converged;
-            let mut c = vec![0.0; n];
-            free.scatter(&out.x, &fixed, &mut c);
-            (c, opts.domain)
-        }
-    };
-
-    if stop() {
-        return Err(stopped("in the solve"));
-    }
-    let mut result = depth.clone();
-    for &(pixel, node) in &nodes.members {
-        let p = pixel as usize;
-        let z = depth.data[p] as f64;
-        let c = correction[node as usize];
-        let new = match domain {
-            Domain::Depth => z + c,
-            Domain::Inverse => 1.0 / (1.0 / z + c),
-        };
-        let g = lidar.data[p];
-        if DepthMap::valid(g) && select::passes_gate(z, g as f64, opts) {
-            result.data[p] = g;
-        } else if new.is_finite() && new > 0.0 {
-            result.data[p] = new as f32;
-        } else {
-            diag.rejected_outputs += 1;
-        }
-    }
-    diag.ms_total = ms(t_total);
-    Ok(Corrected {
-        depth: result,
-        diagnostics: diag,
-    })
+    standby::with_standby_helper(|| stages::run(inputs, stop))
 }
 
 #[cfg(test)]

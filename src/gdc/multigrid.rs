@@ -22,6 +22,7 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
+use super::buckets::bucket_by_key;
 use super::csr::{row_blocks, Csr, RowBlock};
 use super::dense::Cholesky;
 use super::solve::{dot, fill_chunks_sum_seq_below, Preconditioner, PARALLEL_MIN};
@@ -121,19 +122,9 @@ struct Members {
 
 impl Members {
     fn new(agg: &[u32], nc: usize) -> Members {
-        let mut start = vec![0u32; nc + 1];
-        for &g in agg {
-            start[g as usize + 1] += 1;
-        }
-        for i in 0..nc {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
         let mut members = vec![0u32; agg.len()];
-        for (i, &g) in agg.iter().enumerate() {
-            members[fill[g as usize] as usize] = i as u32;
-            fill[g as usize] += 1;
-        }
+        let by_aggregate = agg.iter().enumerate().map(|(i, &g)| (g, i as u32));
+        let start = bucket_by_key(nc, by_aggregate, |pos, i| members[pos] = i);
         Members { start, members }
     }
 
@@ -493,12 +484,15 @@ mod tests {
                 &b,
                 vec![0.0; b.len()],
                 pre.then_some(&mg as &dyn Preconditioner),
-                1e-10,
-                100_000,
+                &crate::gdc::solve::CgSettings {
+                    tolerance: 1e-10,
+                    max_iterations: 100_000,
+                },
+                &|| false,
             )
         };
         let (with, without) = (solve(true), solve(false));
-        assert!(with.converged && without.converged);
+        assert!(with.converged() && without.converged());
         assert!(
             with.iterations * 5 < without.iterations,
             "{} vs {}",

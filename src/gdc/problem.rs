@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::buckets::bucket_by_key;
 use super::csr::{row_blocks, Csr, RowBlock};
 use super::graph::{Incoming, KnnGraph};
 
@@ -139,22 +140,9 @@ impl DiffusionSystem {
     ) -> Self {
         let n = free.index.len();
         // Extra edges per node, compressed.
-        let mut extra_start = vec![0u32; n + 1];
-        for &(a, b) in extra {
-            extra_start[a as usize + 1] += 1;
-            extra_start[b as usize + 1] += 1;
-        }
-        for i in 0..n {
-            extra_start[i + 1] += extra_start[i];
-        }
-        let mut fill = extra_start.clone();
-        let mut extra_adj = vec![0u32; extra_start[n] as usize];
-        for &(a, b) in extra {
-            extra_adj[fill[a as usize] as usize] = b;
-            fill[a as usize] += 1;
-            extra_adj[fill[b as usize] as usize] = a;
-            fill[b as usize] += 1;
-        }
+        let mut extra_adj = vec![0u32; 2 * extra.len()];
+        let ends = extra.iter().flat_map(|&(a, b)| [(a, b), (b, a)]);
+        let extra_start = bucket_by_key(n, ends, |pos, other| extra_adj[pos] = other);
         let scale = 1.0 + lambda;
         let nf = free.nodes.len();
         // One pass over each free node's neighbours (out-edges, in-edges,

@@ -1,11 +1,8 @@
 //! Step 2 solvers: (preconditioned) conjugate gradients with sums in a
 //! fixed chunk order, so results are bit-identical for any thread count.
 
-use std::cell::Cell;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
-
 use rayon::prelude::*;
+use serde::Serialize;
 
 /// Chunk length of every reduction; fixed so the summation order is too.
 pub(crate) const CHUNK: usize = 4096;
@@ -20,7 +17,7 @@ type UpdateChunk<'a> = (
 /// over 10^4 entries takes ~10 us: handing half of it to a sleeping rayon
 /// worker cost about as much (a `join` round trip is ~17 us on the 2-core
 /// machine), but a correction runs with a standby helper
-/// ([`with_standby_helper`]) that takes posted work at once, so passes are
+/// ([`super::standby`]) that takes posted work at once, so passes are
 /// split from here on. The chunks and their summation order are the same
 /// either way.
 pub const PARALLEL_MIN: usize = 8_192;
@@ -98,81 +95,31 @@ pub fn fill_chunks_sum_seq_below(
     partial.iter().sum()
 }
 
-/// Runs `f` while another thread of the pool, if one is free, stands by
-/// to take the parallel halves `f` posts the moment they appear.
-///
-/// CG posts a parallel product every iteration and runs sequential vector
-/// work in between, long enough for an idle rayon worker to go to sleep;
-/// waking it costs more than the half product it would take. The helper task instead
-/// polls the pool with `rayon::yield_now` until `f` returns. It only ever
-/// runs pool work, so results are unchanged.
-///
-/// The helper must never hold up a thread that other work waits on: when
-/// several corrections share a pool (the service), a thread waiting inside
-/// one of them may steal another's helper, and two such threads could each
-/// spin in the other's helper forever. So the helper gives up at once on a
-/// thread that is running a `with_standby_helper` body itself, and on any
-/// thread after 2 ms (`HELPER_IDLE`) without finding work (a deadlock of that
-/// kind leaves no work to find). When no thread takes the helper, `join`
-/// runs it after `f`, and it returns at once.
-pub fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    if rayon::current_num_threads() < 2 {
-        return f();
-    }
-    let done = AtomicBool::new(false);
-    let (out, ()) = rayon::join(
-        || {
-            let out = {
-                let _body = RunningBody::enter();
-                f()
-            };
-            done.store(true, Ordering::Release);
-            out
-        },
-        || {
-            if RUNNING_BODY.with(|d| d.get()) > 0 {
-                return;
-            }
-            let mut idle_since = Instant::now();
-            while !done.load(Ordering::Acquire) {
-                if rayon::yield_now() == Some(rayon::Yield::Executed) {
-                    idle_since = Instant::now();
-                } else if idle_since.elapsed() > HELPER_IDLE {
-                    return;
-                } else {
-                    std::hint::spin_loop();
-                }
-            }
-        },
-    );
-    out
+/// When CG stops.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CgSettings {
+    /// Converged at `||r|| <= tolerance ||b||`.
+    pub tolerance: f64,
+    /// At most this many iterations.
+    pub max_iterations: usize,
 }
 
-/// How long a standby helper polls without finding work before it leaves:
-/// longer than any sequential stretch of a solve (a CG iteration is well
-/// under it), short enough that a helper stolen where it cannot help costs
-/// little.
-const HELPER_IDLE: Duration = Duration::from_millis(2);
-
-thread_local! {
-    /// `with_standby_helper` bodies running on this thread.
-    static RUNNING_BODY: Cell<u32> = const { Cell::new(0) };
-}
-
-/// Counts a body in [`RUNNING_BODY`] while alive (also when `f` panics).
-struct RunningBody;
-
-impl RunningBody {
-    fn enter() -> RunningBody {
-        RUNNING_BODY.with(|d| d.set(d.get() + 1));
-        RunningBody
-    }
-}
-
-impl Drop for RunningBody {
-    fn drop(&mut self) {
-        RUNNING_BODY.with(|d| d.set(d.get() - 1));
-    }
+/// Why CG stopped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The residual reached the tolerance.
+    #[default]
+    Converged,
+    /// `max_iterations` ran without reaching it.
+    IterationLimit,
+    /// `stop()` turned true (a deadline, a caller gone).
+    Stopped,
+    /// No further progress is possible: a search direction with
+    /// `p . A p <= 0` (in the null space of a semi-definite `A`, or a
+    /// non-finite value), or `b = 0` with a starting point that does not
+    /// solve `A x = 0`, whose relative residual is undefined.
+    Breakdown,
 }
 
 /// Outcome of a CG run.
@@ -182,11 +129,19 @@ pub struct CgOutcome {
     pub iterations: usize,
     /// `||b - A x|| / ||b||`, recomputed from scratch at the end.
     pub true_relative_residual: f64,
-    pub converged: bool,
+    pub stop: StopReason,
+}
+
+impl CgOutcome {
+    pub fn converged(&self) -> bool {
+        self.stop == StopReason::Converged
+    }
 }
 
 /// Solves `A x = b` for symmetric positive (semi-)definite `A`, from `x0`,
-/// until `||r|| <= tol ||b||` or `max_iter`. The optional preconditioner
+/// until `||r|| <= tolerance ||b||`, `max_iterations`, or the first
+/// iteration where `stop()` is true (polled once an iteration; a deadline
+/// or a caller that went away). The optional preconditioner
 /// may be inexact (the multigrid V-cycle runs in f32), so `beta` takes the
 /// flexible (Polak-Ribiere) form `r_new . (z_new - z_old) / r_old . z_old`,
 /// which equals the classical one for an exact preconditioner and keeps
@@ -200,24 +155,13 @@ pub fn conjugate_gradient(
     b: &[f64],
     x0: Vec<f64>,
     precondition: Option<&dyn Preconditioner>,
-    tol: f64,
-    max_iter: usize,
-) -> CgOutcome {
-    conjugate_gradient_until(op, b, x0, precondition, tol, max_iter, &|| false)
-}
-
-/// [`conjugate_gradient`] that also ends, unconverged, at the first
-/// iteration where `stop()` is true (polled once an iteration; a deadline
-/// or a caller that went away).
-pub fn conjugate_gradient_until(
-    op: &dyn Operator,
-    b: &[f64],
-    x0: Vec<f64>,
-    precondition: Option<&dyn Preconditioner>,
-    tol: f64,
-    max_iter: usize,
+    settings: &CgSettings,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> CgOutcome {
+    let CgSettings {
+        tolerance: tol,
+        max_iterations: max_iter,
+    } = *settings;
     let n = b.len();
     let mut x = x0;
     let b_norm = norm(b);
@@ -228,7 +172,11 @@ pub fn conjugate_gradient_until(
         let r = norm(&ax);
         return CgOutcome {
             true_relative_residual: if b_norm == 0.0 { r } else { 0.0 },
-            converged: r == 0.0,
+            stop: if r == 0.0 {
+                StopReason::Converged
+            } else {
+                StopReason::Breakdown
+            },
             x,
             iterations: 0,
         };
@@ -249,14 +197,18 @@ pub fn conjugate_gradient_until(
     let mut p = z.clone();
     let mut ap = vec![0.0; n];
     let mut iterations = 0;
+    let mut reason = StopReason::IterationLimit;
     let mut converged = rr.sqrt() <= tol * b_norm;
     while !converged && iterations < max_iter {
         if stop() {
+            reason = StopReason::Stopped;
             break;
         }
         let pap = op.apply_dot(&p, &mut ap);
         if !(pap > 0.0) {
-            break; // direction in the null space: nothing more to gain
+            // A direction in the null space: nothing more to gain.
+            reason = StopReason::Breakdown;
+            break;
         }
         let alpha = rz / pap;
         // x += alpha p and r -= alpha Ap, with r . r and r . z_old.
@@ -324,77 +276,10 @@ pub fn conjugate_gradient_until(
         x,
         iterations,
         true_relative_residual: true_res,
-        converged,
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use std::sync::mpsc;
-    use std::time::Duration;
-
-    /// A body that posts many short parallel sums, as CG does.
-    fn body(seed: u64) -> f64 {
-        let v: Vec<f64> = (0..20_000)
-            .map(|i| ((i as u64 * seed) % 97) as f64)
-            .collect();
-        let mut out = vec![0.0; v.len()];
-        (0..50)
-            .map(|r| {
-                fill_chunks_sum_seq_below(1, &mut out, |s, o| {
-                    o.iter_mut()
-                        .enumerate()
-                        .map(|(i, x)| {
-                            *x = v[s + i] * r as f64;
-                            *x
-                        })
-                        .sum()
-                })
-            })
-            .sum()
-    }
-
-    #[test]
-    fn standby_helper_returns_the_body_result() {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        let expect = body(7);
-        assert_eq!(pool.install(|| with_standby_helper(|| body(7))), expect);
-        let single = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        assert_eq!(single.install(|| with_standby_helper(|| body(7))), expect);
-    }
-
-    #[test]
-    fn concurrent_bodies_in_one_pool_all_finish() {
-        // The service runs several corrections in one pool: threads
-        // waiting inside one may steal another's helper. Every body must
-        // still finish (a watchdog turns a hang into a failure).
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(2)
-                .build()
-                .unwrap();
-            let results: Vec<f64> = pool.install(|| {
-                use rayon::prelude::*;
-                (1..=48u64)
-                    .into_par_iter()
-                    .map(|s| with_standby_helper(|| with_standby_helper(|| body(s))))
-                    .collect()
-            });
-            let _ = tx.send(results);
-        });
-        let results = rx
-            .recv_timeout(Duration::from_secs(60))
-            .expect("bodies sharing a pool did not finish within 60 s");
-        for (s, r) in (1..=48u64).zip(results) {
-            assert_eq!(r, body(s));
-        }
+        stop: if converged {
+            StopReason::Converged
+        } else {
+            reason
+        },
     }
 }

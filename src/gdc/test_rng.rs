@@ -1,10 +1,10 @@
 //! A seeded pseudo-random generator for the GDC tests: deterministic and
 //! dependency-free, so test inputs are the same on every machine.
 
-pub struct Lcg(u64);
+pub(super) struct Lcg(u64);
 
 impl Lcg {
-    pub fn new(seed: u64) -> Self {
+    pub(super) fn new(seed: u64) -> Self {
         Lcg(seed)
     }
 
@@ -17,12 +17,12 @@ impl Lcg {
     }
 
     /// Uniform in [0, 1) from the top 31 bits.
-    pub fn f32(&mut self) -> f32 {
+    pub(super) fn f32(&mut self) -> f32 {
         ((self.step() >> 33) as f32) / (1u64 << 31) as f32
     }
 
     /// Uniform in [0, 1) from the top 53 bits.
-    pub fn f64(&mut self) -> f64 {
+    pub(super) fn f64(&mut self) -> f64 {
         ((self.step() >> 11) as f64) / (1u64 << 53) as f64
     }
 }

@@ -8,7 +8,7 @@ use proptest::prelude::*;
 
 use super::graph::{incoming, knn_graph};
 use super::problem::{DiffusionSystem, FreeSet, PaperSystem};
-use super::solve::conjugate_gradient;
+use super::solve::{conjugate_gradient, CgSettings};
 use super::test_rng;
 use super::weights::reconstruction_weights;
 use super::*;
@@ -80,8 +80,11 @@ fn paper_cg_matches_dense_direct_solve() {
         &b,
         x0,
         None,
-        1e-14,
-        100_000,
+        &CgSettings {
+            tolerance: 1e-14,
+            max_iterations: 100_000,
+        },
+        &|| false,
     );
 
     // Independent: assemble A = I - W densely, M = A_U^T A_U, b = -A_U^T A_L g.
@@ -159,8 +162,11 @@ fn diffusion_against_direct(nx: usize, ny: usize, min_levels: usize) {
         &b,
         vec![0.0; b.len()],
         Some(&mg),
-        1e-14,
-        100_000,
+        &CgSettings {
+            tolerance: 1e-14,
+            max_iterations: 100_000,
+        },
+        &|| false,
     );
     // Independent: weighted adjacency from the directed edges, both ways.
     let mut adj = Mat::<f64>::zeros(n, n);

@@ -23,12 +23,19 @@ fn glyph(c: char) -> [u8; 5] {
 }
 
 /// Width in pixels of `text` at `scale` (4 columns a character, one blank).
-pub fn width(text: &str, scale: usize) -> usize {
+pub(super) fn width(text: &str, scale: usize) -> usize {
     text.chars().count() * 4 * scale
 }
 
 /// Draws `text` with its top-left corner at (x, y), clipped to the image.
-pub fn draw(img: &mut image::RgbImage, x: usize, y: usize, text: &str, scale: usize, rgb: [u8; 3]) {
+pub(super) fn draw(
+    img: &mut image::RgbImage,
+    x: usize,
+    y: usize,
+    text: &str,
+    scale: usize,
+    rgb: [u8; 3],
+) {
     for (i, c) in text.chars().enumerate() {
         let g = glyph(c);
         for (row, bits) in g.iter().enumerate() {

@@ -12,9 +12,9 @@ use super::atomic;
 use super::failures::FailureLog;
 use super::frames::{self, Selection};
 use super::inputs::LidarSource;
-use super::manifest;
+use super::manifest::{self, ModelUsed};
 use super::outputs::{Output, OutputSet};
-use super::pipeline::{self, Engine, Pipelining, Stages};
+use super::pipeline::{self, ModelStage, Pipelining, Stages};
 use super::plot::summary_svg;
 use super::progress::{Progress, ProgressSettings};
 use super::pseudo_lidar::CloudSettings;
@@ -70,20 +70,10 @@ impl Report {
 /// The settings that determine the outputs: what `relabel.json` records.
 #[derive(Serialize)]
 struct Manifest<'a> {
-    model: ModelDescription,
+    model: ModelUsed,
     lidar: String,
     gdc: &'a GdcOptions,
     cloud: &'a CloudSettings,
-}
-
-#[derive(Serialize)]
-struct ModelDescription {
-    name: String,
-    version: String,
-    backend: String,
-    precision: String,
-    /// The model file the backend runs (a variant of the one asked for, for OpenVINO).
-    model_file: String,
 }
 
 /// The job's frames: the selection, then the shard.
@@ -110,38 +100,28 @@ fn job_file(s: &Settings, stem: &str, ext: &str) -> PathBuf {
     s.out.join(format!("{stem}{}.{ext}", s.shard.suffix()))
 }
 
-impl ModelDescription {
-    fn of(engine: &Engine<'_>) -> ModelDescription {
-        match engine {
-            Engine::Local(m) => ModelDescription {
-                name: m.info().name.clone(),
-                version: m.info().version.clone(),
-                backend: m.backend().backend.clone(),
-                precision: m.backend().precision.clone(),
-                model_file: m.backend().model_file.clone(),
-            },
-            Engine::Remote(r) => {
-                let m = r.model();
-                ModelDescription {
-                    name: m.name.clone(),
-                    version: m.version.clone(),
-                    backend: m.backend.clone(),
-                    precision: m.precision.clone(),
-                    model_file: m.model_file.clone(),
-                }
-            }
-        }
+/// The model `stage` runs.
+fn model_used(stage: &ModelStage<'_>) -> ModelUsed {
+    match stage {
+        ModelStage::Local(m) => ModelUsed {
+            name: m.info().name.clone(),
+            version: m.info().version.clone(),
+            backend: m.backend().backend.clone(),
+            precision: m.backend().precision.clone(),
+            model_file: m.backend().model_file.clone(),
+        },
+        ModelStage::Remote(r) => r.model().clone(),
     }
 }
 
-/// Runs the job with `engine` running the model.
-pub fn run(s: &Settings, engine: Engine<'_>) -> Result<Report> {
+/// Runs the job with `stage` running the model.
+pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
     s.cloud.validate()?;
     s.gdc.validate()?;
     let ids = job_frames(s)?;
     create_folders(&s.out, &s.outputs)?;
     let manifest = Manifest {
-        model: ModelDescription::of(&engine),
+        model: model_used(&stage),
         lidar: s.lidar.describe(),
         gdc: &s.gdc,
         cloud: &s.cloud,
@@ -187,7 +167,7 @@ pub fn run(s: &Settings, engine: Engine<'_>) -> Result<Report> {
     let mut progress = Progress::new(todo.len(), s.progress);
     let mut done = 0;
     let mut log_error = None;
-    pipeline::run(&todo, engine, &stages, s.pipelining, |r| match r {
+    pipeline::run(&todo, stage, &stages, s.pipelining, |r| match r {
         Ok((id, t)) => {
             done += 1;
             debug!(

@@ -10,6 +10,18 @@ use serde::Serialize;
 use super::atomic;
 use crate::error::{Error, Result};
 
+/// The model a job ran: the in-process backend's, or what the servers
+/// answer to `GetModelInfo`.
+#[derive(Clone, Debug, Serialize)]
+pub struct ModelUsed {
+    pub name: String,
+    pub version: String,
+    pub backend: String,
+    pub precision: String,
+    /// The model file the backend runs (a variant of the one asked for, for OpenVINO).
+    pub model_file: String,
+}
+
 /// The file of a job (`relabel.json`, or `relabel.shard-I-of-N.json`).
 pub fn path(out: &Path, shard_suffix: &str) -> PathBuf {
     out.join(format!("relabel{shard_suffix}.json"))

@@ -12,7 +12,8 @@
 //! * [`outputs`], [`atomic`], [`manifest`] - the output tree, written whole
 //!   or not at all, and the settings it was made with;
 //! * [`pseudo_lidar`] - the cloud by the published convention;
-//! * [`samples`], [`summary`], [`plot`] - evaluated pixels, pooled tables, the plot;
+//! * [`summary`], [`plot`] - pooled tables (from the evaluated pixels of
+//!   [`crate::correction::Samples`]), the plot;
 //! * [`failures`], [`progress`], [`timings`] - what went wrong, how far, how long.
 //!
 //! Resuming: every file is renamed into place whole, a frame is complete
@@ -36,7 +37,6 @@ pub mod plot;
 pub mod progress;
 pub mod pseudo_lidar;
 pub mod remote;
-pub mod samples;
 pub mod shard;
 pub mod summary;
 pub mod timings;
@@ -45,5 +45,5 @@ pub mod write;
 pub use inputs::LidarSource;
 pub use job::{run, summarize, Report, Settings};
 pub use outputs::{Output, OutputSet, DEFAULT_OUTPUTS};
-pub use pipeline::{Engine, Pipelining};
+pub use pipeline::{ModelStage, Pipelining};
 pub use shard::Shard;

@@ -29,7 +29,7 @@ use crate::kitti::Dataset;
 use crate::stereo::StereoBackend;
 
 /// What runs the model stage.
-pub enum Engine<'a> {
+pub enum ModelStage<'a> {
     /// One model session in this process.
     Local(&'a mut dyn StereoBackend),
     /// `plpp serve` instances ([`super::remote`]).
@@ -61,22 +61,22 @@ const CHANNEL_FRAMES: usize = 1;
 /// end, in the order of `ids`, on the caller's thread.
 pub fn run(
     ids: &[String],
-    engine: Engine<'_>,
+    stage: ModelStage<'_>,
     st: &Stages<'_>,
     mode: Pipelining,
     mut done: impl FnMut(FrameResult),
 ) {
-    let write = |c: super::correct::Corrected| -> FrameResult {
+    let write = |c: super::correct::CorrectedFrame| -> FrameResult {
         let t = write_frame(&c, st.write)?;
         Ok((c.id, t))
     };
     if mode == Pipelining::Sequential {
-        let mut engine = engine;
+        let mut stage = stage;
         for id in ids {
             let r = load(st.dataset, id, st.lidar)
-                .and_then(|l| match &mut engine {
-                    Engine::Local(model) => estimate(*model, l),
-                    Engine::Remote(remote) => remote.estimate(l),
+                .and_then(|l| match &mut stage {
+                    ModelStage::Local(model) => estimate(*model, l),
+                    ModelStage::Remote(remote) => remote.estimate(l),
                 })
                 .and_then(|e| correct(e, st.gdc))
                 .and_then(write);
@@ -97,15 +97,15 @@ pub fn run(
                 }
             }
         });
-        scope.spawn(move || match engine {
-            Engine::Local(model) => {
+        scope.spawn(move || match stage {
+            ModelStage::Local(model) => {
                 for item in from_reader {
                     if to_gdc.send(item.and_then(|l| estimate(model, l))).is_err() {
                         break;
                     }
                 }
             }
-            Engine::Remote(remote) => remote.stage(from_reader, to_gdc),
+            ModelStage::Remote(remote) => remote.stage(from_reader, to_gdc),
         });
         scope.spawn(move || {
             for item in from_model {

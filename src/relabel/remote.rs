@@ -29,6 +29,7 @@ use tracing::{debug, info};
 use super::estimate::Estimated;
 use super::failures::{FrameFailure, Stage};
 use super::inputs::Loaded;
+use super::manifest::ModelUsed;
 use super::timings::{ms_since, FrameTimings};
 use crate::api::proto as pb;
 use crate::api::proto::plpp_client::PlppClient;
@@ -53,16 +54,6 @@ pub struct RemoteSettings {
     pub token: Option<String>,
 }
 
-/// What the servers run, from `GetModelInfo`.
-#[derive(Clone, Debug)]
-pub struct RemoteModel {
-    pub name: String,
-    pub version: String,
-    pub backend: String,
-    pub precision: String,
-    pub model_file: String,
-}
-
 /// The shared state of the calls.
 struct Calls {
     clients: Vec<PlppClient<Channel>>,
@@ -76,7 +67,7 @@ struct Calls {
 pub struct Remote {
     runtime: tokio::runtime::Runtime,
     calls: Arc<Calls>,
-    model: RemoteModel,
+    model: ModelUsed,
 }
 
 fn endpoint(addr: &str) -> Result<Endpoint> {
@@ -210,7 +201,7 @@ impl Remote {
         })
     }
 
-    pub fn model(&self) -> &RemoteModel {
+    pub fn model(&self) -> &ModelUsed {
         &self.model
     }
 
@@ -273,7 +264,7 @@ async fn model_info(
     clients: &[PlppClient<Channel>],
     addrs: &[String],
     authorization: Option<&AsciiMetadataValue>,
-) -> Result<RemoteModel> {
+) -> Result<ModelUsed> {
     let mut errors = Vec::new();
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
@@ -282,7 +273,7 @@ async fn model_info(
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
-                return Ok(RemoteModel {
+                return Ok(ModelUsed {
                     name: m.name,
                     version: m.version,
                     backend: m.backend,

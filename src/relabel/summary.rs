@@ -11,9 +11,9 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::outputs::Output;
-use super::samples::Samples;
+use crate::correction::Samples;
 use crate::error::{Error, Result};
-use crate::gdc::eval::EvalReport;
+use crate::protocol::EvalReport;
 use crate::stats::{BinStats, RangeStats, TwoPassStats};
 
 /// Pooled statistics of a job's frames.

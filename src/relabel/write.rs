@@ -7,7 +7,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::atomic;
-use super::correct::Corrected;
+use super::correct::CorrectedFrame;
 use super::failures::{FrameFailure, Stage};
 use super::outputs::{timings_file, Output, OutputSet};
 use super::pseudo_lidar::{pseudo_lidar, sparsified_64, CloudSettings};
@@ -40,7 +40,7 @@ struct FrameStats<'a> {
     after: Option<RangeStats>,
     /// GDC's diagnostics without its `ms_*` timings.
     gdc: Option<serde_json::Value>,
-    warnings: &'a [String],
+    warnings: Vec<String>,
 }
 
 fn json_error(e: serde_json::Error) -> Error {
@@ -48,8 +48,8 @@ fn json_error(e: serde_json::Error) -> Error {
 }
 
 /// The diagnostics as JSON, timings removed.
-fn diagnostics_without_timings(c: &Corrected) -> Result<Option<serde_json::Value>> {
-    let Some(d) = &c.diagnostics else {
+fn diagnostics_without_timings(c: &CorrectedFrame) -> Result<Option<serde_json::Value>> {
+    let Some(d) = &c.correction.diagnostics else {
         return Ok(None);
     };
     let mut v = serde_json::to_value(d).map_err(json_error)?;
@@ -59,7 +59,7 @@ fn diagnostics_without_timings(c: &Corrected) -> Result<Option<serde_json::Value
     Ok(Some(v))
 }
 
-fn stats_json(c: &Corrected, s: &WriteSettings) -> Result<Vec<u8>> {
+fn stats_json(c: &CorrectedFrame, s: &WriteSettings) -> Result<Vec<u8>> {
     let (before, after) = match &c.samples {
         Some(samples) => {
             let (b, a) = samples.stats();
@@ -71,12 +71,17 @@ fn stats_json(c: &Corrected, s: &WriteSettings) -> Result<Vec<u8>> {
         id: &c.id,
         lidar: &s.lidar,
         landmark_pixels: c.landmark_pixels,
-        gdc_ran: c.corrected.is_some(),
+        gdc_ran: c.correction.corrected.is_some(),
         evaluated_pixels: c.samples.as_ref().map(|s| s.len()),
         before,
         after,
         gdc: diagnostics_without_timings(c)?,
-        warnings: &c.warnings,
+        warnings: c
+            .correction
+            .warnings
+            .iter()
+            .map(|w| w.to_string())
+            .collect(),
     };
     let mut bytes = serde_json::to_vec_pretty(&stats).map_err(json_error)?;
     bytes.push(b'\n');
@@ -84,7 +89,7 @@ fn stats_json(c: &Corrected, s: &WriteSettings) -> Result<Vec<u8>> {
 }
 
 /// The bytes of every requested file of the frame, with their paths.
-fn encode(c: &Corrected, s: &WriteSettings) -> Result<Vec<(PathBuf, Vec<u8>)>> {
+fn encode(c: &CorrectedFrame, s: &WriteSettings) -> Result<Vec<(PathBuf, Vec<u8>)>> {
     let mut files = Vec::new();
     let at = |o: Output, i: usize| -> PathBuf { s.out.join(&o.files(&c.id)[i]) };
     let needs_cloud = s.outputs.has(Output::Velodyne) || s.outputs.has(Output::Velodyne64);
@@ -122,7 +127,7 @@ fn write_all(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
 /// Encodes and writes the frame's outputs, then its timings; returns the
 /// frame's timings.
 pub fn write_frame(
-    c: &Corrected,
+    c: &CorrectedFrame,
     s: &WriteSettings,
 ) -> std::result::Result<FrameTimings, FrameFailure> {
     let t0 = Instant::now();

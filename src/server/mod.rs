@@ -21,6 +21,7 @@ pub use config::Config;
 use crate::api;
 use crate::error::{Error, Result};
 use crate::service::batcher::{BatchSettings, Batcher};
+use crate::service::engine::EngineSettings;
 use crate::service::metrics::Metrics;
 use crate::service::pool::GdcPool;
 use crate::service::Engine;
@@ -39,9 +40,7 @@ pub struct RunningServer {
 impl RunningServer {
     /// Stops accepting; in-flight requests go on to the end.
     pub fn shutdown(&self) {
-        self.engine
-            .draining
-            .store(true, std::sync::atomic::Ordering::Release);
+        self.engine.start_draining();
         let _ = self.shutdown.send(true);
     }
 
@@ -114,14 +113,15 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
         config.gdc_queue_capacity,
         metrics.clone(),
     )?;
-    let engine = Arc::new(Engine {
+    let engine = Engine::new(
         batcher,
         gdc,
-        metrics,
-        draining: Default::default(),
-        stall_bound: Duration::from_secs(config.gdc_stall_s),
-        max_pixels: config.max_pixels,
-    });
+        metrics.clone(),
+        EngineSettings {
+            stall_bound: Duration::from_secs(config.gdc_stall_s),
+            max_pixels: config.max_pixels,
+        },
+    );
 
     let grpc_listener = tokio::net::TcpListener::bind(config.grpc_addr)
         .await
@@ -137,7 +137,7 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
         .map_err(|e| bind_err(config.http_addr, e))?;
     let (shutdown, _) = watch::channel(false);
 
-    let state = api::State::new(engine.clone(), config.api_settings()).secured(tls, auth);
+    let state = api::State::new(engine.clone(), metrics, config.api_settings()).secured(tls, auth);
     let grpc = api::grpc::serve(state.clone(), grpc_listener, stopped(&shutdown))?;
     let http = api::rest::serve(state, http_listener, stopped(&shutdown));
     info!(%grpc_addr, %http_addr, "plpp serving");

@@ -43,7 +43,7 @@ pub struct ModelOutput {
     pub batch_size: usize,
 }
 
-struct Job {
+struct QueuedPair {
     left: Arc<RgbImage>,
     right: Arc<RgbImage>,
     fb: f32,
@@ -59,7 +59,7 @@ struct Job {
 /// finishing what is queued) when the last clone is dropped.
 #[derive(Clone)]
 pub struct Batcher {
-    tx: SyncSender<Job>,
+    tx: SyncSender<QueuedPair>,
     permits: Arc<Semaphore>,
     ready: watch::Receiver<bool>,
     info: Arc<ModelInfo>,
@@ -175,7 +175,7 @@ impl Batcher {
         };
         self.metrics.queue_depth(self.pending());
         let (reply, rx) = oneshot::channel();
-        let job = Job {
+        let job = QueuedPair {
             left,
             right,
             fb,
@@ -207,7 +207,7 @@ struct Worker {
 }
 
 impl Worker {
-    fn run(mut self, rx: mpsc::Receiver<Job>, warmup: bool, ready: watch::Sender<bool>) {
+    fn run(mut self, rx: mpsc::Receiver<QueuedPair>, warmup: bool, ready: watch::Sender<bool>) {
         if warmup {
             let info = self.model.info().clone();
             let blank = RgbImage {
@@ -249,7 +249,7 @@ impl Worker {
         debug!("model thread: queue closed, exiting");
     }
 
-    fn run_batch(&mut self, batch: Vec<Job>) {
+    fn run_batch(&mut self, batch: Vec<QueuedPair>) {
         let now = Instant::now();
         let mut live = Vec::with_capacity(batch.len());
         for job in batch {

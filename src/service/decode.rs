@@ -6,9 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use super::options::Options;
 use crate::camera::{Calibration, StructuredCalibration};
+use crate::correction::landmarks;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use crate::lidar::{project_to_depth, BeamFilter, ProjectionOptions, Scan};
+use crate::lidar::{BeamFilter, Scan};
 use crate::rgb::RgbImage;
 
 /// An image as sent.
@@ -221,23 +222,15 @@ pub fn decode_lidar(
 ) -> Result<DepthMap> {
     match lidar {
         LidarInput::Points(bytes) => {
-            let mut scan = decode_scan("lidar", bytes)?;
+            let scan = decode_scan("lidar", bytes)?;
             if scan.dropped_non_finite > 0 {
                 warnings.push(format!(
                     "lidar: {} points with non-finite coordinates dropped",
                     scan.dropped_non_finite
                 ));
             }
-            if let Some(beams) = options.simulate_beams {
-                scan = BeamFilter::preset(beams)?.apply(&scan);
-            }
-            Ok(project_to_depth(
-                &scan,
-                calib,
-                w,
-                h,
-                ProjectionOptions::default(),
-            ))
+            let beams = options.simulate_beams.map(BeamFilter::preset).transpose()?;
+            Ok(landmarks::landmarks(&scan, beams.as_ref(), calib, (w, h)))
         }
         LidarInput::SparseDepth(d) => {
             if options.simulate_beams.is_some() {
@@ -268,13 +261,7 @@ pub fn decode_ground_truth(
     (w, h): (usize, usize),
 ) -> Result<DepthMap> {
     let scan = decode_scan("ground_truth", bytes)?;
-    Ok(project_to_depth(
-        &scan,
-        calib,
-        w,
-        h,
-        ProjectionOptions::default(),
-    ))
+    Ok(landmarks::project(&scan, calib, (w, h)))
 }
 
 #[cfg(test)]

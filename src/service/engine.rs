@@ -5,12 +5,13 @@
 //! REST; the front ends build a [`Job`] and encode the [`Outcome`].
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
 use std::time::{Duration, Instant};
 
+use tokio::sync::watch;
 use tracing::debug;
 
-use super::batcher::Batcher;
+use super::batcher::{BatchSettings, Batcher};
 use super::decode::{decode_ground_truth, decode_lidar};
 use super::job::{Job, StereoSource};
 use super::measure::correct_and_measure;
@@ -21,19 +22,30 @@ use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::rgb::RgbImage;
+use crate::stereo::{BackendInfo, ModelInfo};
 
-/// The stereo queue, the GDC pool and the metrics they report to.
-pub struct Engine {
-    pub batcher: Batcher,
-    pub gdc: GdcPool,
-    pub metrics: Arc<Metrics>,
-    /// Set when shutdown begins: in-flight work finishes, readiness is off.
-    pub draining: AtomicBool,
+/// The engine's limits.
+#[derive(Clone, Copy, Debug)]
+pub struct EngineSettings {
     /// How long the GDC pool may show no progress with work waiting before
     /// readiness turns false.
     pub stall_bound: Duration,
     /// Largest image (and depth map) accepted, in pixels.
     pub max_pixels: usize,
+}
+
+/// The stereo queue, the GDC pool and the metrics they report to, behind
+/// the methods the front ends need: running a job, refusing early
+/// (admission), describing the model, readiness and draining.
+pub struct Engine {
+    batcher: Batcher,
+    gdc: GdcPool,
+    metrics: Arc<Metrics>,
+    /// Set when shutdown begins: in-flight work finishes, readiness is off.
+    draining: AtomicBool,
+    settings: EngineSettings,
+    /// The readiness, published on every change (see [`Engine::watch_readiness`]).
+    readiness: watch::Sender<Readiness>,
 }
 
 /// Whether the service should get traffic, and if not, why.
@@ -60,16 +72,141 @@ impl Readiness {
     }
 }
 
+/// Which stage a request enters first, for [`Engine::check_admission`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Admission {
+    /// A stereo pair: the model queue.
+    Model,
+    /// A given depth map: the GDC stage.
+    Correction,
+}
+
+/// What the engine runs and with which limits (`GetModelInfo`).
+#[derive(Clone, Debug)]
+pub struct EngineDescription {
+    pub model: ModelInfo,
+    pub backend: BackendInfo,
+    pub batch: BatchSettings,
+    pub gdc_workers: usize,
+    pub gdc_capacity: usize,
+}
+
+/// How often the readiness is recomputed when nothing announces a change:
+/// a stalled GDC pool is a matter of time passing.
+const READINESS_POLL: Duration = Duration::from_millis(250);
+
 impl Engine {
+    /// The engine around a started batcher and pool. Spawns, on the
+    /// current tokio runtime, the task that publishes readiness changes;
+    /// it ends when the engine is dropped.
+    pub fn new(
+        batcher: Batcher,
+        gdc: GdcPool,
+        metrics: Arc<Metrics>,
+        settings: EngineSettings,
+    ) -> Arc<Engine> {
+        let model_ready = batcher.readiness();
+        let engine = Arc::new(Engine {
+            batcher,
+            gdc,
+            metrics,
+            draining: AtomicBool::new(false),
+            settings,
+            readiness: watch::Sender::new(Readiness::WarmingUp),
+        });
+        tokio::spawn(publish_readiness(Arc::downgrade(&engine), model_ready));
+        engine
+    }
+
+    /// The readiness now.
     pub fn readiness(&self) -> Readiness {
         if self.draining.load(Ordering::Acquire) {
             Readiness::Draining
         } else if !self.batcher.is_ready() {
             Readiness::WarmingUp
-        } else if self.gdc.stalled(self.stall_bound) {
+        } else if self.gdc.stalled(self.settings.stall_bound) {
             Readiness::Stalled
         } else {
             Readiness::Ready
+        }
+    }
+
+    /// The readiness as it changes: a change of the model's state or the
+    /// start of draining is seen at once, a stall within
+    /// [`READINESS_POLL`]. `Draining` is final. The channel closes when
+    /// the engine is dropped.
+    pub fn watch_readiness(&self) -> watch::Receiver<Readiness> {
+        self.readiness.subscribe()
+    }
+
+    /// Sets the readiness to what it is now; returns whether it changed.
+    fn publish(&self) -> bool {
+        let now = self.readiness();
+        self.readiness.send_if_modified(|r| {
+            let changed = *r != now;
+            *r = now;
+            changed
+        })
+    }
+
+    /// Shutdown begins: readiness turns to `Draining` (for good); work in
+    /// flight goes on.
+    pub fn start_draining(&self) {
+        self.draining.store(true, Ordering::Release);
+        self.publish();
+    }
+
+    /// Waits until the model has warmed up; false when the model thread
+    /// ended before it was ready.
+    pub async fn warmed_up(&self) -> bool {
+        self.batcher.readiness().wait_for(|r| *r).await.is_ok()
+    }
+
+    /// Refuses early, before a request's body is read or decoded, when the
+    /// stage it would enter first is full (the stages check again when the
+    /// request reaches them: this only saves the work).
+    pub fn check_admission(&self, stage: Admission) -> Result<()> {
+        match stage {
+            Admission::Model => self.batcher.check_capacity(),
+            Admission::Correction => self.gdc.check_capacity(),
+        }
+    }
+
+    /// The model, its backend and the engine's limits.
+    pub fn description(&self) -> EngineDescription {
+        EngineDescription {
+            model: self.batcher.info().clone(),
+            backend: self.batcher.backend().clone(),
+            batch: self.batcher.settings(),
+            gdc_workers: self.gdc.size(),
+            gdc_capacity: self.gdc.capacity(),
+        }
+    }
+
+    /// Takes one GDC place and holds it until the place is dropped: tests
+    /// fill the GDC stage with it.
+    #[cfg(feature = "testing")]
+    pub fn hold_gdc_place(&self) -> Result<super::pool::GdcPlace> {
+        self.gdc.admit()
+    }
+}
+
+/// Publishes the readiness of `engine` whenever it may have changed: the
+/// model thread announces its state, a stall is polled.
+async fn publish_readiness(engine: Weak<Engine>, mut model: watch::Receiver<bool>) {
+    let mut model_thread_alive = true;
+    loop {
+        match engine.upgrade() {
+            Some(e) => e.publish(),
+            None => return,
+        };
+        if model_thread_alive {
+            tokio::select! {
+                changed = model.changed() => model_thread_alive = changed.is_ok(),
+                () = tokio::time::sleep(READINESS_POLL) => {}
+            }
+        } else {
+            tokio::time::sleep(READINESS_POLL).await;
         }
     }
 }
@@ -125,6 +262,7 @@ struct Decoded {
 
 /// A job's inputs decoded as [`Engine::run`] decodes them, the results
 /// dropped: what the fuzz targets check.
+#[cfg(feature = "testing")]
 pub fn decode_inputs(job: &Job, max_pixels: usize) -> Result<()> {
     decode(job, max_pixels).map(drop)
 }
@@ -205,7 +343,7 @@ impl Engine {
         }
         let job = Arc::new(job);
         let j = job.clone();
-        let max_pixels = self.max_pixels;
+        let max_pixels = self.settings.max_pixels;
         let Decoded {
             calib,
             source,

@@ -1,18 +1,18 @@
-//! The steps after the depth is known: hold-out split, GDC, and the
-//! per-range statistics. Runs on a GDC pool worker.
+//! The steps after the depth is known, on a GDC pool worker: the seeded
+//! hold-out split, then the frame's correction and evaluation by
+//! [`crate::correction`], then the statistics a response carries.
 
-use std::time::{Duration, Instant};
-
-use tracing::warn;
+use std::time::Duration;
 
 use super::holdout;
 use super::options::Options;
 use super::outcome::Statistics;
 use crate::camera::Calibration;
+use crate::correction::{self, OnGdcError, Samples, Warning};
 use crate::depth::DepthMap;
-use crate::error::{Error, Result};
-use crate::gdc::{self, Diagnostics};
-use crate::stats::{range_stats, DEFAULT_EDGES};
+use crate::error::Result;
+use crate::gdc::Diagnostics;
+use crate::stats::RangeStats;
 
 /// What [`correct_and_measure`] produces.
 #[derive(Debug)]
@@ -22,6 +22,19 @@ pub struct Measured {
     pub diagnostics: Option<Diagnostics>,
     pub warnings: Vec<String>,
     pub gdc: Duration,
+}
+
+/// The before (and, with a correction, after) statistics of the
+/// evaluated pixels against `reference` ([`correction::evaluation_mask`]).
+fn evaluate(
+    stereo: &DepthMap,
+    corrected: Option<&DepthMap>,
+    landmarks: Option<&DepthMap>,
+    reference: &DepthMap,
+) -> Result<(RangeStats, Option<RangeStats>)> {
+    let samples = Samples::of(stereo, corrected.unwrap_or(stereo), landmarks, reference)?;
+    let (before, after) = samples.stats();
+    Ok((before, corrected.map(|_| after)))
 }
 
 /// GDC (when `run_gdc` and there are landmarks) and the statistics of the
@@ -37,67 +50,43 @@ pub fn correct_and_measure(
     run_gdc: bool,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Measured> {
-    let mut out = Measured {
-        corrected: None,
-        stats: Statistics::default(),
-        diagnostics: None,
-        warnings: Vec::new(),
-        gdc: Duration::ZERO,
-    };
-    let mut landmarks = None;
+    let mut stats = Statistics::default();
+    let mut warnings = Vec::new();
+    // The landmarks: the LiDAR without its held-out pixels.
+    let split = lidar.map(|l| holdout::split(l, options.holdout_fraction, options.holdout_seed));
     if let Some(lidar) = lidar {
         if lidar.count_valid() == 0 {
-            out.warnings
-                .push("no LiDAR point falls inside the image".into());
+            warnings.push(Warning::NoLidarInImage);
         } else {
-            out.stats.stereo_vs_lidar = Some(range_stats(depth, lidar, None, &DEFAULT_EDGES)?);
+            stats.stereo_vs_lidar = Some(evaluate(depth, None, None, lidar)?.0);
         }
-        let (keep, held) = holdout::split(lidar, options.holdout_fraction, options.holdout_seed);
-        if run_gdc {
-            if keep.count_valid() == 0 {
-                out.warnings
-                    .push("GDC skipped: no LiDAR landmark in the image".into());
-            } else {
-                let t0 = Instant::now();
-                match gdc::correct_until(depth, calib, &keep, &options.gdc_options, stop) {
-                    Ok(c) => {
-                        if c.diagnostics.landmarks_used == 0 {
-                            out.warnings
-                                .push("GDC: no landmark in range: depth unchanged".into());
-                        }
-                        out.diagnostics = Some(c.diagnostics);
-                        out.corrected = Some(c.depth);
-                    }
-                    Err(e @ (Error::Invalid { .. } | Error::DeadlineExceeded(_))) => return Err(e),
-                    Err(e) => {
-                        warn!(error = %e, "GDC failed; returning the stereo depth");
-                        out.warnings.push(format!("GDC skipped: {e}"));
-                    }
-                }
-                out.gdc = t0.elapsed();
-            }
-        }
+    }
+    let landmarks = split.as_ref().map(|(keep, _)| keep);
+    let frame = correction::Frame {
+        stereo: depth,
+        calib,
+        landmarks: landmarks.filter(|_| run_gdc),
+    };
+    let c = correction::correct_frame(frame, &options.gdc_options, OnGdcError::KeepStereo, stop)?;
+    warnings.extend(c.warnings.iter().cloned());
+    let corrected = c.corrected.as_ref();
+    if let Some((keep, held)) = &split {
         if options.holdout_fraction > 0.0 && held.count_valid() > 0 {
-            out.stats.stereo_vs_holdout = Some(range_stats(depth, &held, None, &DEFAULT_EDGES)?);
-            if let Some(c) = &out.corrected {
-                out.stats.corrected_vs_holdout = Some(range_stats(c, &held, None, &DEFAULT_EDGES)?);
-            }
+            let (before, after) = evaluate(depth, corrected, Some(keep), held)?;
+            stats.stereo_vs_holdout = Some(before);
+            stats.corrected_vs_holdout = after;
         }
-        landmarks = Some(keep);
     }
     if let Some(gt) = ground_truth {
-        // Landmark pixels are excluded: GDC pins them, so they say nothing
-        // about the correction (the reference protocol does the same).
-        let mask: Option<Vec<bool>> = landmarks
-            .as_ref()
-            .filter(|_| out.corrected.is_some())
-            .map(|l| l.data.iter().map(|&v| v <= 0.0).collect());
-        out.stats.stereo_vs_ground_truth =
-            Some(range_stats(depth, gt, mask.as_deref(), &DEFAULT_EDGES)?);
-        if let Some(c) = &out.corrected {
-            out.stats.corrected_vs_ground_truth =
-                Some(range_stats(c, gt, mask.as_deref(), &DEFAULT_EDGES)?);
-        }
+        let (before, after) = evaluate(depth, corrected, landmarks, gt)?;
+        stats.stereo_vs_ground_truth = Some(before);
+        stats.corrected_vs_ground_truth = after;
     }
-    Ok(out)
+    Ok(Measured {
+        stats,
+        warnings: warnings.iter().map(|w| w.to_string()).collect(),
+        gdc: c.elapsed,
+        diagnostics: c.diagnostics,
+        corrected: c.corrected,
+    })
 }

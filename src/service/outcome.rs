@@ -23,8 +23,9 @@ pub struct Statistics {
     pub stereo_vs_holdout: Option<RangeStats>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub corrected_vs_holdout: Option<RangeStats>,
-    /// Against the ground-truth scan (when given), landmark pixels excluded
-    /// when GDC ran.
+    /// Against the ground-truth scan (when given), on the evaluated pixels
+    /// of [`crate::correction`]: landmark pixels excluded, whether or not
+    /// GDC ran.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stereo_vs_ground_truth: Option<RangeStats>,
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -43,6 +43,22 @@ pub struct GdcPool {
     size: usize,
 }
 
+/// One request counted in [`GdcPool::waiting`] while alive.
+struct Waiting(Arc<AtomicUsize>);
+
+impl Waiting {
+    fn new(count: &Arc<AtomicUsize>) -> Waiting {
+        count.fetch_add(1, Ordering::AcqRel);
+        Waiting(count.clone())
+    }
+}
+
+impl Drop for Waiting {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
 /// A request's place in the GDC stage; released when dropped.
 pub struct GdcPlace(#[allow(dead_code)] OwnedSemaphorePermit);
 
@@ -125,18 +141,19 @@ impl GdcPool {
     {
         let (tx, rx) = oneshot::channel();
         let busy = self.busy.clone();
-        let waiting = self.waiting.clone();
         let started = self.started.clone();
         let metrics = self.metrics.clone();
         let span = tracing::Span::current();
-        waiting.fetch_add(1, Ordering::AcqRel);
-        let turn = match self.turns.clone().acquire_owned().await {
-            Ok(t) => t,
-            Err(_) => {
-                waiting.fetch_sub(1, Ordering::AcqRel);
-                return Err(Error::Internal("the GDC pool is closed".into()));
-            }
-        };
+        // Counted as waiting from here until its work starts; the count
+        // goes with the guard, so a caller that goes away while waiting
+        // for its turn (this future dropped) is uncounted too.
+        let waiting = Waiting::new(&self.waiting);
+        let turn = self
+            .turns
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(|_| Error::Internal("the GDC pool is closed".into()))?;
         self.pool.spawn(move || {
             let _turn = turn;
             let worker = rayon::current_thread_index();
@@ -149,7 +166,7 @@ impl GdcPool {
                 }
             };
             mark(Some(Instant::now()));
-            waiting.fetch_sub(1, Ordering::AcqRel);
+            drop(waiting);
             let n = busy.fetch_add(1, Ordering::AcqRel) + 1;
             metrics.gdc_busy(n);
             let out = span.in_scope(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
@@ -195,6 +212,39 @@ mod tests {
         .expect("two workers ran side by side");
         let values: Vec<usize> = done.into_iter().map(|r| r.unwrap()).collect();
         assert_eq!(values, [0, 1]);
+    }
+
+    // A caller that goes away while waiting for its turn must not stay
+    // counted as waiting: with the only worker busy, that count alone made
+    // `stalled` report a stall (and readiness turn false) with nothing
+    // waiting.
+    #[tokio::test]
+    async fn a_caller_gone_while_waiting_is_not_counted_as_waiting() {
+        let pool = Arc::new(GdcPool::new(1, 8, Arc::new(Metrics::new())).unwrap());
+        let (started_tx, started_rx) = oneshot::channel();
+        let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+        let busy = tokio::spawn({
+            let pool = pool.clone();
+            async move {
+                pool.run(move || {
+                    let _ = started_tx.send(());
+                    let _ = release_rx.recv();
+                    Ok(())
+                })
+                .await
+            }
+        });
+        started_rx.await.unwrap();
+        // A second request waits for the only turn, then its caller goes.
+        let waited = tokio::time::timeout(Duration::from_millis(50), pool.run(|| Ok(()))).await;
+        assert!(waited.is_err(), "the second request had to wait");
+        assert_eq!(pool.waiting.load(Ordering::Acquire), 0);
+        assert!(
+            !pool.stalled(Duration::ZERO),
+            "a stall reported with nothing waiting"
+        );
+        release_tx.send(()).unwrap();
+        busy.await.unwrap().unwrap();
     }
 
     // GDC's own parallel work (rayon::join) inside a request must not pick

@@ -16,7 +16,7 @@ pub(crate) struct Moments {
 
 impl Moments {
     #[inline]
-    pub fn add(&mut self, e: f64, r: f64) {
+    pub(super) fn add(&mut self, e: f64, r: f64) {
         self.n += 1;
         self.abs += e.abs();
         self.sq += e * e;
@@ -26,7 +26,7 @@ impl Moments {
 
     /// The bin's figures, with its median computed elsewhere (`None` with
     /// no samples).
-    pub fn stats(&self, lo: f64, hi: f64, median: Option<f64>) -> BinStats {
+    pub(super) fn stats(&self, lo: f64, hi: f64, median: Option<f64>) -> BinStats {
         if self.n == 0 {
             return BinStats {
                 lo,

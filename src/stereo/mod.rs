@@ -6,13 +6,14 @@
 //! * [`select`] - which backend runs (`--backend auto|openvino|ort`);
 //! * [`variant`] - a model's OpenVINO variant (the same network as a graph OpenVINO runs faster);
 //! * [`onnx_metadata`] - the contract's ONNX metadata, read without a runtime;
-//! * [`fake`] - a deterministic backend for tests (depth from a closed-form disparity);
+//! * `fake` (feature `testing`) - a deterministic backend for tests (depth from a closed-form disparity);
 //! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
 //! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop).
 
 pub mod backend;
 pub mod cli;
 pub mod contract;
+#[cfg(feature = "testing")]
 pub mod fake;
 pub mod onnx_metadata;
 pub mod onnxruntime;

@@ -16,7 +16,7 @@ use std::time::Duration;
 use plpp::server::{Config, RunningServer};
 use plpp::stereo::fake::{FakeBackend, FakeSettings};
 
-pub fn root() -> PathBuf {
+pub(crate) fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
@@ -41,7 +41,7 @@ fn absent(test: &str, what: &str, path: &Path, var: &str) {
 }
 
 /// `$PLPP_KITTI` or `../shared/kitti` beside the checkout.
-pub fn kitti(test: &str) -> Option<PathBuf> {
+pub(crate) fn kitti(test: &str) -> Option<PathBuf> {
     let p = std::env::var_os("PLPP_KITTI")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("../shared/kitti"));
@@ -54,7 +54,7 @@ pub fn kitti(test: &str) -> Option<PathBuf> {
 }
 
 /// `$PLPP_REFERENCE` or `../shared/reference` beside the checkout.
-pub fn reference(test: &str) -> Option<PathBuf> {
+pub(crate) fn reference(test: &str) -> Option<PathBuf> {
     let p = std::env::var_os("PLPP_REFERENCE")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("../shared/reference"));
@@ -81,17 +81,17 @@ fn library(test: &str, found: plpp::Result<PathBuf>) -> bool {
 }
 
 /// Whether ONNX Runtime can be loaded (scripts/setup-ort.sh).
-pub fn ort(test: &str) -> bool {
+pub(crate) fn ort(test: &str) -> bool {
     library(test, plpp::stereo::runtime::dylib_path())
 }
 
 /// Whether the OpenVINO library is there (scripts/setup-openvino.sh).
-pub fn openvino(test: &str) -> bool {
+pub(crate) fn openvino(test: &str) -> bool {
     library(test, plpp::stereo::openvino_backend::library_path())
 }
 
 /// The largest |got - want| / want over two depth maps of the same size.
-pub fn max_relative_difference(got: &[f32], want: &[f32]) -> f32 {
+pub(crate) fn max_relative_difference(got: &[f32], want: &[f32]) -> f32 {
     assert_eq!(got.len(), want.len());
     got.iter()
         .zip(want)
@@ -99,13 +99,13 @@ pub fn max_relative_difference(got: &[f32], want: &[f32]) -> f32 {
         .fold(0f32, f32::max)
 }
 
-pub fn tiny_model() -> PathBuf {
+pub(crate) fn tiny_model() -> PathBuf {
     root().join("models/tiny_random.onnx")
 }
 
 /// A copy of the tiny model in `dir`, named `name`, with `entries` added
 /// to its metadata.
-pub fn tiny_model_with(dir: &Path, name: &str, entries: &[(&str, &str)]) -> PathBuf {
+pub(crate) fn tiny_model_with(dir: &Path, name: &str, entries: &[(&str, &str)]) -> PathBuf {
     let bytes = std::fs::read(tiny_model()).unwrap();
     let path = dir.join(name);
     std::fs::write(
@@ -128,17 +128,19 @@ fn test_config(tweak: impl FnOnce(&mut Config)) -> Config {
 }
 
 async fn ready(s: RunningServer) -> RunningServer {
-    let mut r = s.engine.batcher.readiness();
-    tokio::time::timeout(Duration::from_secs(30), r.wait_for(|r| *r))
+    let warm = tokio::time::timeout(Duration::from_secs(30), s.engine.warmed_up())
         .await
-        .expect("ready within 30 s")
-        .expect("model thread alive");
+        .expect("ready within 30 s");
+    assert!(warm, "model thread alive");
     s
 }
 
 /// A server on the fake backend (no model file, no runtime library), on
 /// free loopback ports; the settings handle changes the fake's behaviour.
-pub async fn start_fake(fake: FakeSettings, tweak: impl FnOnce(&mut Config)) -> RunningServer {
+pub(crate) async fn start_fake(
+    fake: FakeSettings,
+    tweak: impl FnOnce(&mut Config),
+) -> RunningServer {
     let c = test_config(tweak);
     let s = plpp::server::start_with(&c, Box::new(FakeBackend::new(fake)))
         .await
@@ -148,7 +150,7 @@ pub async fn start_fake(fake: FakeSettings, tweak: impl FnOnce(&mut Config)) -> 
 
 /// A server with the tiny ONNX model on ONNX Runtime, on free loopback
 /// ports (`tweak` may change the model and the backend).
-pub async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
+pub(crate) async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
     let c = test_config(|c| {
         c.model = Some(tiny_model());
         c.stereo.backend = plpp::stereo::BackendChoice::Ort;
@@ -160,7 +162,7 @@ pub async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
 
 /// One frame's files, as bytes.
 #[derive(Clone)]
-pub struct Frame {
+pub(crate) struct Frame {
     pub left: Vec<u8>,
     pub right: Vec<u8>,
     pub calib: String,
@@ -168,7 +170,7 @@ pub struct Frame {
 }
 
 /// A KITTI frame of `../shared/kitti/odometry`.
-pub fn kitti_frame(kitti: &Path, id: &str) -> Frame {
+pub(crate) fn kitti_frame(kitti: &Path, id: &str) -> Frame {
     let d = kitti.join("odometry");
     Frame {
         left: std::fs::read(d.join(format!("image_2/{id}.png"))).unwrap(),
@@ -179,7 +181,7 @@ pub fn kitti_frame(kitti: &Path, id: &str) -> Frame {
 }
 
 /// The synthetic scene (`plpp::synthetic`) at a KITTI-like size.
-pub fn synthetic_frame_sized(width: usize, height: usize) -> Frame {
+pub(crate) fn synthetic_frame_sized(width: usize, height: usize) -> Frame {
     let f = plpp::synthetic::render_frame(width, height).unwrap();
     Frame {
         left: f.left.to_png().unwrap(),
@@ -190,7 +192,7 @@ pub fn synthetic_frame_sized(width: usize, height: usize) -> Frame {
 }
 
 /// The synthetic scene at 1241x376 (KITTI odometry 00-02), made once.
-pub fn synthetic_frame() -> Frame {
+pub(crate) fn synthetic_frame() -> Frame {
     static FRAME: OnceLock<Frame> = OnceLock::new();
     FRAME
         .get_or_init(|| synthetic_frame_sized(1241, 376))
@@ -198,7 +200,7 @@ pub fn synthetic_frame() -> Frame {
 }
 
 /// The value of one sample line (`name{labels}` exactly as rendered), or 0.
-pub fn metric(text: &str, series: &str) -> f64 {
+pub(crate) fn metric(text: &str, series: &str) -> f64 {
     text.lines()
         .filter(|l| !l.starts_with('#'))
         .find_map(|l| {
@@ -208,7 +210,7 @@ pub fn metric(text: &str, series: &str) -> f64 {
         .unwrap_or(0.0)
 }
 
-pub async fn metrics(http: std::net::SocketAddr) -> String {
+pub(crate) async fn metrics(http: std::net::SocketAddr) -> String {
     reqwest::get(format!("http://{http}/metrics"))
         .await
         .unwrap()
@@ -218,7 +220,7 @@ pub async fn metrics(http: std::net::SocketAddr) -> String {
 }
 
 /// Polls the metrics until `series` reaches `value` (or `timeout` passes).
-pub async fn wait_metric(
+pub(crate) async fn wait_metric(
     http: std::net::SocketAddr,
     series: &str,
     value: f64,
@@ -234,7 +236,7 @@ pub async fn wait_metric(
     }
 }
 
-pub async fn grpc_client(
+pub(crate) async fn grpc_client(
     addr: std::net::SocketAddr,
 ) -> plpp::api::proto::plpp_client::PlppClient<tonic::transport::Channel> {
     plpp::api::proto::plpp_client::PlppClient::connect(format!("http://{addr}"))
@@ -245,7 +247,7 @@ pub async fn grpc_client(
 }
 
 /// The Estimate request for a frame, optionally with its scan as LiDAR.
-pub fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::EstimateRequest {
+pub(crate) fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::EstimateRequest {
     use plpp::api::proto as pb;
     pb::EstimateRequest {
         request_id: String::new(),
@@ -267,7 +269,7 @@ pub fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto::Estima
 }
 
 /// POSTs a multipart form to `url`; the response, whatever its status.
-pub async fn post_form(
+pub(crate) async fn post_form(
     http: &reqwest::Client,
     url: &str,
     form: reqwest::multipart::Form,
@@ -276,7 +278,7 @@ pub async fn post_form(
 }
 
 /// A multipart form as `curl -F left=@... -F right=@... -F calib=@...` sends it.
-pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart::Form {
+pub(crate) fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart::Form {
     use reqwest::multipart::{Form, Part};
     let file = |b: &[u8], name: &str, mime: &str| {
         Part::bytes(b.to_vec())
@@ -306,7 +308,7 @@ pub fn form(f: &Frame, lidar: bool, options: Option<&str>) -> reqwest::multipart
 
 /// The Correct request for a depth map (`.npy` or PNG16 bytes) with a
 /// frame's calibration and scan.
-pub fn correct_request(f: &Frame, depth: Vec<u8>) -> plpp::api::proto::CorrectRequest {
+pub(crate) fn correct_request(f: &Frame, depth: Vec<u8>) -> plpp::api::proto::CorrectRequest {
     use plpp::api::proto as pb;
     pb::CorrectRequest {
         depth: Some(pb::DepthMap {
@@ -325,7 +327,7 @@ pub fn correct_request(f: &Frame, depth: Vec<u8>) -> plpp::api::proto::CorrectRe
 
 /// The `/v1/correct` multipart form for a depth map with a frame's
 /// calibration and scan.
-pub fn correct_form(f: &Frame, depth: &[u8]) -> reqwest::multipart::Form {
+pub(crate) fn correct_form(f: &Frame, depth: &[u8]) -> reqwest::multipart::Form {
     use reqwest::multipart::{Form, Part};
     Form::new()
         .part("depth", Part::bytes(depth.to_vec()).file_name("d.npy"))
@@ -339,7 +341,7 @@ pub fn correct_form(f: &Frame, depth: &[u8]) -> reqwest::multipart::Form {
 /// answer. The status line's code, or what broke (a server that closes
 /// the connection under an unread upload makes the kernel reset it, and
 /// the answer is lost).
-pub fn slow_upload_status(
+pub(crate) fn slow_upload_status(
     addr: std::net::SocketAddr,
     path: &str,
     extra_headers: &str,

@@ -12,9 +12,9 @@ use std::fmt;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::eval::EvalFrame;
-use super::{correct, GdcOptions};
+use super::EvalFrame;
 use crate::error::{Error, Result};
+use crate::gdc::GdcOptions;
 use crate::stats::{RangeStats, StatsAccumulator};
 
 /// One setting tried.
@@ -101,8 +101,8 @@ fn predictions(frames: &[EvalFrame], opts: &GdcOptions) -> Result<Vec<Vec<f32>>>
     frames
         .iter()
         .map(|f| {
-            let out = correct(&f.stereo, &f.calib, &f.sparse, opts)?;
-            Ok(masked(&out.depth.data, &f.mask))
+            let c = f.correct(opts)?;
+            Ok(masked(&c.best(&f.stereo).data, &f.mask))
         })
         .collect()
 }

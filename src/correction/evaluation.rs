@@ -1,11 +1,11 @@
-//! The evaluated pixels of one frame, kept so that the dataset summary is
-//! exact: pooled medians need every error, not per-frame medians. The
-//! evaluation protocol is `plpp eval-gdc`'s ([`crate::gdc::eval`]): the
-//! reference is the full scan's depth, and a pixel is evaluated where the
-//! full scan has a depth, there is no landmark, and the stereo depth is
-//! positive.
+//! The evaluated pixels of one frame and their statistics. The protocol
+//! (`../shared/reference/README.md`): the reference is the full scan's
+//! depth, and a pixel is evaluated where the reference has a depth, there
+//! is no landmark, and the stereo depth is positive ([`evaluated`]).
 //!
-//! `stats/ID.samples.bin` holds, for each evaluated pixel in row-major
+//! [`Samples`] keeps a frame's evaluated pixels so that statistics pooled
+//! over frames are exact: pooled medians need every error, not per-frame
+//! medians. `plpp relabel` writes them to `stats/ID.samples.bin`, which holds, for each evaluated pixel in row-major
 //! order, three little-endian float32 values: stereo depth, corrected depth,
 //! full-scan depth (numpy: `np.fromfile(p, '<f4').reshape(-1, 3)`). The
 //! pooled statistics add exactly the (prediction, reference) pairs, in the
@@ -16,6 +16,28 @@ use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::stats::{PairSink, RangeStats, StatsAccumulator};
 
+/// Whether pixel `i` is evaluated: a reference depth, no landmark, a
+/// positive stereo depth (all maps one size).
+pub fn evaluated(i: usize, stereo: &DepthMap, landmarks: &DepthMap, reference: &DepthMap) -> bool {
+    reference.data[i] > 0.0 && landmarks.data[i] == 0.0 && stereo.data[i] > 0.0
+}
+
+/// [`evaluated`] for every pixel; without landmarks (`None`: no LiDAR was
+/// given) no pixel is a landmark.
+pub fn evaluation_mask(
+    stereo: &DepthMap,
+    landmarks: Option<&DepthMap>,
+    reference: &DepthMap,
+) -> Vec<bool> {
+    let n = stereo.data.len();
+    match landmarks {
+        Some(l) => (0..n).map(|i| evaluated(i, stereo, l, reference)).collect(),
+        None => (0..n)
+            .map(|i| reference.data[i] > 0.0 && stereo.data[i] > 0.0)
+            .collect(),
+    }
+}
+
 /// The evaluated pixels of a frame.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Samples {
@@ -24,17 +46,23 @@ pub struct Samples {
 }
 
 impl Samples {
-    /// The evaluated pixels of a frame: its model depth `stereo`, GDC's
-    /// output `corrected` (the stereo map itself when GDC did not run), the
-    /// landmarks `sparse` and the full scan's depth `full`, all one size.
+    /// The evaluated pixels of a frame: its stereo depth, GDC's output
+    /// `corrected` (the stereo map itself when GDC did not run), the
+    /// landmarks (`None`: no LiDAR was given) and the reference depth, all
+    /// one size.
     pub fn of(
         stereo: &DepthMap,
         corrected: &DepthMap,
-        sparse: &DepthMap,
-        full: &DepthMap,
+        landmarks: Option<&DepthMap>,
+        reference: &DepthMap,
     ) -> Result<Samples> {
         let size = (stereo.width, stereo.height);
-        for (m, name) in [(corrected, "corrected"), (sparse, "sparse"), (full, "full")] {
+        let maps = [
+            Some((corrected, "corrected")),
+            landmarks.map(|l| (l, "landmarks")),
+            Some((reference, "reference")),
+        ];
+        for (m, name) in maps.into_iter().flatten() {
             if (m.width, m.height) != size {
                 return Err(Error::invalid(
                     name,
@@ -45,9 +73,11 @@ impl Samples {
                 ));
             }
         }
-        let rows = (0..stereo.data.len())
-            .filter(|&i| crate::gdc::eval::evaluated(i, stereo, sparse, full))
-            .map(|i| [stereo.data[i], corrected.data[i], full.data[i]])
+        let rows = evaluation_mask(stereo, landmarks, reference)
+            .iter()
+            .enumerate()
+            .filter(|(_, &m)| m)
+            .map(|(i, _)| [stereo.data[i], corrected.data[i], reference.data[i]])
             .collect();
         Ok(Samples { rows })
     }
@@ -68,6 +98,12 @@ impl Samples {
         }
     }
 
+    /// The stereo depths, corrected depths or reference depths, in pixel
+    /// order (`column` 0, 1 or 2).
+    pub fn column(&self, column: usize) -> Vec<f32> {
+        self.rows.iter().map(|r| r[column]).collect()
+    }
+
     /// This frame's own before/after statistics.
     pub fn stats(&self) -> (RangeStats, RangeStats) {
         let mut before = StatsAccumulator::with_default_edges();
@@ -86,20 +122,7 @@ impl Samples {
 
     /// Decodes the file format; `field` names the file in errors.
     pub fn decode(field: &str, bytes: &[u8]) -> Result<Samples> {
-        if bytes.len() % 12 != 0 {
-            return Err(Error::invalid(
-                field,
-                format!(
-                    "{} bytes is not a multiple of 12 (3 float32 per pixel)",
-                    bytes.len()
-                ),
-            ));
-        }
-        let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-        let rows = bytes
-            .chunks_exact(12)
-            .map(|c| [f(&c[0..4]), f(&c[4..8]), f(&c[8..12])])
-            .collect();
+        let rows = crate::records::decode_f32_records(field, bytes, "pixel")?;
         Ok(Samples { rows })
     }
 }
@@ -113,9 +136,12 @@ mod tests {
         let stereo = DepthMap::from_vec(2, 2, vec![5.0, 0.0, 12.0, 30.0]).unwrap();
         let full = DepthMap::from_vec(2, 2, vec![5.5, 8.0, 11.0, 0.0]).unwrap();
         let sparse = DepthMap::from_vec(2, 2, vec![0.0, 0.0, 11.0, 0.0]).unwrap();
-        let s = Samples::of(&stereo, &stereo, &sparse, &full).unwrap();
+        let s = Samples::of(&stereo, &stereo, Some(&sparse), &full).unwrap();
         assert_eq!(s.rows, vec![[5.0, 5.0, 5.5]]);
-        assert!(Samples::of(&stereo, &DepthMap::zeros(1, 1), &sparse, &full).is_err());
+        assert!(Samples::of(&stereo, &DepthMap::zeros(1, 1), Some(&sparse), &full).is_err());
+        // Without landmarks every pixel with both depths is evaluated.
+        let all = Samples::of(&stereo, &stereo, None, &full).unwrap();
+        assert_eq!(all.rows, vec![[5.0, 5.0, 5.5], [12.0, 12.0, 11.0]]);
         let back = Samples::decode("s", &s.encode()).unwrap();
         assert_eq!(back, s);
         assert!(Samples::decode("s", &[0; 13]).is_err());

@@ -1,18 +1,23 @@
-//! The GDC evaluation protocol of `../shared/reference/README.md`: stereo
-//! depth maps from a folder, 4-beam landmarks from each frame's scan,
-//! evaluation on the full scan's pixels that are not landmarks, errors
-//! pooled over frames per range bin, before and after correction.
+//! The GDC evaluation protocol of `../shared/reference/README.md` over a
+//! dataset (`plpp eval-gdc`): stereo depth maps from a folder, 4-beam
+//! landmarks from each frame's scan, each frame corrected and evaluated
+//! by [`crate::correction`], errors pooled over frames per range bin,
+//! before and after correction; [`cv`] chooses GDC settings by
+//! cross-validation over sequences.
+
+pub mod cv;
 
 use std::fmt;
 use std::path::Path;
 
 use serde::Serialize;
 
-use super::{correct, GdcOptions};
+use crate::correction::{self, landmarks, OnGdcError, Samples};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
+use crate::gdc::{Diagnostics, GdcOptions};
 use crate::kitti::{read_object_calib, read_scan, Dataset};
-use crate::lidar::{project_to_depth, BeamFilter, ProjectionOptions};
+use crate::lidar::BeamFilter;
 use crate::stats::{RangeStats, StatsAccumulator};
 
 /// One frame's figures.
@@ -20,7 +25,8 @@ use crate::stats::{RangeStats, StatsAccumulator};
 pub struct FrameResult {
     pub id: String,
     pub evaluated_pixels: usize,
-    pub diagnostics: super::Diagnostics,
+    /// `None` when GDC did not run (the frame has no landmark).
+    pub diagnostics: Option<Diagnostics>,
 }
 
 /// Pooled before/after statistics over all frames.
@@ -42,12 +48,6 @@ pub fn depth_maps(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(files)
 }
 
-/// Whether pixel `i` is evaluated under the protocol: a full-scan depth,
-/// no landmark, a positive stereo depth (all maps one size).
-pub fn evaluated(i: usize, stereo: &DepthMap, sparse: &DepthMap, full: &DepthMap) -> bool {
-    full.data[i] > 0.0 && sparse.data[i] == 0.0 && stereo.data[i] > 0.0
-}
-
 /// One frame prepared for the protocol: its stereo map, landmarks, the
 /// full-scan reference and the evaluated pixels.
 pub struct EvalFrame {
@@ -58,7 +58,7 @@ pub struct EvalFrame {
     pub sparse: DepthMap,
     /// The full scan's depth: the reference.
     pub full: DepthMap,
-    /// Pixels with a full-scan depth, no landmark and a stereo depth.
+    /// The evaluated pixels ([`correction::evaluation_mask`]).
     pub mask: Vec<bool>,
 }
 
@@ -75,13 +75,10 @@ impl EvalFrame {
         let stereo = DepthMap::read(depth_path)?;
         let calib = read_object_calib(&f.calib)?;
         let scan = read_scan(&f.velodyne)?;
-        let (w, h) = (stereo.width, stereo.height);
-        let po = ProjectionOptions::default();
-        let full = project_to_depth(&scan, &calib, w, h, po);
-        let sparse = project_to_depth(&beams.apply(&scan), &calib, w, h, po);
-        let mask: Vec<bool> = (0..w * h)
-            .map(|i| evaluated(i, &stereo, &sparse, &full))
-            .collect();
+        let size = (stereo.width, stereo.height);
+        let full = landmarks::project(&scan, &calib, size);
+        let sparse = landmarks::landmarks(&scan, Some(beams), &calib, size);
+        let mask = correction::evaluation_mask(&stereo, Some(&sparse), &full);
         Ok(EvalFrame {
             id,
             stereo,
@@ -94,6 +91,27 @@ impl EvalFrame {
 
     pub fn evaluated_pixels(&self) -> usize {
         self.mask.iter().filter(|m| **m).count()
+    }
+
+    /// The frame corrected with `opts` (any GDC failure fails the frame).
+    pub fn correct(&self, opts: &GdcOptions) -> Result<correction::FrameCorrection> {
+        let frame = correction::Frame {
+            stereo: &self.stereo,
+            calib: &self.calib,
+            landmarks: Some(&self.sparse),
+        };
+        correction::correct_frame(frame, opts, OnGdcError::Fail, &|| false)
+    }
+
+    /// The evaluated pixels' depths before and after `c`, and the
+    /// reference's.
+    pub fn samples(&self, c: &correction::FrameCorrection) -> Result<Samples> {
+        Samples::of(
+            &self.stereo,
+            c.best(&self.stereo),
+            Some(&self.sparse),
+            &self.full,
+        )
     }
 }
 
@@ -123,13 +141,12 @@ pub fn evaluate(
     let mut frames = Vec::new();
     for path in frame_files(depth_dir)? {
         let f = EvalFrame::load(&dataset, &path, beams)?;
-        let out = correct(&f.stereo, &f.calib, &f.sparse, opts)?;
-        before.add_maps(&f.stereo, &f.full, Some(&f.mask))?;
-        after.add_maps(&out.depth, &f.full, Some(&f.mask))?;
+        let c = f.correct(opts)?;
+        f.samples(&c)?.add_to(&mut before, &mut after);
         frames.push(FrameResult {
             evaluated_pixels: f.evaluated_pixels(),
             id: f.id,
-            diagnostics: out.diagnostics,
+            diagnostics: c.diagnostics,
         });
     }
     Ok(EvalReport {
@@ -175,7 +192,11 @@ impl fmt::Display for EvalReport {
                 g(a.mae)
             )?;
         }
-        let mut t: Vec<f64> = self.frames.iter().map(|r| r.diagnostics.ms_total).collect();
+        let mut t: Vec<f64> = self
+            .frames
+            .iter()
+            .filter_map(|r| r.diagnostics.as_ref().map(|d| d.ms_total))
+            .collect();
         t.sort_by(f64::total_cmp);
         if !t.is_empty() {
             writeln!(
