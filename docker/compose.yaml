@@ -79,6 +79,34 @@ services:
     stop_grace_period: 35s
     restart: unless-stopped
 
+  # Prometheus scraping both replicas' /metrics, with the alert rules of
+  # docker/monitoring/ (`--profile monitoring` only). Its UI and HTTP API on
+  # PLPP_PROM_HTTP ([HOST_IP:]PORT, default 9090; docker/compose-local.sh
+  # --monitoring uses 127.0.0.1:18190). The series live in a tmpfs: as long
+  # as the container.
+  prometheus:
+    image: plpp-prometheus:local
+    profiles:
+      - monitoring
+    build:
+      context: monitoring
+      dockerfile: Dockerfile
+    read_only: true
+    tmpfs:
+      - /prometheus:mode=1777
+    cap_drop:
+      - ALL
+    security_opt:
+      - no-new-privileges:true
+    ports:
+      - "${PLPP_PROM_HTTP:-9090}:9090"
+    depends_on:
+      plpp-1:
+        condition: service_started
+      plpp-2:
+        condition: service_started
+    restart: unless-stopped
+
   # Relabel a KITTI-layout folder through the lb (gRPC, balanced over both
   # replicas): `--profile relabel` only. The output folder on the host must be
   # writable by uid 10001 (the image's user).

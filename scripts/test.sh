@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite on a fresh machine: fetch the ONNX Runtime and
 # OpenVINO libraries (cached in ${PLPP_CACHE:-~/.cache/plpp}), lint the
-# deployment files, then every Rust test. Tests that need ../shared/kitti (or PLPP_KITTI) say SKIPPED
+# deployment files, check the alert rules, then every Rust test, then the
+# Python client's tests against live servers. Tests that need ../shared/kitti (or PLPP_KITTI) say SKIPPED
 # when it is absent, and fail instead under CI=true.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,4 +11,8 @@ PLPP_OPENVINO_LIB="${PLPP_OPENVINO_LIB:-$(scripts/setup-openvino.sh | tail -n1)}
 export ORT_DYLIB_PATH PLPP_OPENVINO_LIB
 # The deployment files (Dockerfiles, compose, Kubernetes), offline.
 scripts/lint-deploy.sh
+# The alert rules and the dashboard (promtool from Debian's prometheus package).
+scripts/check-monitoring.sh
 cargo test --locked
+# The Python client (clients/python) against `plpp serve` on the tiny model.
+scripts/test-python.sh

@@ -183,15 +183,7 @@ async fn requests_need_the_token_and_health_stays_open() {
             .unwrap();
         assert_eq!(r.status(), 200);
     }
-    let m = http
-        .get(format!("{base}/metrics"))
-        .bearer_auth(TOKEN)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let m = support::metrics_with_token(&http, &base, TOKEN).await;
     assert!(metric(&m, "plpp_auth_refused_total{reason=\"missing\"}") >= 2.0);
 
     // gRPC: UNAUTHENTICATED without the token, served with it, health open

@@ -1,5 +1,6 @@
 //! The one mapping from library errors to gRPC statuses and to HTTP
-//! responses: `Invalid` -> INVALID_ARGUMENT / 400, `Overloaded` ->
+//! responses: `Invalid` -> INVALID_ARGUMENT / 400 (the field in the
+//! `plpp-error-field` metadata / the body), `Overloaded` ->
 //! RESOURCE_EXHAUSTED / 429 (with Retry-After), `DeadlineExceeded` ->
 //! DEADLINE_EXCEEDED / 504, `ReadTimeout` (REST only: a body that did not
 //! arrive in time) -> 408, anything else INTERNAL / 500. HTTP bodies are
@@ -14,6 +15,10 @@ use crate::error::Error;
 /// Seconds a refused client should wait: about one model run on this
 /// hardware class; clients back off further themselves.
 pub const RETRY_AFTER_S: u32 = 1;
+
+/// gRPC metadata naming the field of an INVALID_ARGUMENT (the HTTP body's
+/// `field`).
+pub const FIELD_METADATA: &str = "plpp-error-field";
 
 /// The error as the API shows it.
 #[derive(Clone, Debug, Serialize, PartialEq, utoipa::ToSchema)]
@@ -48,7 +53,15 @@ pub fn grpc_status(e: &Error) -> tonic::Status {
     use tonic::Code;
     let msg = e.to_string();
     match e {
-        Error::Invalid { .. } => tonic::Status::new(Code::InvalidArgument, msg),
+        Error::Invalid { field, .. } => {
+            let mut s = tonic::Status::new(Code::InvalidArgument, msg);
+            // The field exactly, for clients (a field may hold ": ", which
+            // the message cannot delimit); skipped if not ASCII metadata.
+            if let Ok(v) = field.parse() {
+                s.metadata_mut().insert(FIELD_METADATA, v);
+            }
+            s
+        }
         Error::Overloaded(_) => {
             let mut s = tonic::Status::new(Code::ResourceExhausted, msg);
             s.metadata_mut().insert("retry-after", RETRY_AFTER_S.into());
@@ -156,5 +169,7 @@ mod tests {
         }
         let s = grpc_status(&Error::Overloaded("x".into()));
         assert_eq!(s.metadata().get("retry-after").unwrap(), "1");
+        let s = grpc_status(&Error::invalid("calib: P2", "missing"));
+        assert_eq!(s.metadata().get(FIELD_METADATA).unwrap(), "calib: P2");
     }
 }

@@ -122,6 +122,13 @@ impl Metrics {
         self.gauge("plpp_gdc_busy_workers", &[]).set(n as f64);
     }
 
+    /// `plpp_ready`: 1 while `/readyz` answers 200, else 0; set at each
+    /// scrape, so an alert can see a server that stays unready.
+    pub fn ready(&self, ready: bool) {
+        self.gauge("plpp_ready", &[])
+            .set(if ready { 1.0 } else { 0.0 });
+    }
+
     /// Every series a scrape should see before the first request: the
     /// gauges and the refusal counters at zero.
     pub fn publish_zeros(&self) {

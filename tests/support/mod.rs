@@ -217,6 +217,18 @@ pub async fn metrics(http: std::net::SocketAddr) -> String {
         .unwrap()
 }
 
+/// `/metrics` under `base` (`http://addr`) of a server with tokens on.
+pub async fn metrics_with_token(http: &reqwest::Client, base: &str, token: &str) -> String {
+    http.get(format!("{base}/metrics"))
+        .bearer_auth(token)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
 /// Polls the metrics until `series` reaches `value` (or `timeout` passes).
 pub async fn wait_metric(
     http: std::net::SocketAddr,

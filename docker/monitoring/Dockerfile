@@ -1,0 +1,20 @@
+# Prometheus from Debian's package, with plpp's scrape configuration and
+# alert rules: the "prometheus" service of docker/compose.yaml (profile
+# monitoring).
+#
+#   docker build -t plpp-prometheus:local docker/monitoring
+#
+# Runs as Debian's prometheus user with a read-only root: the time series
+# database goes to /prometheus (a tmpfs in compose.yaml: the data lives as
+# long as the container).
+FROM debian:bookworm-slim
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends prometheus \
+    && rm -rf /var/lib/apt/lists/* \
+    && mkdir -p /prometheus \
+    && chown prometheus:prometheus /prometheus
+COPY prometheus.yml rules.yml /etc/prometheus/
+USER prometheus
+EXPOSE 9090
+ENTRYPOINT ["/usr/bin/prometheus"]
+CMD ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus", "--web.listen-address=:9090"]

@@ -1,0 +1,133 @@
+# `promtool test rules rules_test.yml` (scripts/check-monitoring.sh): for
+# each alert, series that make it fire and series that do not, evaluated
+# before and after its `for:`. Instances: a fires, b does not.
+rule_files:
+  - rules.yml
+
+evaluation_interval: 15s
+
+tests:
+  # PlppDown: a stops answering at 30 s; b answers throughout.
+  - interval: 15s
+    input_series:
+      - series: 'up{job="plpp", instance="a:8080"}'
+        values: "1 1 0x10"
+      - series: 'up{job="plpp", instance="b:8080"}'
+        values: "1x12"
+    alert_rule_test:
+      - eval_time: 1m
+        alertname: PlppDown
+        exp_alerts: []
+      - eval_time: 2m
+        alertname: PlppDown
+        exp_alerts:
+          - exp_labels: {severity: critical, job: plpp, instance: "a:8080"}
+            exp_annotations:
+              summary: "plpp a:8080 is down"
+              description: "Prometheus has not scraped a:8080 for over a minute."
+
+  # PlppNotReady: a is unready from 15 s on; b warms up for 45 s, then is
+  # ready (under a minute: no alert).
+  - interval: 15s
+    input_series:
+      - series: 'plpp_ready{job="plpp", instance="a:8080"}'
+        values: "1 0x12"
+      - series: 'plpp_ready{job="plpp", instance="b:8080"}'
+        values: "0 0 0 0 1x9"
+    alert_rule_test:
+      - eval_time: 1m
+        alertname: PlppNotReady
+        exp_alerts: []
+      - eval_time: 3m
+        alertname: PlppNotReady
+        exp_alerts:
+          - exp_labels: {severity: warning, job: plpp, instance: "a:8080"}
+            exp_annotations:
+              summary: "plpp a:8080 not ready for over a minute"
+              description: "/readyz has answered 503 for over a minute (warming up, draining or GDC workers stalled: the body says which)."
+
+  # PlppQueueRejections: a refuses 2 requests/s (queue_full 1.5, gdc_full
+  # 0.5); b refuses one in 15 s; c drops 5/s past their deadline, which is
+  # not a refusal for a full queue.
+  - interval: 15s
+    input_series:
+      - series: 'plpp_dropped_total{job="plpp", instance="a:8080", reason="queue_full"}'
+        values: "0+22.5x80"
+      - series: 'plpp_dropped_total{job="plpp", instance="a:8080", reason="gdc_full"}'
+        values: "0+7.5x80"
+      - series: 'plpp_dropped_total{job="plpp", instance="b:8080", reason="queue_full"}'
+        values: "0+1x80"
+      - series: 'plpp_dropped_total{job="plpp", instance="c:8080", reason="deadline"}'
+        values: "0+75x80"
+    alert_rule_test:
+      - eval_time: 4m
+        alertname: PlppQueueRejections
+        exp_alerts: []
+      - eval_time: 15m
+        alertname: PlppQueueRejections
+        exp_alerts:
+          - exp_labels: {severity: warning, instance: "a:8080"}
+            exp_annotations:
+              summary: "plpp a:8080 refuses 2 requests/s for a full queue"
+              description: "More than one request in five seconds refused (queue_full or gdc_full) over 5 minutes: add replicas or raise --queue-capacity."
+
+  # PlppLatencyHigh: a's Estimate answers all take 20-40 s (p99 39.8 s);
+  # b's take under 1 s.
+  - interval: 15s
+    input_series:
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="a:8080", method="Estimate", le="1"}'
+        values: "0x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="a:8080", method="Estimate", le="20"}'
+        values: "0x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="a:8080", method="Estimate", le="40"}'
+        values: "0+10x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="a:8080", method="Estimate", le="+Inf"}'
+        values: "0+10x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="b:8080", method="Estimate", le="1"}'
+        values: "0+10x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="b:8080", method="Estimate", le="20"}'
+        values: "0+10x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="b:8080", method="Estimate", le="40"}'
+        values: "0+10x80"
+      - series: 'plpp_request_seconds_bucket{job="plpp", instance="b:8080", method="Estimate", le="+Inf"}'
+        values: "0+10x80"
+    alert_rule_test:
+      - eval_time: 8m
+        alertname: PlppLatencyHigh
+        exp_alerts: []
+      - eval_time: 18m
+        alertname: PlppLatencyHigh
+        exp_alerts:
+          - exp_labels: {severity: warning, instance: "a:8080", method: Estimate}
+            exp_annotations:
+              summary: "plpp a:8080 Estimate p99 is 39.8s"
+              description: "The 99th percentile of plpp_request_seconds has been above 20 s for 10 minutes."
+
+  # PlppBiasDrift: a day at a steady bias, then at 25 h a's 40-50 m bias
+  # moves by +1.5 m (bound 1.0) and its 20-30 m bias by +0.6 m (bound 0.5);
+  # b's 10-20 m bias moves by +0.2 m (bound 0.3) and its 40-50 m bias stays.
+  - interval: 10m
+    input_series:
+      - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="a:8080", range="40-50"}'
+        values: "-4x150 -2.5x30"
+      - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="a:8080", range="20-30"}'
+        values: "-0.8x150 -0.2x30"
+      - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="b:8080", range="10-20"}'
+        values: "-0.2x150 0x30"
+      - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="b:8080", range="40-50"}'
+        values: "-4x180"
+    alert_rule_test:
+      - eval_time: 24h
+        alertname: PlppBiasDrift
+        exp_alerts: []
+      - eval_time: 27h
+        alertname: PlppBiasDrift
+        exp_alerts:
+          - exp_labels: {severity: warning, job: plpp, instance: "a:8080", range: "40-50"}
+            exp_annotations:
+              summary: "plpp a:8080 stereo bias moved 1.45 m at 40-50 m"
+              description: "The stereo-minus-LiDAR bias in the 40-50 m bin has moved past its bound against the day before, for 30 minutes: check the stereo rig's calibration."
+          - exp_labels: {severity: warning, job: plpp, instance: "a:8080", range: "20-30"}
+            exp_annotations:
+              summary: "plpp a:8080 stereo bias moved 0.58 m at 20-30 m"
+              description: "The stereo-minus-LiDAR bias in the 20-30 m bin has moved past its bound against the day before, for 30 minutes: check the stereo rig's calibration."
