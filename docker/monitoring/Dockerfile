@@ -4,17 +4,18 @@
 #
 #   docker build -t plpp-prometheus:local docker/monitoring
 #
-# Runs as Debian's prometheus user with a read-only root: the time series
-# database goes to /prometheus (a tmpfs in compose.yaml: the data lives as
-# long as the container).
+# Runs as nobody (65534, numeric so that a runtime can tell it is not
+# root) with a read-only root: the time series database goes to
+# /prometheus (a tmpfs in compose.yaml: the data lives as long as the
+# container).
 FROM debian:bookworm-slim
 RUN apt-get update \
     && apt-get install -y --no-install-recommends prometheus \
     && rm -rf /var/lib/apt/lists/* \
     && mkdir -p /prometheus \
-    && chown prometheus:prometheus /prometheus
+    && chown 65534:65534 /prometheus
 COPY prometheus.yml rules.yml /etc/prometheus/
-USER prometheus
+USER 65534:65534
 EXPOSE 9090
 ENTRYPOINT ["/usr/bin/prometheus"]
 CMD ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus", "--web.listen-address=:9090"]
