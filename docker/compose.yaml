@@ -82,8 +82,8 @@ services:
   # Prometheus scraping both replicas' /metrics, with the alert rules of
   # docker/monitoring/ (`--profile monitoring` only). Its UI and HTTP API on
   # PLPP_PROM_HTTP ([HOST_IP:]PORT, default 9090; docker/compose-local.sh
-  # --monitoring uses 127.0.0.1:18190). The series live in a tmpfs: as long
-  # as the container.
+  # --monitoring uses 127.0.0.1:18190). The series live in the /tmp tmpfs:
+  # as long as the container.
   prometheus:
     image: plpp-prometheus:local
     profiles:
@@ -93,7 +93,7 @@ services:
       dockerfile: Dockerfile
     read_only: true
     tmpfs:
-      - /prometheus:mode=1777
+      - /tmp
     cap_drop:
       - ALL
     security_opt:
