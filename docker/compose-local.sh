@@ -209,9 +209,9 @@ for t in json.load(sys.stdin)["data"]["activeTargets"]:
     rules=$(prom rules 2>/dev/null | python3 -c '
 import json, sys
 for g in json.load(sys.stdin)["data"]["groups"]:
-    print(g["name"], len(g["rules"]), ",".join(r["name"] + "=" + r.get("state", "?") for r in g["rules"]))' 2>/dev/null)
+    print(g["name"], len(g["rules"]), ",".join(r["name"] + "=" + r.get("state", r["type"]) for r in g["rules"]))' 2>/dev/null)
     if grep -q '^plpp 5 ' <<<"$rules"; then
-        pass "prometheus rules" "$rules"
+        pass "prometheus rules" "$(paste -sd ';' <<<"$rules")"
     else
         fail "prometheus rules" "${rules:-no answer}"
     fi
