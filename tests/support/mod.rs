@@ -219,6 +219,18 @@ pub(crate) async fn metrics(http: std::net::SocketAddr) -> String {
         .unwrap()
 }
 
+/// `/metrics` under `base` (`http://addr`) of a server with tokens on.
+pub(crate) async fn metrics_with_token(http: &reqwest::Client, base: &str, token: &str) -> String {
+    http.get(format!("{base}/metrics"))
+        .bearer_auth(token)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
 /// Polls the metrics until `series` reaches `value` (or `timeout` passes).
 pub(crate) async fn wait_metric(
     http: std::net::SocketAddr,
