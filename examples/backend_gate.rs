@@ -4,7 +4,9 @@
 //! bin the median absolute error against the projected 64-beam scan for
 //! each backend, the relative change, the depth maps' relative difference,
 //! and the model time per frame (the first frame of each backend counted
-//! apart: it includes one-off set-up).
+//! apart: it includes one-off set-up). For a contract-2 model the same
+//! table follows for the depth from the mode-centred disparity
+//! (`depth_mode`), and the backends' difference of `disparity_std`.
 //!
 //! `cargo run --release --example backend_gate -- [KITTI_ODOMETRY_DIR] [MODEL] [PRECISION] [MAX_FRAMES] [OPENVINO_MODEL]`
 //! (defaults: ../shared/kitti/odometry, the default model, bf16, all, and
@@ -18,12 +20,76 @@ use std::time::Instant;
 use plpp::kitti::{read_object_calib, read_scan, Dataset};
 use plpp::lidar::{project_to_depth, ProjectionOptions};
 use plpp::rgb::RgbImage;
-use plpp::stats::StatsAccumulator;
+use plpp::stats::{RangeStats, StatsAccumulator};
 use plpp::stereo::{resolve_model_path, BackendChoice, BackendFlags, Precision, StereoPair};
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
+}
+
+/// Median and 99th percentile of `v` (sorted in place).
+fn median_p99(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[v.len() * 99 / 100])
+}
+
+fn print_table(what: &str, a: &RangeStats, b: &RangeStats) {
+    println!("{what}:");
+    println!("| range (m) | pixels | ORT fp32 median (m) | OpenVINO median (m) | change |");
+    println!("| --- | --- | --- | --- | --- |");
+    for (x, y) in a.bins.iter().zip(&b.bins) {
+        let (mx, my) = (x.median.unwrap_or(f64::NAN), y.median.unwrap_or(f64::NAN));
+        println!(
+            "| {}-{} | {} | {mx:.3} | {my:.3} | {:+.2}% |",
+            x.lo,
+            x.hi,
+            x.count,
+            100.0 * (my - mx) / mx
+        );
+    }
+}
+
+/// Per output (depth, depth_mode): one accumulator a backend, and the
+/// relative differences of the maps.
+struct Compared {
+    acc: [StatsAccumulator; 2],
+    rel: Vec<f64>,
+}
+
+impl Compared {
+    fn new() -> Self {
+        Compared {
+            acc: [
+                StatsAccumulator::with_default_edges(),
+                StatsAccumulator::with_default_edges(),
+            ],
+            rel: Vec::new(),
+        }
+    }
+
+    fn add(
+        &mut self,
+        maps: [&plpp::depth::DepthMap; 2],
+        lidar: &plpp::depth::DepthMap,
+    ) -> anyhow::Result<()> {
+        for (acc, m) in self.acc.iter_mut().zip(maps) {
+            acc.add_maps(m, lidar, None)?;
+        }
+        for (a, b) in maps[1].data.iter().zip(&maps[0].data) {
+            if *b > 0.0 {
+                self.rel.push(((a - b) / b).abs() as f64);
+            }
+        }
+        Ok(())
+    }
+
+    fn print(mut self, what: &str) {
+        let [a, b] = self.acc.each_ref().map(StatsAccumulator::finish);
+        print_table(what, &a, &b);
+        let (med, p99) = median_p99(&mut self.rel);
+        println!("{what}: relative difference: median {med:.2e}, 99th percentile {p99:.2e}");
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -57,12 +123,10 @@ fn main() -> anyhow::Result<()> {
     let mut backends = [ort.load(&model)?, ov.load(&ov_model)?];
     let ds = Dataset::new(&dir);
     let ids: Vec<String> = ds.frame_ids()?.into_iter().take(max).collect();
-    let mut acc = [
-        StatsAccumulator::with_default_edges(),
-        StatsAccumulator::with_default_edges(),
-    ];
+    let mut depth = Compared::new();
+    let mut mode = Compared::new();
+    let mut std_diff = Vec::new();
     let mut times: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
-    let mut rel = Vec::new();
     for id in &ids {
         let f = ds.frame(id);
         let (left, right) = (RgbImage::read(&f.left)?, RgbImage::read(&f.right)?);
@@ -79,18 +143,24 @@ fn main() -> anyhow::Result<()> {
             right: &right,
             fb: calib.fb() as f32,
         };
-        let mut maps = Vec::new();
+        let mut outs = Vec::new();
         for (b, backend) in backends.iter_mut().enumerate() {
             let t0 = Instant::now();
-            let d = backend.infer(&[pair])?.remove(0);
+            let o = backend.infer_outputs(&[pair], &|| false)?.remove(0);
             times[b].push(t0.elapsed().as_secs_f64());
-            acc[b].add_maps(&d, &lidar, None)?;
-            maps.push(d);
+            outs.push(o);
         }
-        for (a, b) in maps[1].data.iter().zip(&maps[0].data) {
-            if *b > 0.0 {
-                rel.push(((a - b) / b).abs() as f64);
-            }
+        depth.add([&outs[0].depth, &outs[1].depth], &lidar)?;
+        if let (Some(m0), Some(m1)) = (&outs[0].depth_mode, &outs[1].depth_mode) {
+            mode.add([m0, m1], &lidar)?;
+        }
+        if let (Some(s0), Some(s1)) = (&outs[0].disparity_std, &outs[1].disparity_std) {
+            std_diff.extend(
+                s0.data
+                    .iter()
+                    .zip(&s1.data)
+                    .map(|(a, b)| (a - b).abs() as f64),
+            );
         }
         eprintln!(
             "{id}: ort {:.2} s, openvino {:.2} s",
@@ -98,34 +168,20 @@ fn main() -> anyhow::Result<()> {
             times[1].last().unwrap_or(&0.0)
         );
     }
-    let (a, b) = (acc[0].finish(), acc[1].finish());
     println!(
         "{} frames, OpenVINO {precision:?} (running {}) against ONNX Runtime fp32 (running {})",
         ids.len(),
         backends[1].backend().model_file,
         backends[0].backend().model_file
     );
-    println!("| range (m) | pixels | ORT fp32 median (m) | OpenVINO median (m) | change |");
-    println!("| --- | --- | --- | --- | --- |");
-    for (x, y) in a.bins.iter().zip(&b.bins) {
-        let (mx, my) = (x.median.unwrap_or(f64::NAN), y.median.unwrap_or(f64::NAN));
+    depth.print("depth");
+    if !mode.rel.is_empty() {
+        mode.print("depth_mode");
+        let (med, p99) = median_p99(&mut std_diff);
         println!(
-            "| {}-{} | {} | {mx:.3} | {my:.3} | {:+.2}% |",
-            x.lo,
-            x.hi,
-            x.count,
-            100.0 * (my - mx) / mx
+            "disparity_std: absolute difference (px): median {med:.2e}, 99th percentile {p99:.2e}"
         );
     }
-    let p99 = {
-        rel.sort_by(f64::total_cmp);
-        rel[rel.len() * 99 / 100]
-    };
-    println!(
-        "depth relative difference: median {:.2e}, 99th percentile {:.2e}",
-        median(&mut rel.clone()),
-        p99
-    );
     for (b, name) in ["ort fp32", "openvino"].iter().enumerate() {
         let first = times[b][0];
         let mut rest = times[b][1..].to_vec();

@@ -35,6 +35,8 @@ def main():
     ap.add_argument("--width", type=int, default=1248)
     ap.add_argument("--kitti", default=str(SHARED / "kitti" / "odometry"))
     ap.add_argument("--frame", default="000000")
+    ap.add_argument("--all-outputs", action="store_true",
+                    help="fetch every output (as the server does for a contract-2 model), not depth alone")
     args = ap.parse_args()
     import onnxruntime as ort
     root = Path(args.kitti)
@@ -56,15 +58,16 @@ def main():
     T = [[] for _ in sessions]
     C = [[] for _ in sessions]
     loads = [os.getloadavg()[0]]
+    fetch = None if args.all_outputs else ["depth"]
     for r in range(args.rounds):
         for i, s in enumerate(sessions):
             t0, c0 = time.time(), time.process_time()
-            s.run(["depth"], feeds)
+            s.run(fetch, feeds)
             T[i].append(time.time() - t0)
             C[i].append(time.process_time() - c0)
         loads.append(os.getloadavg()[0])
         print(f"round {r}: {[round(t[-1], 2) for t in T]} load1 {loads[-1]:.2f}", flush=True)
-    print(f"ORT {ort.__version__}, {args.threads} threads, {H}x{W}, frame {args.frame}, load1 {min(loads):.2f}-{max(loads):.2f}")
+    print(f"ORT {ort.__version__}, {'every output' if args.all_outputs else 'depth only'}, {args.threads} threads, {H}x{W}, frame {args.frame}, load1 {min(loads):.2f}-{max(loads):.2f}")
     for m, t, c in zip(args.models, T, C):
         print(f"{Path(m).name:36s} median {np.median(t):6.2f} s  min {min(t):6.2f} s  cpu median {np.median(c):6.2f} s  "
               f"runs {[round(x, 2) for x in t]}  x{np.median(T[0]) / np.median(t):.2f} vs first")

@@ -3,22 +3,7 @@
 
 mod support;
 
-use plpp::rgb::RgbImage;
-use plpp::stereo::{OrtBackend, SessionConfig, StereoBackend, StereoPair};
-
-fn config() -> SessionConfig {
-    SessionConfig {
-        intra_op_threads: 1,
-        ..SessionConfig::default()
-    }
-}
-
-fn textured(w: usize, h: usize, seed: u32) -> RgbImage {
-    let data = (0..w * h * 3)
-        .map(|i| ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 24) as u8)
-        .collect();
-    RgbImage::from_raw("left", w, h, data).unwrap()
-}
+use plpp::stereo::{OrtBackend, StereoBackend, StereoPair};
 
 #[test]
 fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
@@ -26,7 +11,7 @@ fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
         return;
     }
     let path = support::root().join("tests/data/tiny_missing_metadata.onnx");
-    let e = OrtBackend::load(&path, &config())
+    let e = OrtBackend::load(&path, &support::one_thread())
         .err()
         .expect("refused")
         .to_string();
@@ -35,10 +20,13 @@ fn refuses_a_model_without_its_contract_naming_the_missing_keys() {
         !e.contains("depth_max"),
         "only the missing keys are named: {e}"
     );
-    let e = OrtBackend::load(&support::root().join("models/none.onnx"), &config())
-        .err()
-        .expect("refused")
-        .to_string();
+    let e = OrtBackend::load(
+        &support::root().join("models/none.onnx"),
+        &support::one_thread(),
+    )
+    .err()
+    .expect("refused")
+    .to_string();
     assert!(e.contains("not found"), "{e}");
 }
 
@@ -47,17 +35,20 @@ fn batch_of_two_sizes_matches_single_runs() {
     if !support::ort("batch_of_two_sizes_matches_single_runs") {
         return;
     }
-    let mut model = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
+    let mut model = OrtBackend::load(&support::tiny_model(), &support::one_thread()).unwrap();
     assert_eq!(model.info().name, "tiny-random");
-    let (a, b) = (textured(1241, 376, 1), textured(1226, 370, 2));
+    let (a, b) = (
+        support::textured(1241, 376, 1),
+        support::textured(1226, 370, 2),
+    );
     let pa = StereoPair {
         left: &a,
         right: &b.clone(),
         fb: 380.0,
     };
     // a pair must be one size: use the same image shifted for the right view
-    let ar = textured(1241, 376, 3);
-    let br = textured(1226, 370, 4);
+    let ar = support::textured(1241, 376, 3);
+    let br = support::textured(1226, 370, 4);
     let pa = StereoPair { right: &ar, ..pa };
     let pb = StereoPair {
         left: &b,
@@ -91,8 +82,11 @@ fn mismatched_pair_is_refused_naming_right() {
     if !support::ort("mismatched_pair_is_refused_naming_right") {
         return;
     }
-    let mut model = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
-    let (a, b) = (textured(640, 300, 1), textured(600, 300, 2));
+    let mut model = OrtBackend::load(&support::tiny_model(), &support::one_thread()).unwrap();
+    let (a, b) = (
+        support::textured(640, 300, 1),
+        support::textured(600, 300, 2),
+    );
     let e = model
         .infer(&[StereoPair {
             left: &a,
@@ -152,16 +146,6 @@ fn estimate_cli_writes_npy_and_png_of_the_image_size() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("050004.png"));
 }
 
-fn openvino(precision: plpp::stereo::Precision) -> plpp::stereo::BackendFlags {
-    plpp::stereo::BackendFlags {
-        backend: plpp::stereo::BackendChoice::Openvino,
-        precision: Some(precision),
-        intra_op_threads: 1,
-        model_cache: Some("none".into()),
-        ..Default::default()
-    }
-}
-
 #[test]
 fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     let test = "openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime";
@@ -169,11 +153,11 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
         return;
     }
     use plpp::stereo::Precision;
-    let mut ort = OrtBackend::load(&support::tiny_model(), &config()).unwrap();
-    let mut f32 = openvino(Precision::F32)
+    let mut ort = OrtBackend::load(&support::tiny_model(), &support::one_thread()).unwrap();
+    let mut f32 = support::openvino_flags(Precision::F32)
         .load(&support::tiny_model())
         .unwrap();
-    let mut bf16 = openvino(Precision::Bf16)
+    let mut bf16 = support::openvino_flags(Precision::Bf16)
         .load(&support::tiny_model())
         .unwrap();
     assert_eq!(
@@ -189,8 +173,14 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
         ("openvino", "fp32")
     );
     assert_eq!(bf16.backend().precision, "bf16");
-    let (a, ar) = (textured(1241, 376, 1), textured(1241, 376, 3));
-    let (b, br) = (textured(1226, 370, 2), textured(1226, 370, 4));
+    let (a, ar) = (
+        support::textured(1241, 376, 1),
+        support::textured(1241, 376, 3),
+    );
+    let (b, br) = (
+        support::textured(1226, 370, 2),
+        support::textured(1226, 370, 4),
+    );
     let pa = StereoPair {
         left: &a,
         right: &ar,
@@ -226,7 +216,7 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     // full round of two, then one)
     let mut streams = plpp::stereo::BackendFlags {
         ov_streams: 2,
-        ..openvino(Precision::F32)
+        ..support::openvino_flags(Precision::F32)
     }
     .load(&support::tiny_model())
     .unwrap();
@@ -239,7 +229,7 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
         assert!(worst < 1e-5, "two streams vs one: {worst}");
     }
     // the contract check refuses the model without its metadata
-    let e = openvino(Precision::F32)
+    let e = support::openvino_flags(Precision::F32)
         .load(&support::root().join("tests/data/tiny_missing_metadata.onnx"))
         .err()
         .expect("refused")
@@ -308,7 +298,7 @@ fn openvino_runs_the_variant_a_model_names_and_auto_reads_its_gate() {
     let gate = (BF16_GATE_KEY, "met: test");
     let a = support::tiny_model_with(dir.path(), "a.onnx", &[(OPENVINO_VARIANT_KEY, "b.onnx")]);
     support::tiny_model_with(dir.path(), "b.onnx", &[gate]);
-    let ov = openvino(Precision::F32).load(&a).unwrap();
+    let ov = support::openvino_flags(Precision::F32).load(&a).unwrap();
     assert_eq!(ov.backend().model_file, "b.onnx");
     let ort = BackendFlags {
         backend: BackendChoice::Ort,
@@ -339,7 +329,7 @@ fn openvino_runs_the_variant_a_model_names_and_auto_reads_its_gate() {
     }
     // a variant that cannot run: OpenVINO refuses naming it, auto falls back
     let e = support::tiny_model_with(dir.path(), "e.onnx", &[(OPENVINO_VARIANT_KEY, "gone.onnx")]);
-    let err = openvino(Precision::F32)
+    let err = support::openvino_flags(Precision::F32)
         .load(&e)
         .err()
         .expect("refused")

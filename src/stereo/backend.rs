@@ -7,6 +7,8 @@
 //! pair's size, in metres (0 = no depth); the pairs of one batch may differ
 //! in size (the backend pads them as its model requires). An error fails the
 //! whole batch; the backend must stay usable for the next one.
+//! `infer_outputs` returns the same depth maps with, from a contract-2
+//! model, the confidence maps beside them ([`StereoOutput`]).
 
 use super::contract::ModelInfo;
 use super::pad::StereoPair;
@@ -25,6 +27,56 @@ pub struct BackendInfo {
     /// The file name of the model file the backend runs: the model asked
     /// for, or its OpenVINO variant (`stereo::variant`).
     pub model_file: String,
+}
+
+/// One pair's model outputs, every map of the pair's size (cropped like the
+/// depth).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StereoOutput {
+    /// Depth from the soft-argmin (metres, 0 = no depth): what `infer` returns.
+    pub depth: DepthMap,
+    /// Contract 2: depth from the mode-centred disparity (the soft-argmin
+    /// within the model's `mode_window` px of the distribution's peak),
+    /// metres, clamped like `depth`.
+    pub depth_mode: Option<DepthMap>,
+    /// Contract 2: the standard deviation of the distribution over
+    /// disparities, in pixels of the image (not metres: a map of the same
+    /// layout as a depth map).
+    pub disparity_std: Option<DepthMap>,
+}
+
+impl StereoOutput {
+    /// The output of a model without confidence outputs (contract 1).
+    pub fn depth_only(depth: DepthMap) -> Self {
+        StereoOutput {
+            depth,
+            depth_mode: None,
+            disparity_std: None,
+        }
+    }
+
+    /// The depth maps alone (what `infer` returns).
+    pub fn depths(outputs: Vec<Self>) -> Vec<DepthMap> {
+        outputs.into_iter().map(|o| o.depth).collect()
+    }
+
+    /// Per-pair outputs from the batch's maps of each output, in the order
+    /// of [`ModelInfo::output_names`]: `depth`, then for contract 2
+    /// `depth_mode` and `disparity_std` (one map a pair in each).
+    pub fn from_maps(maps: Vec<Vec<DepthMap>>) -> Vec<Self> {
+        let mut maps = maps.into_iter();
+        let depth = maps.next().unwrap_or_default();
+        let mut mode = maps.next().map(Vec::into_iter);
+        let mut std = maps.next().map(Vec::into_iter);
+        depth
+            .into_iter()
+            .map(|depth| StereoOutput {
+                depth,
+                depth_mode: mode.as_mut().and_then(Iterator::next),
+                disparity_std: std.as_mut().and_then(Iterator::next),
+            })
+            .collect()
+    }
 }
 
 /// A stereo depth backend (see the module doc for the contract).
@@ -46,6 +98,20 @@ pub trait StereoBackend: Send {
     ) -> Result<Vec<DepthMap>> {
         let _ = stop;
         self.infer(pairs)
+    }
+    /// [`Self::infer_until`] with every output the model has: the
+    /// confidence maps are `Some` exactly when `info().has_confidence()`
+    /// and the backend reads them (the default reads depth only).
+    fn infer_outputs(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<StereoOutput>> {
+        Ok(self
+            .infer_until(pairs, stop)?
+            .into_iter()
+            .map(StereoOutput::depth_only)
+            .collect())
     }
 }
 

@@ -25,8 +25,22 @@ pub const REQUIRED_KEYS: [&str; 13] = [
     "license",
 ];
 
-/// The contract version this code implements.
-pub const CONTRACT_VERSION: &str = "1";
+/// The newest contract version this code implements; every older one
+/// (from 1) is read too.
+pub const CONTRACT_VERSION: &str = "2";
+
+/// Keys a contract-2 model carries besides [`REQUIRED_KEYS`].
+pub const REQUIRED_KEYS_V2: [&str; 2] = ["outputs", "mode_window"];
+
+/// Contract 2's outputs (besides `depth` and `disparity`), computed from the
+/// distribution over disparities that the soft-argmin averages
+/// (model/confidence.py):
+/// the distribution's standard deviation, pixels at the input resolution.
+pub const DISPARITY_STD: &str = "disparity_std";
+/// The soft-argmin within `mode_window` px of the distribution's peak.
+pub const DISPARITY_MODE: &str = "disparity_mode";
+/// `DISPARITY_MODE` converted like `depth` (metres, same clamp).
+pub const DEPTH_MODE: &str = "depth_mode";
 
 /// How the caller pads images to the model size. The only convention in
 /// use (and the one PSMNet's KITTI script uses) adds rows at the top and
@@ -70,6 +84,13 @@ impl PadConvention {
 /// What the server knows about its model, from the contract metadata.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelInfo {
+    /// The contract version, 1 or 2 (2: the outputs [`DISPARITY_STD`],
+    /// [`DISPARITY_MODE`] and [`DEPTH_MODE`] exist).
+    pub contract: u32,
+    /// Contract 2: the mode-centred disparity's window, +- this many
+    /// pixels (disparity planes) around the distribution's peak.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode_window: Option<u32>,
     pub name: String,
     pub version: String,
     /// `psmnet` or `sdn`.
@@ -105,12 +126,21 @@ impl ModelInfo {
         // Every key is present from here on.
         let val = |k: &str| get(k).unwrap_or_default();
         let mut bad = Vec::new();
-        let contract = val("plpp.contract");
-        if contract != CONTRACT_VERSION {
-            bad.push(format!(
-                "plpp.contract = '{contract}' (this server implements {CONTRACT_VERSION})"
-            ));
-        }
+        let contract = match val("plpp.contract").trim().parse::<u32>() {
+            Ok(v @ 1..=2) => v,
+            _ => {
+                bad.push(format!(
+                    "plpp.contract = '{}' (this server implements 1 to {CONTRACT_VERSION})",
+                    val("plpp.contract")
+                ));
+                0
+            }
+        };
+        let mode_window = if contract >= 2 {
+            v2_keys(&get, &mut bad)
+        } else {
+            None
+        };
         let num = |k: &str, bad: &mut Vec<String>| -> usize {
             match val(k).trim().parse::<usize>() {
                 Ok(n) if n > 0 => n,
@@ -170,6 +200,8 @@ impl ModelInfo {
             )));
         }
         Ok(ModelInfo {
+            contract,
+            mode_window,
             name: val("name"),
             version: val("version"),
             kind,
@@ -183,6 +215,24 @@ impl ModelInfo {
             weights: val("weights"),
             license: val("license"),
         })
+    }
+
+    /// Whether the model has contract 2's confidence outputs.
+    pub fn has_confidence(&self) -> bool {
+        self.contract >= 2
+    }
+
+    /// The outputs a backend reads, in the order [`StereoOutput::from_maps`]
+    /// takes them: `depth`, then for contract 2 `depth_mode` and
+    /// `disparity_std`.
+    ///
+    /// [`StereoOutput::from_maps`]: super::backend::StereoOutput::from_maps
+    pub fn output_names(&self) -> Vec<&'static str> {
+        if self.has_confidence() {
+            vec!["depth", DEPTH_MODE, DISPARITY_STD]
+        } else {
+            vec!["depth"]
+        }
     }
 
     /// The common padded size of a batch of images of sizes `(w, h)`: the
@@ -206,6 +256,42 @@ impl ModelInfo {
             h = h.max(round(ih));
         }
         Ok((w, h))
+    }
+}
+
+/// Checks contract 2's keys: `outputs` names the three confidence outputs
+/// beside `depth`, `mode_window` is a positive integer (returned).
+fn v2_keys(get: &impl Fn(&str) -> Option<String>, bad: &mut Vec<String>) -> Option<u32> {
+    let missing: Vec<&str> = REQUIRED_KEYS_V2
+        .iter()
+        .copied()
+        .filter(|k| get(k).is_none())
+        .collect();
+    if !missing.is_empty() {
+        bad.push(format!("plpp.contract 2 needs {}", missing.join(", ")));
+        return None;
+    }
+    let outputs = get("outputs").unwrap_or_default();
+    let listed: Vec<&str> = outputs.split(',').map(str::trim).collect();
+    let absent: Vec<&str> = ["depth", DISPARITY_STD, DISPARITY_MODE, DEPTH_MODE]
+        .into_iter()
+        .filter(|o| !listed.contains(o))
+        .collect();
+    if !absent.is_empty() {
+        bad.push(format!(
+            "outputs = '{outputs}' lacks {} (plpp.contract 2)",
+            absent.join(", ")
+        ));
+    }
+    let window = get("mode_window").unwrap_or_default();
+    match window.trim().parse::<u32>() {
+        Ok(k) if k > 0 => Some(k),
+        _ => {
+            bad.push(format!(
+                "mode_window = '{window}' is not a positive integer"
+            ));
+            None
+        }
     }
 }
 
@@ -235,6 +321,17 @@ pub(crate) mod tests {
         .collect()
     }
 
+    pub(crate) fn v2_metadata() -> HashMap<String, String> {
+        let mut md = psmnet_metadata();
+        md.insert("plpp.contract".into(), "2".into());
+        md.insert(
+            "outputs".into(),
+            "depth,disparity,disparity_std,disparity_mode,depth_mode".into(),
+        );
+        md.insert("mode_window".into(), "4".into());
+        md
+    }
+
     fn parse(md: &HashMap<String, String>) -> Result<ModelInfo> {
         ModelInfo::from_metadata("m.onnx", |k| md.get(k).cloned())
     }
@@ -246,6 +343,41 @@ pub(crate) mod tests {
         assert_eq!(info.padding.value, [124, 116, 104]);
         assert!(info.dynamic_shape);
         assert_eq!(info.depth_max, 400.0);
+        assert_eq!((info.contract, info.mode_window), (1, None));
+        assert!(!info.has_confidence());
+        // a v1 model's description (`/v1/model`) has no mode_window key
+        let json = serde_json::to_value(&info).unwrap();
+        assert!(json.get("mode_window").is_none(), "{json}");
+    }
+
+    #[test]
+    fn reads_contract_2() {
+        let info = parse(&v2_metadata()).unwrap();
+        assert_eq!((info.contract, info.mode_window), (2, Some(4)));
+        assert!(info.has_confidence());
+    }
+
+    #[test]
+    fn contract_2_needs_its_keys() {
+        for (k, v) in [
+            ("outputs", None),
+            ("mode_window", None),
+            ("outputs", Some("depth,disparity,disparity_std")),
+            ("mode_window", Some("0")),
+            ("mode_window", Some("four")),
+        ] {
+            let mut md = v2_metadata();
+            match v {
+                None => md.remove(k),
+                Some(v) => md.insert(k.into(), v.into()),
+            };
+            let e = parse(&md).unwrap_err().to_string();
+            assert!(e.contains(k), "{k}={v:?}: {e}");
+        }
+        // the same keys on a v1 model are ignored
+        let mut md = psmnet_metadata();
+        md.insert("mode_window".into(), "zero".into());
+        assert_eq!(parse(&md).unwrap().mode_window, None);
     }
 
     #[test]
@@ -265,7 +397,8 @@ pub(crate) mod tests {
     #[test]
     fn refuses_malformed_values() {
         for (k, v) in [
-            ("plpp.contract", "2"),
+            ("plpp.contract", "3"),
+            ("plpp.contract", "0"),
             ("input_height", "abc"),
             ("input_width", "1000"),
             ("dynamic_shape", "yes"),

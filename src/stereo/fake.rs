@@ -57,6 +57,8 @@ impl FakeBackend {
     pub fn new(settings: FakeSettings) -> Self {
         FakeBackend {
             info: ModelInfo {
+                contract: 1,
+                mode_window: None,
                 name: "fake-disparity".into(),
                 version: "1".into(),
                 kind: "psmnet".into(),

@@ -8,7 +8,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 use tracing::{debug, info};
 
-use super::backend::{BackendInfo, StereoBackend};
+use super::backend::{BackendInfo, StereoBackend, StereoOutput};
 use super::contract::ModelInfo;
 use super::pad::{crop_batch, pad_batch, StereoPair};
 use super::runtime::{environment, ExecutionProvider, SessionConfig};
@@ -81,10 +81,13 @@ impl OrtBackend {
                 )));
             }
         }
-        if !outputs.iter().any(|n| n == "depth") {
-            return Err(Error::Model(format!(
-                "{source}: no output 'depth' (outputs: {outputs:?})"
-            )));
+        for want in info.output_names() {
+            if !outputs.iter().any(|n| n == want) {
+                return Err(Error::Model(format!(
+                    "{source}: no output '{want}' (outputs: {outputs:?}; plpp.contract {})",
+                    info.contract
+                )));
+            }
         }
         info!(model = %info.name, version = %info.version, path = %source,
               threads = config.intra_op_threads, provider = ?config.provider, "stereo model loaded");
@@ -125,13 +128,21 @@ impl StereoBackend for OrtBackend {
         self.infer_until(pairs, &|| false)
     }
 
-    /// Runs with ONNX Runtime's run options; a watcher thread sets their
-    /// terminate flag once `stop()` turns true, and the run returns early.
     fn infer_until(
         &mut self,
         pairs: &[StereoPair<'_>],
         stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<DepthMap>> {
+        Ok(StereoOutput::depths(self.infer_outputs(pairs, stop)?))
+    }
+
+    /// Runs with ONNX Runtime's run options; a watcher thread sets their
+    /// terminate flag once `stop()` turns true, and the run returns early.
+    fn infer_outputs(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.info)?;
         let shape = [batch.n, 3, batch.height, batch.width];
@@ -167,27 +178,30 @@ impl StereoBackend for OrtBackend {
         }
         let outputs = outputs.map_err(|e| model_err(path, "run", e))?;
         let t_run = t0.elapsed() - t_pad;
-        let depth = outputs
-            .get("depth")
-            .ok_or_else(|| Error::Model("model returned no 'depth'".into()))?;
-        let (out_shape, data) = depth
-            .try_extract_tensor::<f32>()
-            .map_err(|e| model_err(&self.path, "depth output", e))?;
-        let want = [batch.n as i64, batch.height as i64, batch.width as i64];
-        if **out_shape != want {
-            return Err(Error::Model(format!(
-                "depth output shape {:?}, expected {want:?}",
-                &**out_shape
-            )));
-        }
-        let maps = crop_batch(data, batch.width, batch.height, &batch.sizes)?;
+        let maps = self.info.output_names().into_iter().map(|name| {
+            let value = outputs
+                .get(name)
+                .ok_or_else(|| Error::Model(format!("model returned no '{name}'")))?;
+            let (out_shape, data) = value
+                .try_extract_tensor::<f32>()
+                .map_err(|e| model_err(&self.path, &format!("{name} output"), e))?;
+            let want = [batch.n as i64, batch.height as i64, batch.width as i64];
+            if **out_shape != want {
+                return Err(Error::Model(format!(
+                    "{name} output shape {:?}, expected {want:?}",
+                    &**out_shape
+                )));
+            }
+            crop_batch(data, batch.width, batch.height, &batch.sizes)
+        });
+        let out = StereoOutput::from_maps(maps.collect::<Result<_>>()?);
         debug!(
             n = batch.n,
             pad_ms = t_pad.as_secs_f64() * 1e3,
             run_ms = t_run.as_secs_f64() * 1e3,
             "stereo batch"
         );
-        Ok(maps)
+        Ok(out)
     }
 }
 

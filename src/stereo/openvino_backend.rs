@@ -14,7 +14,7 @@ use std::time::Instant;
 use openvino::{Core, DeviceType, ElementType, PartialShape, RwPropertyKey, Shape, Tensor};
 use tracing::{debug, info};
 
-use super::backend::{BackendInfo, StereoBackend};
+use super::backend::{BackendInfo, StereoBackend, StereoOutput};
 use super::contract::ModelInfo;
 use super::pad::{crop_batch, pad_batch, StereoPair};
 use super::variant::ModelFile;
@@ -225,6 +225,14 @@ impl OpenVinoBackend {
             .core
             .compile_model(&model, DeviceType::CPU)
             .map_err(|e| err("compile", e))?;
+        for name in self.info.output_names() {
+            compiled.get_output_by_name(name).map_err(|e| {
+                err(
+                    &format!("output '{name}' (plpp.contract {})", self.info.contract),
+                    e,
+                )
+            })?;
+        }
         let n_requests = if n == 1 { self.streams } else { 1 };
         let requests = (0..n_requests)
             .map(|_| {
@@ -273,6 +281,16 @@ impl StereoBackend for OpenVinoBackend {
     }
 
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+        Ok(StereoOutput::depths(self.infer_outputs(pairs, &|| false)?))
+    }
+
+    /// Runs to the end (`stop` is not polled: an OpenVINO run is not
+    /// stopped midway here).
+    fn infer_outputs(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        _stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.info)?;
         // Several streams: one batch-1 request a pair, run at once.
@@ -286,7 +304,11 @@ impl StereoBackend for OpenVinoBackend {
         let image = [n, 3, batch.height, batch.width];
         let requests = &mut self.compiled[i].requests;
         let t_run = Instant::now();
-        let mut data: Vec<f32> = Vec::with_capacity(batch.n * batch.height * batch.width);
+        let names = self.info.output_names();
+        let mut data: Vec<Vec<f32>> = names
+            .iter()
+            .map(|_| Vec::with_capacity(batch.n * batch.height * batch.width))
+            .collect();
         // Items [k, k + n) go to request j; with per_pair, a round of up to
         // `streams` pairs runs at once, then the next round.
         let mut k = 0;
@@ -324,19 +346,23 @@ impl StereoBackend for OpenVinoBackend {
             }
             for req in requests.iter_mut().take(round) {
                 req.wait(WAIT_MS).map_err(|e| err("run", e))?;
-                let out = req
-                    .get_tensor("depth")
-                    .map_err(|e| err("output depth", e))?;
-                let raw = out.get_raw_data().map_err(|e| err("output depth", e))?;
-                data.extend(
-                    raw.chunks_exact(4)
-                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
-                );
+                for (name, data) in names.iter().zip(&mut data) {
+                    let what = format!("output {name}");
+                    let out = req.get_tensor(name).map_err(|e| err(&what, e))?;
+                    let raw = out.get_raw_data().map_err(|e| err(&what, e))?;
+                    data.extend(
+                        raw.chunks_exact(4)
+                            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])),
+                    );
+                }
             }
             k += round * n;
         }
         let run = t_run.elapsed();
-        let maps = crop_batch(&data, batch.width, batch.height, &batch.sizes)?;
+        let maps = data
+            .iter()
+            .map(|d| crop_batch(d, batch.width, batch.height, &batch.sizes))
+            .collect::<Result<Vec<_>>>()?;
         debug!(
             n = batch.n,
             concurrent = per_pair,
@@ -344,7 +370,7 @@ impl StereoBackend for OpenVinoBackend {
             run_ms = run.as_secs_f64() * 1e3,
             "stereo batch (OpenVINO)"
         );
-        Ok(maps)
+        Ok(StereoOutput::from_maps(maps))
     }
 }
 

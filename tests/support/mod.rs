@@ -99,6 +99,34 @@ pub fn max_relative_difference(got: &[f32], want: &[f32]) -> f32 {
         .fold(0f32, f32::max)
 }
 
+/// An ONNX Runtime session config with one intra-op thread (tests run
+/// side by side).
+pub fn one_thread() -> plpp::stereo::SessionConfig {
+    plpp::stereo::SessionConfig {
+        intra_op_threads: 1,
+        ..plpp::stereo::SessionConfig::default()
+    }
+}
+
+/// A `w x h` image of pseudo-random pixels (different for each seed).
+pub fn textured(w: usize, h: usize, seed: u32) -> plpp::rgb::RgbImage {
+    let data = (0..w * h * 3)
+        .map(|i| ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 24) as u8)
+        .collect();
+    plpp::rgb::RgbImage::from_raw("left", w, h, data).unwrap()
+}
+
+/// OpenVINO at `precision`, one thread, no model cache.
+pub fn openvino_flags(precision: plpp::stereo::Precision) -> plpp::stereo::BackendFlags {
+    plpp::stereo::BackendFlags {
+        backend: plpp::stereo::BackendChoice::Openvino,
+        precision: Some(precision),
+        intra_op_threads: 1,
+        model_cache: Some("none".into()),
+        ..Default::default()
+    }
+}
+
 pub fn tiny_model() -> PathBuf {
     root().join("models/tiny_random.onnx")
 }
