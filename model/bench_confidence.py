@@ -42,7 +42,9 @@ def main():
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as td:
         tails = {}
-        for label, outs in (("v1", ["depth", "disparity"]), ("v2", ["depth", "disparity", *NEW_OUTPUTS])):
+        v1 = ["depth", "disparity"]
+        for label, outs in (("v1", v1), ("std", [*v1, "disparity_std"]), ("mode", [*v1, "disparity_mode"]),
+                            ("v2", [*v1, *NEW_OUTPUTS])):
             p = Path(td) / f"{label}.onnx"
             onnx.utils.extract_model(str(args.model), str(p), [logits, "fb"], outs)
             tails[label] = p
@@ -78,9 +80,11 @@ def main():
           f"{args.rounds} alternating rounds")
     med = {k: statistics.median(t) for k, t in times.items()}
     for k, t in times.items():
-        print(f"  {k:12s} median {1e3 * med[k]:8.1f} ms (min {1e3 * min(t):7.1f}, max {1e3 * max(t):7.1f})")
+        print(f"  {k:14s} median {1e3 * med[k]:8.1f} ms (min {1e3 * min(t):7.1f}, max {1e3 * max(t):7.1f})")
     for b in ("ort", "openvino"):
-        print(f"  {b}: contract-2 outputs cost {1e3 * (med[f'{b} v2'] - med[f'{b} v1']):+.1f} ms a frame")
+        cost = {k: 1e3 * (med[f"{b} {k}"] - med[f"{b} v1"]) for k in ("std", "mode", "v2")}
+        print(f"  {b}: cost a frame: disparity_std {cost['std']:+.1f} ms, disparity_mode {cost['mode']:+.1f} ms, "
+              f"all three {cost['v2']:+.1f} ms")
 
 
 if __name__ == "__main__":

@@ -309,3 +309,14 @@ fn contract_2_outputs_match_the_distribution_on_openvino() {
         d[d.len() / 2]
     );
 }
+
+#[test]
+fn the_contract_2_psmnet_pair_reads_as_one_contract_with_its_variant() {
+    use plpp::stereo::ModelFile;
+    let file = ModelFile::read(&support::root().join("models/psmnet_kitti2015_v2.onnx")).unwrap();
+    let info = file.contract().unwrap();
+    assert_eq!((info.contract, info.mode_window), (2, Some(4)));
+    let variant = file.openvino_variant().unwrap();
+    assert_eq!(variant.file_name(), "psmnet_kitti2015_v2_conv3d.onnx");
+    assert_eq!(variant.contract().unwrap(), info);
+}
