@@ -43,8 +43,8 @@ def main():
     with tempfile.TemporaryDirectory() as td:
         tails = {}
         v1 = ["depth", "disparity"]
-        for label, outs in (("v1", v1), ("std", [*v1, "disparity_std"]), ("mode", [*v1, "disparity_mode"]),
-                            ("v2", [*v1, *NEW_OUTPUTS])):
+        for label, outs in (("v1", v1), ("std", [*v1, "disparity_std"]), ("peak", [*v1, "/plpp/conf/peak"]),
+                            ("mode", [*v1, "disparity_mode"]), ("v2", [*v1, *NEW_OUTPUTS])):
             p = Path(td) / f"{label}.onnx"
             onnx.utils.extract_model(str(args.model), str(p), [logits, "fb"], outs)
             tails[label] = p
@@ -82,9 +82,9 @@ def main():
     for k, t in times.items():
         print(f"  {k:14s} median {1e3 * med[k]:8.1f} ms (min {1e3 * min(t):7.1f}, max {1e3 * max(t):7.1f})")
     for b in ("ort", "openvino"):
-        cost = {k: 1e3 * (med[f"{b} {k}"] - med[f"{b} v1"]) for k in ("std", "mode", "v2")}
-        print(f"  {b}: cost a frame: disparity_std {cost['std']:+.1f} ms, disparity_mode {cost['mode']:+.1f} ms, "
-              f"all three {cost['v2']:+.1f} ms")
+        cost = {k: 1e3 * (med[f"{b} {k}"] - med[f"{b} v1"]) for k in ("std", "peak", "mode", "v2")}
+        print(f"  {b}: cost a frame: disparity_std {cost['std']:+.1f} ms, the mode's ArgMax alone "
+              f"{cost['peak']:+.1f} ms, disparity_mode {cost['mode']:+.1f} ms, all three {cost['v2']:+.1f} ms")
 
 
 if __name__ == "__main__":
