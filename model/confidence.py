@@ -9,7 +9,7 @@ same distribution, leaving every existing node (and so `depth` and
 
 - `disparity_std`: its standard deviation (pixels at the input resolution),
   sqrt(max(E[d^2] - E[d]^2, 0)), E[d^2] from one more weighted sum of the
-  same weights (the graph already holds w * d; one more Mul by d);
+  same weights, as a MatMul of d^2 with them;
 - `disparity_mode`: the soft-argmin within +-K planes (pixels) of the
   distribution's peak (argmax), renormalised over that window, so that a
   second peak (the background behind an edge) is not averaged in;
@@ -152,8 +152,13 @@ def add_outputs(model: onnx.ModelProto, window: int, debug_logits: bool = False)
         return P + name
 
     axes = const("axes", np.array([1], np.int64))
-    # disparity_std: E[d^2] from the same weights, minus the mean squared
-    s2 = node("ReduceSum", [node("Mul", [t.weighted, t.dv], "wd2"), axes], "s2", keepdims=0)
+    # disparity_std: E[d^2] from the same weights, minus the mean squared; the
+    # sum over planes as one MatMul [1, P] x [N, P, H*W] (it reads the weights
+    # once and writes no [N, P, H, W] product: measured 3x cheaper on ONNX
+    # Runtime than Mul + ReduceSum, free on OpenVINO, which runs it in f32)
+    d2 = node("Reshape", [node("Mul", [t.dv, t.dv], "dv2"), const("row", np.array([1, -1], np.int64))], "d2")
+    wflat = node("Reshape", [t.weights, const("flat", np.array([0, 0, -1], np.int64))], "wflat")
+    s2 = node("Reshape", [node("MatMul", [d2, wflat], "s2flat"), node("Shape", ["disparity"], "dshape")], "s2")
     e2 = node("Div", [s2, t.norm], "e2") if t.norm else s2
     var = node("Sub", [e2, node("Mul", ["disparity", "disparity"], "mean2")], "var")
     node("Sqrt", [node("Relu", [var], "var0")], "std")
