@@ -219,7 +219,7 @@ async fn readyz(axum::extract::State(state): axum::extract::State<State>) -> Res
 #[utoipa::path(get, tag = "plpp", path = "/metrics", responses((status = 200, description = "Prometheus text")))]
 async fn metrics(axum::extract::State(state): axum::extract::State<State>) -> Response {
     let ready = state.engine.readiness() == crate::service::engine::Readiness::Ready;
-    state.engine.metrics.ready(ready);
+    state.metrics.ready(ready);
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         state.metrics.render(),
