@@ -10,20 +10,19 @@ mod support;
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
 use plpp::protocol::cv::{cross_validate, Candidate};
-use plpp::protocol::{evaluate, frame_files, EvalFrame, EvalReport};
+use plpp::protocol::{evaluate, frame_files, load_frames, EvalFrame, EvalReport, Source};
 
 fn run(test: &str, opts: &GdcOptions) -> Option<EvalReport> {
     let kitti = support::kitti(test)?;
     let reference = support::reference(test)?;
-    Some(
-        evaluate(
-            &kitti.join("odometry"),
-            &reference.join("psmnet_depth"),
-            &BeamFilter::four_beam(),
-            opts,
-        )
-        .unwrap(),
-    )
+    let frames = load_frames(&Source {
+        kitti: &kitti.join("odometry"),
+        depth_dir: &reference.join("psmnet_depth"),
+        std_dir: None,
+        beams: &BeamFilter::four_beam(),
+    })
+    .unwrap();
+    Some(evaluate(&frames, opts).unwrap())
 }
 
 fn change(r: &EvalReport, bin: usize) -> f64 {
@@ -114,7 +113,7 @@ fn cross_validated_by_sequence_the_defaults_generalise() {
     let frames: Vec<EvalFrame> = frame_files(&reference.join("psmnet_depth"))
         .unwrap()
         .iter()
-        .map(|p| EvalFrame::load(&dataset, p, &BeamFilter::four_beam()).unwrap())
+        .map(|p| EvalFrame::load(&dataset, p, None, &BeamFilter::four_beam()).unwrap())
         .collect();
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(kitti.join("odometry/frames.csv")).unwrap();

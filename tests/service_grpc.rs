@@ -125,7 +125,7 @@ async fn correct_with_4_beams_beats_stereo_at_20_to_50_m() {
             simulate_beams: 4,
             ..Default::default()
         }),
-        left: None,
+        ..Default::default()
     };
     let mut client = support::grpc_client(s.grpc_addr).await;
     let r = client.correct(req).await.expect("correct").into_inner();

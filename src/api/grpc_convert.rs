@@ -145,6 +145,7 @@ pub fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
             calib: calib(r.calib)?,
             lidar: lidar(r.lidar)?,
             ground_truth: ground_truth(r.ground_truth_points),
+            disparity_std: None,
             options: options(r.options)?,
             deadline: None,
         },
@@ -164,6 +165,10 @@ pub fn correct_job(r: pb::CorrectRequest) -> Result<Parsed> {
             calib: calib(r.calib)?,
             lidar: Some(lidar(r.lidar)?.ok_or_else(|| missing("lidar"))?),
             ground_truth: ground_truth(r.ground_truth_points),
+            disparity_std: r
+                .disparity_std
+                .map(|d| depth_input("disparity_std", d))
+                .transpose()?,
             options: options(r.options)?,
             deadline: None,
         },

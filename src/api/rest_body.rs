@@ -70,6 +70,9 @@ pub struct CorrectJson {
     pub ground_truth: Option<String>,
     /// Optional left image, to colour the cloud.
     pub left: Option<ImageJson>,
+    /// Optional base64 disparity spread map (px; .npy or PNG16) from the
+    /// stereo network, for confidence-aware GDC.
+    pub disparity_std: Option<String>,
     #[serde(default)]
     #[schema(value_type = Object)]
     pub options: Options,
@@ -86,6 +89,7 @@ struct Fields {
     lidar_depth: Option<Vec<u8>>,
     ground_truth: Option<Vec<u8>>,
     depth: Option<Vec<u8>>,
+    disparity_std: Option<Vec<u8>>,
     options: Options,
 }
 
@@ -106,8 +110,15 @@ impl Fields {
             (None, Some(d)) => Some(LidarInput::SparseDepth(DepthInput::sniffed(d))),
             (None, None) => None,
         };
+        let mut disparity_std = None;
         let (stereo, colour) = match endpoint {
             Endpoint::Estimate => {
+                if self.disparity_std.is_some() {
+                    return Err(Error::invalid(
+                        "disparity_std",
+                        "not a field of /v1/estimate (the model gives its own; a given map goes to /v1/correct)",
+                    ));
+                }
                 if self.depth.is_some() {
                     return Err(Error::invalid(
                         "depth",
@@ -128,6 +139,9 @@ impl Fields {
                     ));
                 }
                 let depth = self.depth.ok_or_else(|| missing("depth"))?;
+                if let Some(std) = self.disparity_std {
+                    disparity_std = Some(DepthInput::sniffed(std));
+                }
                 if lidar.is_none() {
                     return Err(missing("lidar"));
                 }
@@ -142,6 +156,7 @@ impl Fields {
                 calib: self.calib.ok_or_else(|| missing("calib"))?,
                 lidar,
                 ground_truth: self.ground_truth,
+                disparity_std,
                 options: self.options,
                 deadline: None,
             },
@@ -247,6 +262,7 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             "lidar_depth" => p.lidar_depth = Some(data),
             "ground_truth" => p.ground_truth = Some(data),
             "depth" => p.depth = Some(data),
+            "disparity_std" => p.disparity_std = Some(data),
             "options" => {
                 p.options = serde_json::from_slice(&data)
                     .map_err(|e| Error::invalid("options", e.to_string()))?
@@ -254,7 +270,7 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             other => {
                 return Err(Error::invalid(
                     other,
-                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, options, request_id)",
+                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, disparity_std, options, request_id)",
                 ))
             }
         }
@@ -303,6 +319,7 @@ async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
                 lidar_depth: b64_opt("lidar_depth", j.lidar_depth)?,
                 ground_truth: b64_opt("ground_truth", j.ground_truth)?,
                 depth: None,
+                disparity_std: None,
                 options: j.options,
             }
         }
@@ -317,6 +334,7 @@ async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
                 lidar_depth: b64_opt("lidar_depth", j.lidar_depth)?,
                 ground_truth: b64_opt("ground_truth", j.ground_truth)?,
                 depth: Some(b64("depth", &j.depth)?),
+                disparity_std: b64_opt("disparity_std", j.disparity_std)?,
                 options: j.options,
             }
         }

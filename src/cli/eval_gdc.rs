@@ -1,10 +1,9 @@
 use std::path::PathBuf;
 
 use plpp::gdc::GdcOptions;
-use plpp::kitti::Dataset;
 use plpp::lidar::BeamFilter;
-use plpp::protocol::cv;
-use plpp::protocol::{evaluate, EvalFrame};
+use plpp::protocol::sequences::{predictions, SequenceTable};
+use plpp::protocol::{cv, evaluate, load_frames, EvalFrame, Source};
 
 use super::GdcFlags;
 
@@ -16,6 +15,10 @@ pub(crate) struct Args {
     /// Folder of stereo depth maps `<id>.npy` / `<id>.png`.
     #[arg(long)]
     pub depth_dir: PathBuf,
+    /// Folder of the network's disparity spread maps `<id>.npy` (px; a
+    /// model of contract 2 gives them), for the GDC option `confidence`.
+    #[arg(long)]
+    pub std_dir: Option<PathBuf>,
     /// Landmark beams: `4`, `2` or intervals.
     #[arg(long, default_value = "4")]
     pub beams: String,
@@ -43,21 +46,62 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         return cross_validate(a);
     }
     let opts = a.gdc.options()?;
-    let beams: BeamFilter = a.beams.parse()?;
-    let report = a
-        .gdc
-        .run(|| evaluate(&a.kitti, &a.depth_dir, &beams, &opts))??;
+    let frames = frames(&a)?;
+    let sequence = sequences(&a, &frames)?;
+    let (report, table) = a.gdc.run(|| -> plpp::Result<_> {
+        let report = evaluate(&frames, &opts)?;
+        // Per sequence, beside the published code on the same frames.
+        let reference: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|f| plpp::protocol::sequences::masked(&f.full.data, &f.mask))
+            .collect();
+        let stereo: Vec<Vec<f32>> = frames
+            .iter()
+            .map(|f| plpp::protocol::sequences::masked(&f.stereo.data, &f.mask))
+            .collect();
+        let ours = predictions(&frames, &opts)?;
+        let paper = predictions(&frames, &GdcOptions::paper())?;
+        let table = SequenceTable::new(
+            ("these", "paper"),
+            &sequence,
+            &stereo,
+            &reference,
+            &ours,
+            &paper,
+        );
+        Ok((report, table))
+    })??;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        let out = serde_json::json!({ "pooled": report, "by_sequence": table });
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!("options: {}", serde_json::to_string(&opts)?);
         print!("{report}");
+        print!("{table}");
     }
     Ok(())
 }
 
-fn cross_validate(a: Args) -> anyhow::Result<()> {
+/// The frames of `--depth-dir` (and `--std-dir`).
+fn frames(a: &Args) -> anyhow::Result<Vec<EvalFrame>> {
     let beams: BeamFilter = a.beams.parse()?;
+    Ok(load_frames(&Source {
+        kitti: &a.kitti,
+        depth_dir: &a.depth_dir,
+        std_dir: a.std_dir.as_deref(),
+        beams: &beams,
+    })?)
+}
+
+/// Each frame's sequence: `<kitti>/frames.csv` when it exists, else the
+/// id's first two characters.
+fn sequences(a: &Args, frames: &[EvalFrame]) -> anyhow::Result<Vec<String>> {
+    let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
+    let csv = std::fs::read_to_string(a.kitti.join("frames.csv")).ok();
+    Ok(cv::sequences_of(&ids, csv.as_deref())?)
+}
+
+fn cross_validate(a: Args) -> anyhow::Result<()> {
     let base = a.gdc.options()?;
     let candidates = match &a.candidates {
         None => cv::default_candidates(&base),
@@ -68,14 +112,8 @@ fn cross_validate(a: Args) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("--candidates {}: {e}", path.display()))?
         }
     };
-    let dataset = Dataset::new(&a.kitti);
-    let frames = plpp::protocol::frame_files(&a.depth_dir)?
-        .iter()
-        .map(|p| EvalFrame::load(&dataset, p, &beams))
-        .collect::<Result<Vec<_>, _>>()?;
-    let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
-    let csv = std::fs::read_to_string(a.kitti.join("frames.csv")).ok();
-    let sequence = cv::sequences_of(&ids, csv.as_deref())?;
+    let frames = frames(&a)?;
+    let sequence = sequences(&a, &frames)?;
     let paper = cv::Candidate {
         name: "paper".into(),
         options: GdcOptions::paper(),

@@ -47,6 +47,9 @@ pub struct Frame<'a> {
     /// The landmark depth, the stereo map's size (0 = no LiDAR); `None`
     /// when no LiDAR came with the frame.
     pub landmarks: Option<&'a DepthMap>,
+    /// The network's disparity spread (px), when the model gives one (see
+    /// `GdcOptions::confidence`).
+    pub disparity_std: Option<&'a DepthMap>,
 }
 
 /// Corrects the frame's stereo depth with its landmarks. Without landmarks
@@ -62,6 +65,7 @@ pub fn correct_frame(
         stereo,
         calib,
         landmarks,
+        disparity_std,
     } = frame;
     let mut out = FrameCorrection::default();
     let Some(landmarks) = landmarks else {
@@ -72,7 +76,13 @@ pub fn correct_frame(
         return Ok(out);
     }
     let t0 = Instant::now();
-    match gdc::correct_until(stereo, calib, landmarks, opts, stop) {
+    let input = gdc::Input {
+        depth: stereo,
+        calib,
+        lidar: landmarks,
+        disparity_std,
+    };
+    match gdc::correct_input(input, opts, stop) {
         Ok(c) => {
             if c.diagnostics.landmarks_used == 0 {
                 out.warnings.push(Warning::NoLandmarkInRange);
@@ -108,6 +118,7 @@ mod tests {
             stereo,
             calib,
             landmarks,
+            disparity_std: None,
         }
     }
 

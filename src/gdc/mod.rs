@@ -73,6 +73,7 @@
 //! order).
 
 mod buckets;
+pub mod confidence;
 pub mod csr;
 pub mod dense;
 pub mod graph;
@@ -87,13 +88,16 @@ mod stages;
 pub mod standby;
 #[cfg(test)]
 mod test_rng;
+pub mod visibility;
 pub mod weights;
 
 use serde::Serialize;
 
+pub use confidence::Confidence;
 pub use options::{Domain, GdcOptions, KnnSearch, Mode, Region};
 pub use solve::StopReason;
 pub use stages::landmark_weight;
+pub use visibility::Visibility;
 
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
@@ -109,6 +113,10 @@ pub struct Diagnostics {
     pub points: usize,
     pub landmarks_used: usize,
     pub landmarks_gated_out: usize,
+    /// LiDAR pixels dropped as occluded from the camera (`visibility`);
+    /// not serialised when 0, as it always is without the setting.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub landmarks_occluded: usize,
     /// LiDAR pixels outside the kept set, not used.
     pub lidar_outside: usize,
     pub components: usize,
@@ -131,6 +139,10 @@ pub struct Diagnostics {
     pub ms_weights: f64,
     pub ms_solve: f64,
     pub ms_total: f64,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// GDC's output: the corrected map and what happened.
@@ -163,23 +175,55 @@ pub fn correct_until(
     opts: &GdcOptions,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Correction> {
-    opts.validate()?;
-    if (depth.width, depth.height) != (lidar.width, lidar.height) {
-        return Err(Error::invalid(
-            "lidar",
-            format!(
-                "sparse LiDAR depth is {}x{} but the depth map is {}x{}",
-                lidar.width, lidar.height, depth.width, depth.height
-            ),
-        ));
-    }
-    let inputs = stages::Inputs {
+    let input = Input {
         depth,
         calib,
         lidar,
-        opts,
+        disparity_std: None,
     };
-    standby::with_standby_helper(|| stages::run(inputs, stop))
+    correct_input(input, opts, stop)
+}
+
+/// What one correction works on.
+#[derive(Clone, Copy, Debug)]
+pub struct Input<'a> {
+    /// The stereo depth (m, 0 = none).
+    pub depth: &'a DepthMap,
+    pub calib: &'a Calibration,
+    /// The sparse LiDAR depth, the depth map's size (0 = no LiDAR).
+    pub lidar: &'a DepthMap,
+    /// The network's per-pixel disparity spread (px), the depth map's
+    /// size, when the model gives one; used with `GdcOptions::confidence`.
+    pub disparity_std: Option<&'a DepthMap>,
+}
+
+/// [`correct_until`] on an [`Input`] (with a confidence map, when given).
+pub fn correct_input(
+    input: Input<'_>,
+    opts: &GdcOptions,
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Correction> {
+    opts.validate()?;
+    let depth = input.depth;
+    let size = (depth.width, depth.height);
+    let maps = [
+        Some(("lidar", "sparse LiDAR depth", input.lidar)),
+        input
+            .disparity_std
+            .map(|m| ("disparity_std", "disparity spread map", m)),
+    ];
+    for (field, what, map) in maps.into_iter().flatten() {
+        if (map.width, map.height) != size {
+            return Err(Error::invalid(
+                field,
+                format!(
+                    "{what} is {}x{} but the depth map is {}x{}",
+                    map.width, map.height, depth.width, depth.height
+                ),
+            ));
+        }
+    }
+    standby::with_standby_helper(|| stages::run(input, opts, stop))
 }
 
 #[cfg(test)]

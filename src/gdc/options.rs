@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::confidence::Confidence;
+use super::visibility::Visibility;
 use crate::error::{Error, Result};
 
 /// Which step-2 problem is solved.
@@ -112,6 +114,16 @@ pub struct GdcOptions {
     pub max_iterations: usize,
     /// Step-1 regulariser (m^2) added to the centred neighbour variance.
     pub weight_epsilon: f64,
+    /// Diffuse mode: a per-pixel disparity noise from the network's
+    /// `disparity_std`, when the frame comes with one (see
+    /// [`super::confidence`]); `None` (or a frame without the map) keeps
+    /// `disparity_noise` everywhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<Confidence>,
+    /// Drops landmarks a nearer landmark occludes from the camera (see
+    /// [`super::visibility`]); `None` keeps every landmark.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub visibility: Option<Visibility>,
 }
 
 impl Default for GdcOptions {
@@ -141,6 +153,8 @@ impl Default for GdcOptions {
             tolerance: 1e-2,
             max_iterations: 2000,
             weight_epsilon: 1e-12,
+            confidence: None,
+            visibility: None,
         }
     }
 }
@@ -257,6 +271,16 @@ impl GdcOptions {
         ] {
             if !(v.is_finite() && v >= lo && v < 1.0) {
                 return bad(name, format!("{v} not in [{lo:e}, 1)"));
+            }
+        }
+        if let Some(c) = &self.confidence {
+            if let Err(e) = c.check() {
+                return bad("confidence", e);
+            }
+        }
+        if let Some(v) = &self.visibility {
+            if let Err(e) = v.check() {
+                return bad("visibility", e);
             }
         }
         if self.max_iterations == 0 || self.max_iterations > MAX_ITERATIONS {

@@ -130,7 +130,8 @@ pub struct DiffusionSystem {
 
 impl DiffusionSystem {
     /// `extra` are undirected edges added to the k-NN graph's (see
-    /// [`super::graph::image_edges`]).
+    /// [`super::graph::image_edges`]); `lambda` is the decay weight, one
+    /// for every node or (`decay`) one per node.
     pub fn new(
         graph: &KnnGraph,
         incoming: &Incoming,
@@ -138,12 +139,22 @@ impl DiffusionSystem {
         free: &FreeSet,
         lambda: f64,
     ) -> Self {
+        Self::with_decay(graph, incoming, extra, free, &|_| lambda)
+    }
+
+    /// [`DiffusionSystem::new`] with node `m`'s decay weight `decay(m)`.
+    pub fn with_decay(
+        graph: &KnnGraph,
+        incoming: &Incoming,
+        extra: &[(u32, u32)],
+        free: &FreeSet,
+        decay: &(dyn Fn(usize) -> f64 + Sync),
+    ) -> Self {
         let n = free.index.len();
         // Extra edges per node, compressed.
         let mut extra_adj = vec![0u32; 2 * extra.len()];
         let ends = extra.iter().flat_map(|&(a, b)| [(a, b), (b, a)]);
         let extra_start = bucket_by_key(n, ends, |pos, other| extra_adj[pos] = other);
-        let scale = 1.0 + lambda;
         let nf = free.nodes.len();
         // One pass over each free node's neighbours (out-edges, in-edges,
         // extra edges: each directed k-NN edge counts in both its end
@@ -195,7 +206,7 @@ impl DiffusionSystem {
                     degree += out.count();
                     rows.lens.push((rows.cols.len() - row_start) as u32);
                     rows.diag
-                        .push(degree as f64 * scale - f64::from(on_diagonal));
+                        .push(degree as f64 * (1.0 + decay(m)) - f64::from(on_diagonal));
                     fixed_lens.push((fixed_cols.len() - fixed_start) as u32);
                 }
                 part

@@ -12,10 +12,11 @@ use std::fmt;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use super::sequences::{change, masked, pooled, predictions, worst_harm, SequenceTable};
 use super::EvalFrame;
 use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
-use crate::stats::{RangeStats, StatsAccumulator};
+use crate::stats::RangeStats;
 
 /// One setting tried.
 #[derive(Clone, Debug, Serialize)]
@@ -69,6 +70,10 @@ pub struct Fold {
     /// The held-out frames before and after, by range.
     pub held_out_before: RangeStats,
     pub held_out_after: RangeStats,
+    /// Whether the choice makes no training sequence's judged bin worse
+    /// than the stereo by more than [`HARM_TOLERANCE`] (when no candidate
+    /// does, the least harmful is chosen and this is false).
+    pub harmless_in_training: bool,
 }
 
 /// A candidate's figures on every frame (in sample).
@@ -94,43 +99,15 @@ pub struct CvReport {
     pub baseline: Option<CandidateScore>,
     /// Every candidate on every frame.
     pub in_sample: Vec<CandidateScore>,
+    /// Each held-out sequence under its fold's choice, beside the
+    /// baseline on the same frames (with a baseline).
+    pub held_out_by_sequence: Option<SequenceTable>,
 }
 
-/// Corrected depths at each frame's evaluated pixels (mask order).
-fn predictions(frames: &[EvalFrame], opts: &GdcOptions) -> Result<Vec<Vec<f32>>> {
-    frames
-        .iter()
-        .map(|f| {
-            let c = f.correct(opts)?;
-            Ok(masked(&c.best(&f.stereo).data, &f.mask))
-        })
-        .collect()
-}
-
-fn masked(data: &[f32], mask: &[bool]) -> Vec<f32> {
-    data.iter()
-        .zip(mask)
-        .filter(|(_, &m)| m)
-        .map(|(&v, _)| v)
-        .collect()
-}
-
-/// Pooled statistics of `predicted` over the frames `which` selects.
-fn pooled(
-    predicted: &[Vec<f32>],
-    reference: &[Vec<f32>],
-    which: impl Fn(usize) -> bool,
-) -> RangeStats {
-    let mut acc = StatsAccumulator::with_default_edges();
-    for (i, (p, r)) in predicted.iter().zip(reference).enumerate() {
-        if which(i) {
-            for (&p, &r) in p.iter().zip(r) {
-                acc.add_pair(p, r);
-            }
-        }
-    }
-    acc.finish()
-}
+/// How much worse than the stereo a training sequence's judged bin may get
+/// under a setting before the setting is refused: a little above the
+/// medians' noise between runs of equivalent settings.
+pub const HARM_TOLERANCE: f64 = 0.005;
 
 /// Leave-one-sequence-out cross-validation of `candidates` over `frames`,
 /// `sequence[i]` naming frame i's sequence. Deterministic: candidates are
@@ -186,16 +163,19 @@ pub fn cross_validate(
         .iter()
         .map(|q| pooled(&stereo, &reference, |i| &sequence[i] == q))
         .collect();
-    let per_sequence: Vec<Vec<f64>> = predicted
+    let (per_sequence, harm): (Vec<Vec<f64>>, Vec<Vec<f64>>) = predicted
         .par_iter()
         .map(|p| {
             sequences
                 .iter()
                 .zip(&before_by_sequence)
-                .map(|(q, before)| objective(before, &pooled(p, &reference, |i| &sequence[i] == q)))
-                .collect()
+                .map(|(q, before)| {
+                    let after = pooled(p, &reference, |i| &sequence[i] == q);
+                    (objective(before, &after), worst_harm(before, &after))
+                })
+                .unzip()
         })
-        .collect();
+        .unzip();
     let mean_except = |c: usize, held: usize| {
         let v: Vec<f64> = (0..sequences.len())
             .filter(|&q| q != held)
@@ -203,14 +183,36 @@ pub fn cross_validate(
             .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
+    // Do no harm: a candidate that makes any training sequence's judged bin
+    // worse than the stereo is refused; its worst harm over the training
+    // sequences decides when every candidate would be.
+    let harm_except = |c: usize, held: usize| {
+        (0..sequences.len())
+            .filter(|&q| q != held)
+            .map(|q| harm[c][q])
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
     let folds_out: Vec<(Fold, usize)> = sequences
         .iter()
         .enumerate()
         .map(|(h, held)| {
-            let (best, score) = (0..candidates.len()).map(|c| (c, mean_except(c, h))).fold(
-                (0, f64::INFINITY),
-                |acc, x| if x.1 < acc.1 { x } else { acc },
-            );
+            let scored: Vec<(usize, f64, f64)> = (0..candidates.len())
+                .map(|c| (c, mean_except(c, h), harm_except(c, h)))
+                .collect();
+            let harmless = scored.iter().any(|s| s.2 <= HARM_TOLERANCE);
+            // Ties go to the earlier candidate.
+            let (best, score, _) = scored
+                .iter()
+                .copied()
+                .filter(|s| !harmless || s.2 <= HARM_TOLERANCE)
+                .fold((0, f64::INFINITY, f64::INFINITY), |acc, x| {
+                    let better = if harmless { x.1 < acc.1 } else { x.2 < acc.2 };
+                    if better {
+                        x
+                    } else {
+                        acc
+                    }
+                });
             let test = |i: usize| &sequence[i] == held;
             (
                 Fold {
@@ -220,6 +222,7 @@ pub fn cross_validate(
                     training_objective: score,
                     held_out_before: before_by_sequence[h].clone(),
                     held_out_after: pooled(&predicted[best], &reference, test),
+                    harmless_in_training: harmless,
                 },
                 best,
             )
@@ -251,10 +254,21 @@ pub fn cross_validate(
         .zip(&predicted)
         .map(|(c, p)| score(&c.name, p))
         .collect();
-    let baseline = match baseline {
-        Some(b) => Some(score(&b.name, &predictions(frames, &b.options)?)),
+    let baseline_predicted = match baseline {
+        Some(b) => Some((b, predictions(frames, &b.options)?)),
         None => None,
     };
+    let held_out_by_sequence = baseline_predicted.as_ref().map(|(b, p)| {
+        SequenceTable::new(
+            ("held-out", &b.name),
+            sequence,
+            &stereo,
+            &reference,
+            &held_out_predictions,
+            p,
+        )
+    });
+    let baseline = baseline_predicted.map(|(b, p)| score(&b.name, &p));
     Ok(CvReport {
         sequences,
         folds: folds_out.into_iter().map(|(f, _)| f).collect(),
@@ -262,6 +276,7 @@ pub fn cross_validate(
         cross_validated,
         baseline,
         in_sample,
+        held_out_by_sequence,
     })
 }
 
@@ -322,13 +337,6 @@ pub fn default_candidates(base: &GdcOptions) -> Vec<Candidate> {
     out
 }
 
-fn change(before: Option<f64>, after: Option<f64>) -> Option<f64> {
-    match (before, after) {
-        (Some(x), Some(y)) if x > 0.0 => Some((y - x) / x),
-        _ => None,
-    }
-}
-
 impl fmt::Display for CvReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
@@ -340,8 +348,16 @@ impl fmt::Display for CvReport {
         for fold in &self.folds {
             writeln!(
                 f,
-                "  held out {:>4} ({} frames): selected {} (training objective {:.4})",
-                fold.held_out, fold.frames, fold.selected, fold.training_objective
+                "  held out {:>4} ({} frames): selected {} (training objective {:.4}{})",
+                fold.held_out,
+                fold.frames,
+                fold.selected,
+                fold.training_objective,
+                if fold.harmless_in_training {
+                    ""
+                } else {
+                    "; every candidate harms a training sequence: the least harmful"
+                }
             )?;
             let changes: Vec<String> = fold
                 .held_out_before
@@ -391,6 +407,9 @@ impl fmt::Display for CvReport {
                 pct(theirs),
                 ratio
             )?;
+        }
+        if let Some(t) = &self.held_out_by_sequence {
+            write!(f, "{t}")?;
         }
         Ok(())
     }

@@ -6,6 +6,7 @@
 //! cross-validation over sequences.
 
 pub mod cv;
+pub mod sequences;
 
 use std::fmt;
 use std::path::Path;
@@ -60,12 +61,19 @@ pub struct EvalFrame {
     pub full: DepthMap,
     /// The evaluated pixels ([`correction::evaluation_mask`]).
     pub mask: Vec<bool>,
+    /// The network's disparity spread (px), when a folder of them is given.
+    pub disparity_std: Option<DepthMap>,
 }
 
 impl EvalFrame {
-    /// Reads `depth_path` (`<id>.npy` or `.png`) and the frame `<id>` of
-    /// `dataset`.
-    pub fn load(dataset: &Dataset, depth_path: &Path, beams: &BeamFilter) -> Result<EvalFrame> {
+    /// Reads `depth_path` (`<id>.npy` or `.png`), the frame `<id>` of
+    /// `dataset` and, with `std_dir`, its disparity spread `<id>.npy` there.
+    pub fn load(
+        dataset: &Dataset,
+        depth_path: &Path,
+        std_dir: Option<&Path>,
+        beams: &BeamFilter,
+    ) -> Result<EvalFrame> {
         let id = depth_path
             .file_stem()
             .and_then(|s| s.to_str())
@@ -79,6 +87,22 @@ impl EvalFrame {
         let full = landmarks::project(&scan, &calib, size);
         let sparse = landmarks::landmarks(&scan, Some(beams), &calib, size);
         let mask = correction::evaluation_mask(&stereo, Some(&sparse), &full);
+        let disparity_std = match std_dir {
+            Some(dir) => {
+                let m = DepthMap::read(&dir.join(format!("{id}.npy")))?;
+                if (m.width, m.height) != size {
+                    return Err(Error::invalid(
+                        "std-dir",
+                        format!(
+                            "{id}: spread map {}x{}, depth map {}x{}",
+                            m.width, m.height, size.0, size.1
+                        ),
+                    ));
+                }
+                Some(m)
+            }
+            None => None,
+        };
         Ok(EvalFrame {
             id,
             stereo,
@@ -86,6 +110,7 @@ impl EvalFrame {
             sparse,
             full,
             mask,
+            disparity_std,
         })
     }
 
@@ -99,6 +124,7 @@ impl EvalFrame {
             stereo: &self.stereo,
             calib: &self.calib,
             landmarks: Some(&self.sparse),
+            disparity_std: self.disparity_std.as_ref(),
         };
         correction::correct_frame(frame, opts, OnGdcError::Fail, &|| false)
     }
@@ -127,32 +153,45 @@ pub fn frame_files(depth_dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     Ok(files)
 }
 
-/// Runs the protocol over every `<id>.npy` (or `.png`) in `depth_dir` that
-/// has a frame in `kitti`.
-pub fn evaluate(
-    kitti: &Path,
-    depth_dir: &Path,
-    beams: &BeamFilter,
-    opts: &GdcOptions,
-) -> Result<EvalReport> {
-    let dataset = Dataset::new(kitti);
+/// Where a protocol run's frames come from.
+#[derive(Clone, Copy, Debug)]
+pub struct Source<'a> {
+    /// KITTI folder (object layout: calib/, velodyne/).
+    pub kitti: &'a Path,
+    /// Stereo depth maps `<id>.npy` / `<id>.png`.
+    pub depth_dir: &'a Path,
+    /// The network's disparity spread `<id>.npy`, optional.
+    pub std_dir: Option<&'a Path>,
+    pub beams: &'a BeamFilter,
+}
+
+/// Every frame of `src.depth_dir` with its frame in `src.kitti`.
+pub fn load_frames(src: &Source<'_>) -> Result<Vec<EvalFrame>> {
+    let dataset = Dataset::new(src.kitti);
+    frame_files(src.depth_dir)?
+        .iter()
+        .map(|p| EvalFrame::load(&dataset, p, src.std_dir, src.beams))
+        .collect()
+}
+
+/// Runs the protocol with `opts` over `frames`.
+pub fn evaluate(frames: &[EvalFrame], opts: &GdcOptions) -> Result<EvalReport> {
     let mut before = StatsAccumulator::with_default_edges();
     let mut after = StatsAccumulator::with_default_edges();
-    let mut frames = Vec::new();
-    for path in frame_files(depth_dir)? {
-        let f = EvalFrame::load(&dataset, &path, beams)?;
+    let mut results = Vec::new();
+    for f in frames {
         let c = f.correct(opts)?;
         f.samples(&c)?.add_to(&mut before, &mut after);
-        frames.push(FrameResult {
+        results.push(FrameResult {
             evaluated_pixels: f.evaluated_pixels(),
-            id: f.id,
+            id: f.id.clone(),
             diagnostics: c.diagnostics,
         });
     }
     Ok(EvalReport {
         before: before.finish(),
         after: after.finish(),
-        frames,
+        frames: results,
     })
 }
 

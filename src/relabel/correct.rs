@@ -49,6 +49,7 @@ pub fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameF
         stereo: &e.stereo,
         calib: &e.calib,
         landmarks: sparse.as_ref(),
+        disparity_std: e.disparity_std.as_ref(),
     };
     let c = correction::correct_frame(frame, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
     let samples = match &e.full {

@@ -18,6 +18,8 @@ pub struct Estimated {
     pub full: Option<Scan>,
     pub sparse: Option<Scan>,
     pub stereo: DepthMap,
+    /// The network's disparity spread (px), from a model of contract 2.
+    pub disparity_std: Option<DepthMap>,
     pub timings: FrameTimings,
 }
 
@@ -31,8 +33,8 @@ pub fn estimate(model: &mut dyn StereoBackend, l: Loaded) -> Result<Estimated, F
         right: &l.right,
         fb: l.calib.fb() as f32,
     };
-    let stereo = model
-        .infer(&[pair])
+    let out = model
+        .infer_outputs(&[pair], &|| false)
         .and_then(|mut v| {
             v.pop()
                 .ok_or_else(|| Error::Model("the backend returned no depth map".into()))
@@ -43,7 +45,8 @@ pub fn estimate(model: &mut dyn StereoBackend, l: Loaded) -> Result<Estimated, F
         calib: l.calib,
         full: l.full,
         sparse: l.sparse,
-        stereo,
+        stereo: out.depth,
+        disparity_std: out.disparity_std,
         timings: FrameTimings {
             read_ms: l.read_ms,
             model_ms: ms_since(t0),

@@ -466,6 +466,8 @@ impl Calls {
             full: l.full,
             sparse: l.sparse,
             stereo: depth,
+            // The servers' Estimate does not return the spread map.
+            disparity_std: None,
             timings: FrameTimings {
                 read_ms: l.read_ms,
                 model_ms: ms_since(t0),

@@ -38,6 +38,8 @@ pub struct BatchSettings {
 #[derive(Debug)]
 pub struct ModelOutput {
     pub depth: DepthMap,
+    /// The network's disparity spread (px), from a model of contract 2.
+    pub disparity_std: Option<DepthMap>,
     pub queue: Duration,
     pub model: Duration,
     pub batch_size: usize,
@@ -291,16 +293,17 @@ impl Worker {
             live.iter()
                 .all(|j| j.reply.is_closed() || j.deadline.is_some_and(|d| d <= now))
         };
-        let result = self.model.infer_until(&pairs, &abandoned);
+        let result = self.model.infer_outputs(&pairs, &abandoned);
         let model = t0.elapsed();
         self.metrics
             .model_run(&self.model.backend().backend, model.as_secs_f64());
         match result {
-            Ok(maps) => {
-                for (job, depth) in live.into_iter().zip(maps) {
+            Ok(outputs) => {
+                for (job, out) in live.into_iter().zip(outputs) {
                     let queue = t0 - job.enqueued;
                     let _ = job.reply.send(Ok(ModelOutput {
-                        depth,
+                        depth: out.depth,
+                        disparity_std: out.disparity_std,
                         queue,
                         model,
                         batch_size: n,

@@ -254,6 +254,38 @@ pub fn decode_lidar(
     }
 }
 
+/// The stereo network's disparity spread (px) that comes with a given
+/// depth map: its size, every value finite and non-negative (0: unknown).
+pub fn decode_disparity_std(
+    input: &DepthInput,
+    (w, h): (usize, usize),
+    max_pixels: usize,
+) -> Result<DepthMap> {
+    let field = "disparity_std";
+    let map = input.decode(field, max_pixels)?;
+    if (map.width, map.height) != (w, h) {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "spread map is {}x{} but the depth map is {w}x{h}",
+                map.width, map.height
+            ),
+        ));
+    }
+    if let Some(i) = map.data.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "pixel ({}, {}) is {}: spreads are finite and >= 0 px",
+                i % w,
+                i / w,
+                map.data[i]
+            ),
+        ));
+    }
+    Ok(map)
+}
+
 /// A full ground-truth scan as a depth map of the `w x h` image.
 pub fn decode_ground_truth(
     bytes: &[u8],

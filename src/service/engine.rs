@@ -12,9 +12,9 @@ use tokio::sync::watch;
 use tracing::debug;
 
 use super::batcher::{BatchSettings, Batcher};
-use super::decode::{decode_ground_truth, decode_lidar};
+use super::decode::{decode_disparity_std, decode_ground_truth, decode_lidar};
 use super::job::{Job, StereoSource};
-use super::measure::correct_and_measure;
+use super::measure::{correct_and_measure, Maps};
 use super::metrics::Metrics;
 use super::outcome::{ModelRun, Outcome, Timings};
 use super::pool::GdcPool;
@@ -257,6 +257,8 @@ struct Decoded {
     left: Option<Arc<RgbImage>>,
     lidar: Option<DepthMap>,
     ground_truth: Option<DepthMap>,
+    /// With a given depth: the caller's disparity spread map.
+    disparity_std: Option<DepthMap>,
     warnings: Vec<String>,
 }
 
@@ -315,12 +317,18 @@ fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
         .as_deref()
         .map(|b| decode_ground_truth(b, &calib, size))
         .transpose()?;
+    let disparity_std = job
+        .disparity_std
+        .as_ref()
+        .map(|d| decode_disparity_std(d, size, max_pixels))
+        .transpose()?;
     Ok(Decoded {
         calib,
         source,
         left,
         lidar,
         ground_truth,
+        disparity_std,
         warnings,
     })
 }
@@ -350,6 +358,7 @@ impl Engine {
             left,
             lidar,
             ground_truth,
+            disparity_std,
             mut warnings,
         } = blocking(move || decode(&j, max_pixels)).await?;
         let t_decode = t_start.elapsed();
@@ -359,7 +368,7 @@ impl Engine {
             decode_ms: ms(t_decode),
             ..Timings::default()
         };
-        let (depth, model) = match source {
+        let (depth, disparity_std, model) = match source {
             Source::Pair(l, r) => {
                 check_deadline(deadline, "queueing")?;
                 let fb = calib.fb() as f32;
@@ -378,9 +387,9 @@ impl Engine {
                     name: info.name.clone(),
                     version: info.version.clone(),
                 };
-                (out.depth, Some(run))
+                (out.depth, out.disparity_std, Some(run))
             }
-            Source::Given(given) => (given, None),
+            Source::Given(given) => (given, disparity_std, None),
         };
 
         check_deadline(deadline, "GDC")?;
@@ -401,15 +410,14 @@ impl Engine {
                 let stop = || {
                     gone.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d)
                 };
-                correct_and_measure(
-                    &dm,
-                    &c,
-                    lidar.as_ref(),
-                    ground_truth.as_ref(),
-                    &jj.options,
-                    run_gdc,
-                    &stop,
-                )
+                let maps = Maps {
+                    depth: &dm,
+                    calib: &c,
+                    lidar: lidar.as_ref(),
+                    ground_truth: ground_truth.as_ref(),
+                    disparity_std: disparity_std.as_ref(),
+                };
+                correct_and_measure(maps, &jj.options, run_gdc, &stop)
             })
             .await?;
         self.metrics.stage("gdc", measured.gdc.as_secs_f64());

@@ -25,6 +25,9 @@ pub struct Job {
     pub lidar: Option<LidarInput>,
     /// A full scan (KITTI `.bin`) to evaluate against.
     pub ground_truth: Option<Vec<u8>>,
+    /// With a given depth: the stereo network's per-pixel disparity spread
+    /// (px), the depth map's size, for confidence-aware GDC.
+    pub disparity_std: Option<DepthInput>,
     pub options: Options,
     /// No stage starts after this instant, and a model batch whose every
     /// request has passed it is not run.

@@ -37,19 +37,37 @@ fn evaluate(
     Ok((before, corrected.map(|_| after)))
 }
 
+/// A run's maps after decoding and the model, all one size.
+#[derive(Clone, Copy, Debug)]
+pub struct Maps<'a> {
+    /// The depth before correction.
+    pub depth: &'a DepthMap,
+    pub calib: &'a Calibration,
+    /// The sparse LiDAR in the image.
+    pub lidar: Option<&'a DepthMap>,
+    /// The full scan to evaluate against.
+    pub ground_truth: Option<&'a DepthMap>,
+    /// The network's disparity spread (px).
+    pub disparity_std: Option<&'a DepthMap>,
+}
+
 /// GDC (when `run_gdc` and there are landmarks) and the statistics of the
 /// depth before and after it. A GDC failure that is not the caller's fault
 /// leaves the depth uncorrected, with a warning; `stop()` ends GDC early
 /// (deadline passed, caller gone) with `DeadlineExceeded`.
 pub fn correct_and_measure(
-    depth: &DepthMap,
-    calib: &Calibration,
-    lidar: Option<&DepthMap>,
-    ground_truth: Option<&DepthMap>,
+    maps: Maps<'_>,
     options: &Options,
     run_gdc: bool,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Measured> {
+    let Maps {
+        depth,
+        calib,
+        lidar,
+        ground_truth,
+        disparity_std,
+    } = maps;
     let mut stats = Statistics::default();
     let mut warnings = Vec::new();
     // The landmarks: the LiDAR without its held-out pixels.
@@ -66,6 +84,7 @@ pub fn correct_and_measure(
         stereo: depth,
         calib,
         landmarks: landmarks.filter(|_| run_gdc),
+        disparity_std,
     };
     let c = correction::correct_frame(frame, &options.gdc_options, OnGdcError::KeepStereo, stop)?;
     warnings.extend(c.warnings.iter().cloned());

@@ -31,17 +31,19 @@ pub fn landmark_weight(g: f64, sigma_r: f64, sigma_d: f64, fb: f64) -> f64 {
 }
 
 /// Per node: the correction in `opts.domain`; `fb` is the rig's focal
-/// length times baseline (px m).
-pub(super) fn solve(p: &Problem<'_>, fb: f64) -> Solved {
+/// length times baseline (px m); `sigma`, with a confidence map, each
+/// node's disparity noise (px; else `opts.disparity_noise` for all).
+pub(super) fn solve(p: &Problem<'_>, fb: f64, sigma: Option<&[f64]>) -> Solved {
     let (nodes, graph, opts, stop) = (p.nodes, p.graph, p.opts, p.stop);
     let n = nodes.len();
+    let sigma_of = |i: usize| sigma.map_or(opts.disparity_noise, |s| s[i]);
     // Soft landmarks (with a LiDAR noise): a data weight per landmark
     // node, relative to its coupling to the graph; a landmark whose weight
     // reaches `HARD_LANDMARK` is fixed, as all are otherwise.
     let soft: Vec<Option<f64>> = (0..n)
         .map(|i| match (opts.lidar_noise, nodes.landmark[i]) {
             (Some(sigma_r), Some(g)) => {
-                let rho = landmark_weight(g, sigma_r, opts.disparity_noise, fb);
+                let rho = landmark_weight(g, sigma_r, sigma_of(i), fb);
                 (rho < HARD_LANDMARK).then_some(rho)
             }
             _ => None,
@@ -61,13 +63,14 @@ pub(super) fn solve(p: &Problem<'_>, fb: f64) -> Solved {
             None => 0.0,
         })
         .collect();
-    let mut sys = DiffusionSystem::new(
-        &graph.knn,
-        &graph.incoming,
-        &graph.extra,
-        &free,
-        opts.lambda,
-    );
+    // A node keeps its stereo value as strongly as the stereo is precise:
+    // the decay scales with the inverse variance of its disparity noise.
+    let decay = |m: usize| match sigma {
+        Some(s) => opts.lambda * (opts.disparity_noise / s[m]).powi(2),
+        None => opts.lambda,
+    };
+    let mut sys =
+        DiffusionSystem::with_decay(&graph.knn, &graph.incoming, &graph.extra, &free, &decay);
     let mut b = sys.rhs(&fixed);
     // A soft landmark adds `omega (c - c_hat)^2` to the objective:
     // `omega` on its diagonal and `omega c_hat` on its right-hand

@@ -22,7 +22,7 @@ use std::time::Instant;
 
 use super::select::{self, Nodes};
 use super::solve::{CgOutcome, StopReason};
-use super::{Correction, Diagnostics, GdcOptions, Mode};
+use super::{Correction, Diagnostics, GdcOptions, Input, Mode};
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
@@ -109,24 +109,22 @@ impl Solved {
     }
 }
 
-/// What one correction works on, already validated by its caller: the
-/// stereo depth, its calibration, the sparse LiDAR depth (same size, 0 = no
-/// LiDAR) and the settings.
-pub(super) struct Inputs<'a> {
-    pub(super) depth: &'a DepthMap,
-    pub(super) calib: &'a Calibration,
-    pub(super) lidar: &'a DepthMap,
-    pub(super) opts: &'a GdcOptions,
-}
-
-/// Runs the four stages.
-pub(super) fn run(inputs: Inputs<'_>, stop: &(dyn Fn() -> bool + Sync)) -> Result<Correction> {
-    let Inputs {
+/// Runs the four stages on a validated input.
+pub(super) fn run(
+    input: Input<'_>,
+    opts: &GdcOptions,
+    stop: &(dyn Fn() -> bool + Sync),
+) -> Result<Correction> {
+    let Input {
         depth,
         calib,
         lidar,
-        opts,
-    } = inputs;
+        disparity_std,
+    } = input;
+    // Occluded landmarks go before anything sees them: they are neither
+    // graph landmarks nor pinned by the apply stage.
+    let visible = opts.visibility.map(|v| v.visible(lidar));
+    let lidar = visible.as_ref().map_or(lidar, |(m, _)| m);
     let t_total = Instant::now();
     let (nodes, selected) = select_stage(depth, lidar, calib, opts);
     if stop() {
@@ -142,9 +140,21 @@ pub(super) fn run(inputs: Inputs<'_>, stop: &(dyn Fn() -> bool + Sync)) -> Resul
         opts,
         stop,
     };
+    // Per node, with a confidence map and the setting: its disparity
+    // noise (px), from its representative pixel.
+    let sigma: Option<Vec<f64>> = match (opts.confidence, disparity_std) {
+        (Some(c), Some(std)) => Some(
+            nodes
+                .pixel
+                .iter()
+                .map(|&p| c.sigma(opts.disparity_noise, std.data[p as usize]))
+                .collect(),
+        ),
+        _ => None,
+    };
     let solved = match opts.mode {
         Mode::Paper => paper::solve(&problem),
-        Mode::Diffuse => diffuse::solve(&problem, calib.fb()),
+        Mode::Diffuse => diffuse::solve(&problem, calib.fb(), sigma.as_deref()),
     };
     if solved.stop == StopReason::Stopped || stop() {
         return Err(stopped("in the solve"));
@@ -169,6 +179,7 @@ pub(super) fn run(inputs: Inputs<'_>, stop: &(dyn Fn() -> bool + Sync)) -> Resul
         points: selected.points,
         landmarks_used: selected.landmarks_used,
         landmarks_gated_out: selected.landmarks_gated_out,
+        landmarks_occluded: visible.as_ref().map_or(0, |(_, n)| *n),
         lidar_outside: selected.lidar_outside,
         components: graphed.components,
         points_without_landmark: graphed.points_without_landmark,
