@@ -11,7 +11,11 @@
 //! cargo run --release --example loadgen -- --model models/tiny_random.onnx --clients 1,2,4,8 --requests 40
 //! cargo run --release --example loadgen -- --model models/tiny_random.onnx --rate 5,10,20 --duration-s 20
 //! cargo run --release --example loadgen -- --target 127.0.0.1:8080 --protocol rest --rate 2 --duration-s 60 --json
+//! cargo run --release --example loadgen -- attack --class all     # the attack suite (attack/mod.rs)
 //! ```
+
+#[path = "attack/mod.rs"]
+mod attack;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -665,6 +669,10 @@ async fn run(load: Load, a: &Args, addr: &str, ctx: Arc<Ctx>) -> Report {
 }
 
 fn main() {
+    // `loadgen attack ...`: the attack suite, its own flags (attack/mod.rs).
+    if std::env::args().nth(1).as_deref() == Some("attack") {
+        std::process::exit(attack::main(std::env::args().skip(1)));
+    }
     let a = Args::parse();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()

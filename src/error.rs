@@ -20,6 +20,10 @@ pub enum Error {
     /// The queue in front of the model is full.
     #[error("overloaded: {0}")]
     Overloaded(String),
+    /// The server holds as much as it may of something a new request would
+    /// add to (the response bytes its clients have not read yet).
+    #[error("unavailable: {0}")]
+    Unavailable(String),
     /// The request's deadline passed before its work started.
     #[error("deadline exceeded: {0}")]
     DeadlineExceeded(String),

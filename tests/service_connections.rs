@@ -1,7 +1,14 @@
 //! Connection bounds of the listeners: request headers and bodies must
-//! arrive in time, and connections at once are limited.
+//! arrive in time, connections at once are limited (an idle one makes
+//! room for a new one), idle and old connections go away, responses that
+//! are not read are given up, and the response budget refuses new work
+//! while it is spent.
 
 mod support;
+
+#[allow(dead_code)]
+#[path = "../loadtest/attack/payload.rs"]
+mod payload;
 
 use std::time::{Duration, Instant};
 
@@ -68,23 +75,288 @@ async fn a_stalled_body_gets_408_naming_the_flag() {
     s.wait().await.unwrap();
 }
 
-#[tokio::test]
-async fn connections_beyond_the_limit_wait_until_one_closes() {
-    let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
-    let a = TcpStream::connect(s.http_addr).await.unwrap();
-    let _b = TcpStream::connect(s.http_addr).await.unwrap();
-    // Let the server accept both.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let mut third = TcpStream::connect(s.http_addr).await.unwrap();
-    third
-        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+/// `GET /healthz` on a new connection: the answer's first line, or "" when
+/// none came within `limit`.
+async fn healthz(addr: std::net::SocketAddr, limit: Duration) -> String {
+    let mut c = TcpStream::connect(addr).await.unwrap();
+    c.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
         .await
         .unwrap();
-    let (text, _) = read_until_closed(&mut third, Duration::from_millis(700)).await;
-    assert!(text.is_empty(), "served beyond the limit: {text}");
-    drop(a);
-    let (text, _) = read_until_closed(&mut third, Duration::from_secs(5)).await;
-    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    let (text, _) = read_until_closed(&mut c, limit).await;
+    text.lines().next().unwrap_or("").to_string()
+}
+
+fn closed(listener: &str, reason: &str) -> String {
+    format!(r#"plpp_connections_closed_total{{listener="{listener}",reason="{reason}"}}"#)
+}
+
+#[tokio::test]
+async fn at_the_limit_the_longest_idle_connection_makes_room() {
+    let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
+    let mut oldest = TcpStream::connect(s.http_addr).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let _newer = TcpStream::connect(s.http_addr).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let t0 = Instant::now();
+    assert_eq!(
+        healthz(s.http_addr, Duration::from_secs(3)).await,
+        "HTTP/1.1 200 OK"
+    );
+    assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
+    let (_, was_closed) = read_until_closed(&mut oldest, Duration::from_secs(3)).await;
+    assert!(was_closed, "the longest-idle connection stayed open");
+    let text = support::metrics(s.http_addr).await;
+    assert_eq!(
+        support::metric(&text, &closed("http", "evicted")),
+        1.0,
+        "{text}"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn a_new_connection_waits_only_while_every_connection_is_busy() {
+    let fake = plpp::stereo::fake::FakeSettings {
+        delay: Duration::from_millis(1500),
+        ..Default::default()
+    };
+    let s = support::start_fake(fake, |c| {
+        c.max_connections = 1;
+        c.no_warmup = true;
+    })
+    .await;
+    let f = support::synthetic_frame_sized(320, 96);
+    let http = reqwest::Client::new();
+    let url = format!("http://{}/v1/estimate", s.http_addr);
+    // The one connection runs a request the model takes 1.5 s over.
+    let busy = tokio::spawn(async move {
+        support::post_form(&http, &url, support::form(&f, false, None))
+            .await
+            .status()
+    });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let t0 = Instant::now();
+    assert_eq!(
+        healthz(s.http_addr, Duration::from_secs(5)).await,
+        "HTTP/1.1 200 OK"
+    );
+    let waited = t0.elapsed();
+    assert!(
+        waited > Duration::from_millis(500),
+        "served beside a busy connection at the limit after {waited:?}"
+    );
+    assert_eq!(busy.await.unwrap(), 200, "the busy request was cut short");
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn the_per_peer_limit_closes_a_peers_extra_connection() {
+    let s = support::start_fake(Default::default(), |c| c.max_connections_per_peer = 1).await;
+    let _first = TcpStream::connect(s.http_addr).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut second = TcpStream::connect(s.http_addr).await.unwrap();
+    let (_, was_closed) = read_until_closed(&mut second, Duration::from_secs(2)).await;
+    assert!(
+        was_closed,
+        "a second connection from one address stayed open"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+/// An HTTP/2 connection (preface and SETTINGS) that then sends nothing.
+async fn silent_h2(addr: std::net::SocketAddr) -> TcpStream {
+    let mut c = TcpStream::connect(addr).await.unwrap();
+    c.write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n\x00\x00\x00\x04\x00\x00\x00\x00\x00")
+        .await
+        .unwrap();
+    c
+}
+
+/// Whether a GOAWAY frame (type 7) is among the frames in `bytes`.
+fn has_goaway(bytes: &[u8]) -> bool {
+    let mut i = 0;
+    while i + 9 <= bytes.len() {
+        let len = u32::from_be_bytes([0, bytes[i], bytes[i + 1], bytes[i + 2]]) as usize;
+        if bytes[i + 3] == 7 {
+            return true;
+        }
+        i += 9 + len;
+    }
+    false
+}
+
+async fn read_bytes_until_closed(s: &mut TcpStream, limit: Duration) -> (Vec<u8>, bool) {
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    let end = Instant::now() + limit;
+    loop {
+        match tokio::time::timeout_at(end.into(), s.read(&mut buf)).await {
+            Ok(Ok(0)) | Ok(Err(_)) => return (out, true),
+            Ok(Ok(n)) => out.extend_from_slice(&buf[..n]),
+            Err(_) => return (out, false),
+        }
+    }
+}
+
+#[tokio::test]
+async fn an_idle_http2_connection_gets_a_goaway_and_is_closed() {
+    let s = support::start_fake(Default::default(), |c| c.idle_timeout_s = 1).await;
+    for addr in [s.grpc_addr, s.http_addr] {
+        let t0 = Instant::now();
+        let mut c = silent_h2(addr).await;
+        let (bytes, was_closed) = read_bytes_until_closed(&mut c, Duration::from_secs(5)).await;
+        assert!(was_closed, "{addr}: still open after 5 s");
+        assert!(has_goaway(&bytes), "{addr}: closed without a GOAWAY");
+        // 1 s idle, then at most the 1 s close grace (the client never
+        // answers the GOAWAY's ping).
+        assert!(
+            t0.elapsed() < Duration::from_millis(3500),
+            "{:?}",
+            t0.elapsed()
+        );
+    }
+    let text = support::metrics(s.http_addr).await;
+    for listener in ["grpc", "http"] {
+        assert_eq!(
+            support::metric(&text, &closed(listener, "idle")),
+            1.0,
+            "{text}"
+        );
+    }
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn an_old_connection_gets_a_goaway_even_while_used() {
+    let s = support::start_fake(Default::default(), |c| {
+        c.max_connection_age_s = 1;
+        c.max_connection_age_grace_s = 1;
+    })
+    .await;
+    let mut c = silent_h2(s.grpc_addr).await;
+    let (bytes, was_closed) = read_bytes_until_closed(&mut c, Duration::from_secs(5)).await;
+    assert!(was_closed && has_goaway(&bytes));
+    let text = support::metrics(s.http_addr).await;
+    assert_eq!(
+        support::metric(&text, &closed("grpc", "age")),
+        1.0,
+        "{text}"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+const HELD: &str = "plpp_response_bytes_held";
+
+/// The KITTI-sized frame asking for float32 depth and every point (a
+/// response of about 10 MB of JSON), sent on a connection whose client
+/// reads nothing and keeps a small receive buffer.
+async fn unread_largest(http: std::net::SocketAddr) -> TcpStream {
+    let sock = tokio::net::TcpSocket::new_v4().unwrap();
+    sock.set_recv_buffer_size(4096).unwrap();
+    let mut c = sock.connect(http).await.unwrap();
+    c.write_all(&payload::rest_raw(&payload::estimate(1241, 376, true)))
+        .await
+        .unwrap();
+    c
+}
+
+#[tokio::test]
+async fn an_unread_response_is_given_up_and_the_budget_refuses_work_meanwhile() {
+    let s = support::start_fake(Default::default(), |c| {
+        c.write_timeout_s = 1;
+        c.response_budget_mb = 1;
+        c.no_warmup = true;
+    })
+    .await;
+    let stalled = unread_largest(s.http_addr).await;
+    let held = support::wait_metric(s.http_addr, HELD, 1.0, Duration::from_secs(10)).await;
+    assert!(held > 1e6, "the response is charged: {held}");
+    // Spent: a new request is refused before any work, naming the flag.
+    let f = support::synthetic_frame_sized(320, 96);
+    let http = reqwest::Client::new();
+    let url = format!("http://{}/v1/estimate", s.http_addr);
+    let r = support::post_form(&http, &url, support::form(&f, false, None)).await;
+    assert_eq!(r.status(), 503);
+    assert_eq!(r.headers()["retry-after"], "1");
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "RESOURCE_EXHAUSTED", "{body}");
+    assert!(
+        body["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("--response-budget-mb"),
+        "{body}"
+    );
+    // The write timeout closes the stalled connection and frees the budget.
+    let n = support::wait_metric(
+        s.http_addr,
+        &closed("http", "write_timeout"),
+        1.0,
+        Duration::from_secs(5),
+    )
+    .await;
+    assert_eq!(n, 1.0);
+    let text = support::metrics(s.http_addr).await;
+    assert_eq!(support::metric(&text, HELD), 0.0, "{text}");
+    let r = support::post_form(&http, &url, support::form(&f, false, None)).await;
+    assert_eq!(r.status(), 200);
+    drop(stalled);
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
+#[tokio::test]
+async fn an_unread_http2_response_has_its_stream_reset() {
+    use http_body_util::{BodyExt, Full};
+    use prost::Message;
+    let s = support::start_fake(Default::default(), |c| {
+        c.write_timeout_s = 1;
+        c.no_warmup = true;
+    })
+    .await;
+    let client = hyper_util::client::legacy::Client::builder(hyper_util::rt::TokioExecutor::new())
+        .http2_only(true)
+        .http2_initial_stream_window_size(65_535)
+        .http2_initial_connection_window_size(65_535)
+        .build_http::<Full<bytes::Bytes>>();
+    let msg = payload::estimate(1241, 376, true).encode_to_vec();
+    let mut framed = vec![0u8];
+    framed.extend_from_slice(&(msg.len() as u32).to_be_bytes());
+    framed.extend_from_slice(&msg);
+    let req = hyper::Request::post(format!("http://{}/plpp.v1.Plpp/Estimate", s.grpc_addr))
+        .header("content-type", "application/grpc")
+        .header("te", "trailers")
+        .body(Full::new(bytes::Bytes::from(framed)))
+        .unwrap();
+    let resp = client.request(req).await.unwrap();
+    // Not read: the server can send 64 KiB of its ~7.5 MB, then nothing.
+    let reset = support::wait_metric(
+        s.http_addr,
+        r#"plpp_streams_reset_total{listener="grpc",reason="write_timeout"}"#,
+        1.0,
+        Duration::from_secs(10),
+    )
+    .await;
+    assert_eq!(reset, 1.0);
+    let got = resp.into_body().collect().await;
+    assert!(got.is_err(), "the reset stream delivered a whole body");
+    let text = support::metrics(s.http_addr).await;
+    assert_eq!(support::metric(&text, HELD), 0.0, "{text}");
+    // The server still answers gRPC.
+    let ch = tonic::transport::Endpoint::from_shared(format!("http://{}", s.grpc_addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut h = tonic_health::pb::health_client::HealthClient::new(ch);
+    h.check(tonic_health::pb::HealthCheckRequest::default())
+        .await
+        .unwrap();
     s.shutdown();
     s.wait().await.unwrap();
 }

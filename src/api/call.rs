@@ -11,11 +11,13 @@
 
 use std::future::Future;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use tracing::{info, info_span, Instrument};
 
 use super::error::status_label;
+use super::response_budget::{Charge, ResponseBudget};
 use super::State;
 use crate::error::{Error, Result};
 use crate::service::engine::blocking;
@@ -64,6 +66,13 @@ pub fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// Refuses a response over the message limit (see
+/// [`check_response_size`]), else charges it to the response budget.
+pub fn charge_response(budget: &Arc<ResponseBudget>, bytes: usize, limit: usize) -> Result<Charge> {
+    check_response_size(bytes, limit)?;
+    Ok(budget.charge(bytes))
 }
 
 /// A parsed request: the body's own id and the job.

@@ -1,6 +1,8 @@
 //! The one mapping from library errors to gRPC statuses and to HTTP
 //! responses: `Invalid` -> INVALID_ARGUMENT / 400, `Overloaded` ->
-//! RESOURCE_EXHAUSTED / 429 (with Retry-After), `DeadlineExceeded` ->
+//! RESOURCE_EXHAUSTED / 429 (with Retry-After), `Unavailable` (the
+//! response budget is spent) -> RESOURCE_EXHAUSTED / 503 (with
+//! Retry-After), `DeadlineExceeded` ->
 //! DEADLINE_EXCEEDED / 504, `ReadTimeout` (REST only: a body that did not
 //! arrive in time) -> 408, anything else INTERNAL / 500. HTTP bodies are
 //! `{"error": {"code", "field", "message"}}`.
@@ -30,7 +32,7 @@ impl ErrorBody {
     pub fn from_error(e: &Error) -> Self {
         let (code, field) = match e {
             Error::Invalid { field, .. } => ("INVALID_ARGUMENT", field.clone()),
-            Error::Overloaded(_) => ("RESOURCE_EXHAUSTED", String::new()),
+            Error::Overloaded(_) | Error::Unavailable(_) => ("RESOURCE_EXHAUSTED", String::new()),
             Error::DeadlineExceeded(_) => ("DEADLINE_EXCEEDED", String::new()),
             Error::ReadTimeout(_) => ("REQUEST_TIMEOUT", "body".to_string()),
             Error::Io { .. } | Error::Model(_) | Error::Internal(_) => ("INTERNAL", String::new()),
@@ -49,7 +51,7 @@ pub fn grpc_status(e: &Error) -> tonic::Status {
     let msg = e.to_string();
     match e {
         Error::Invalid { .. } => tonic::Status::new(Code::InvalidArgument, msg),
-        Error::Overloaded(_) => {
+        Error::Overloaded(_) | Error::Unavailable(_) => {
             let mut s = tonic::Status::new(Code::ResourceExhausted, msg);
             s.metadata_mut().insert("retry-after", RETRY_AFTER_S.into());
             s
@@ -101,6 +103,7 @@ impl IntoResponse for ApiError {
         let status = match &self.0 {
             Error::Invalid { .. } => StatusCode::BAD_REQUEST,
             Error::Overloaded(_) => StatusCode::TOO_MANY_REQUESTS,
+            Error::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Error::DeadlineExceeded(_) => StatusCode::GATEWAY_TIMEOUT,
             Error::ReadTimeout(_) => StatusCode::REQUEST_TIMEOUT,
             Error::Io { .. } | Error::Model(_) | Error::Internal(_) => {
@@ -111,7 +114,10 @@ impl IntoResponse for ApiError {
             error: ErrorBody::from_error(&self.0),
         };
         let mut resp = (status, axum::Json(body)).into_response();
-        if status == StatusCode::TOO_MANY_REQUESTS {
+        if matches!(
+            status,
+            StatusCode::TOO_MANY_REQUESTS | StatusCode::SERVICE_UNAVAILABLE
+        ) {
             resp.headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from(RETRY_AFTER_S));
         }
@@ -144,6 +150,12 @@ mod tests {
                 504,
                 "",
             ),
+            (
+                Error::Unavailable("budget".into()),
+                tonic::Code::ResourceExhausted,
+                503,
+                "",
+            ),
             (Error::Model("boom".into()), tonic::Code::Internal, 500, ""),
         ];
         for (e, code, http, field) in cases {
@@ -152,7 +164,10 @@ mod tests {
             assert_eq!(ErrorBody::from_error(&e).field, field);
             let r = ApiError(e).into_response();
             assert_eq!(r.status().as_u16(), http);
-            assert_eq!(r.headers().contains_key(header::RETRY_AFTER), http == 429);
+            assert_eq!(
+                r.headers().contains_key(header::RETRY_AFTER),
+                http == 429 || http == 503
+            );
         }
         let s = grpc_status(&Error::Overloaded("x".into()));
         assert_eq!(s.metadata().get("retry-after").unwrap(), "1");

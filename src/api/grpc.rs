@@ -7,13 +7,14 @@ use std::time::Instant;
 use futures_util::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
-use super::call::{check_response_size, Call, Parsed};
+use super::call::{charge_response, Call, Parsed};
 use super::error::grpc_status;
 use super::grpc_convert::{
     correct_job, correct_response, estimate_job, estimate_response, model_info,
 };
 use super::model_info::ModelDescription;
 use super::proto as pb;
+use super::response_budget::Charge;
 use super::{grpc_deadline, State};
 use crate::error::{Error, Result};
 use crate::service::encode::{self, Encoded};
@@ -61,6 +62,7 @@ pub struct PlppService {
 impl PlppService {
     /// One call through the shared wrapper: `job` converts the message,
     /// `respond` builds the response from the outcome and its payloads.
+    /// The response comes with its share of the response budget.
     async fn run<R, T>(
         &self,
         method: &'static str,
@@ -69,20 +71,21 @@ impl PlppService {
         message: R,
         job: fn(R) -> Result<Parsed>,
         respond: fn(&str, Outcome, Encoded) -> T,
-    ) -> (String, Result<T>) {
+    ) -> (String, Result<(T, Charge)>) {
         let limit = self.state.settings.max_message_bytes;
+        let budget = self.state.budget.clone();
         Call::new(method, header_id)
             .run(
                 &self.state,
-                Ok(deadline),
+                self.state.budget.admit().map(|()| deadline),
                 async move { job(message) },
                 move |outcome| {
                     let e = encode::outputs(outcome)?;
                     // Statistics and diagnostics add little beside the payloads.
-                    check_response_size(e.bytes(), limit)?;
-                    Ok(e)
+                    let charge = charge_response(&budget, e.bytes(), limit)?;
+                    Ok((e, charge))
                 },
-                respond,
+                move |id, outcome, (e, charge)| (respond(id, outcome, e), charge),
             )
             .await
     }
@@ -107,7 +110,13 @@ impl PlppService {
         )
         .await
         .1
-        .map(Response::new)
+        .map(|(message, charge)| {
+            // Held until the encoded response has been handed to the
+            // connection (see `listener`).
+            let mut r = Response::new(message);
+            r.extensions_mut().insert(charge);
+            r
+        })
         .map_err(|e| grpc_status(&e))
     }
 }
@@ -170,7 +179,10 @@ impl pb::plpp_server::Plpp for PlppService {
                                     estimate_response,
                                 )
                                 .await;
-                            Ok(res.unwrap_or_else(|e| {
+                            // A streamed response's budget share is
+                            // released as it is handed to tonic: the
+                            // stream window bounds what waits behind it.
+                            Ok(res.map(|(r, _charge)| r).unwrap_or_else(|e| {
                                 let body = super::error::ErrorBody::from_error(&e);
                                 pb::EstimateResponse {
                                     request_id: id,
@@ -225,6 +237,11 @@ pub fn serve(
     let svc = pb::plpp_server::PlppServer::new(PlppService {
         state: state.clone(),
     })
+    // The decoding limit bounds a gzip message's inflated size too
+    // (RESOURCE_EXHAUSTED once it is passed, nothing more inflated).
+    // Responses are gzipped for clients that ask (grpc-accept-encoding).
+    .accept_compressed(tonic::codec::CompressionEncoding::Gzip)
+    .send_compressed(tonic::codec::CompressionEncoding::Gzip)
     .max_decoding_message_size(limit)
     .max_encoding_message_size(limit);
     let (reporter, health) = tonic_health::server::health_reporter();
@@ -298,10 +315,14 @@ pub fn serve(
         )),
         None => router,
     };
-    let limits = state.settings.connections;
-    let tls = state.tls.clone();
+    let setup = super::listener::ListenerSetup {
+        name: "grpc",
+        limits: state.settings.connections,
+        tls: state.tls.clone(),
+        metrics: state.engine.metrics.clone(),
+    };
     Ok(async move {
-        let r = super::listener::serve(listener, router, limits, tls, shutdown)
+        let r = super::listener::serve(listener, router, setup, shutdown)
             .await
             .map_err(|e| Error::Internal(format!("gRPC server: {e}")));
         watcher.abort();

@@ -1,28 +1,50 @@
 //! The accept loop both listeners use, in place of `axum::serve`, for
-//! what it does not bound: connections at once (beyond the limit, new
-//! connections wait in the kernel's backlog until one closes), how long an
-//! HTTP/1 client may take to send its request headers, and how long an
-//! HTTP/2 connection may stay silent to keep-alive pings. With TLS, the
-//! handshake too must finish within the header timeout. Shutdown stops
-//! accepting and lets open connections finish their requests.
+//! what it does not bound: connections at once (at the limit, an idle
+//! connection or one stalled on its client is closed to make room:
+//! [`super::connections`]), connections per peer address, how long an
+//! HTTP/1 client may take to send its request headers, how long a
+//! connection may sit with no request (idle timeout) or live at all
+//! (maximum age), how long a response may make no progress (write
+//! timeout), and how long an HTTP/2 connection may stay silent to
+//! keep-alive pings. With TLS, the handshake too must finish within the
+//! header timeout. Shutdown stops accepting and lets open connections
+//! finish their requests.
+//!
+//! Each connection has one task that drives it and acts on its timers:
+//! idle, age and eviction send GOAWAY (HTTP/2; HTTP/1 closes between
+//! requests) and close the connection once it has no request in flight
+//! for [`CLOSE_GRACE`] (age: at the latest after its grace period);
+//! a stalled HTTP/1 response closes its connection, a stalled HTTP/2
+//! response resets its stream.
 
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use axum::Router;
-use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
+use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::server::conn::auto::Builder;
-use hyper_util::server::graceful::{GracefulShutdown, Watcher};
 use hyper_util::service::TowerToHyperService;
-use tokio::sync::Semaphore;
+use tokio::sync::watch;
 use tokio_rustls::TlsAcceptor;
 use tracing::debug;
+
+use super::connections::{CloseReason, Conn, Registry};
+use super::stream_exec::StreamExec;
+use super::tracked::Tracked;
+use crate::service::metrics::Metrics;
+
+/// How long a connection told to go away (idle, evicted, age, shutdown)
+/// may stay open once it has no request in flight: time for a client that
+/// reads the GOAWAY to close it itself; a client that does not is cut off.
+pub const CLOSE_GRACE: Duration = Duration::from_secs(1);
 
 /// The bounds of one listener.
 #[derive(Clone, Copy, Debug)]
 pub struct ConnectionLimits {
     /// Open connections at most.
     pub max_connections: usize,
+    /// Open connections per peer address at most (0: no limit).
+    pub max_per_peer: usize,
     /// An HTTP/1 connection is closed when a request's headers have not
     /// all arrived this long after its first byte (or after the previous
     /// response, on an idle keep-alive connection).
@@ -30,19 +52,37 @@ pub struct ConnectionLimits {
     /// HTTP/2: a ping after this much silence; no answer within it closes
     /// the connection.
     pub keep_alive: Duration,
+    /// A connection with no request in flight this long goes away.
+    pub idle_timeout: Duration,
+    /// A connection this old goes away (jittered by up to -10%, so that
+    /// connections opened together do not all reconnect together).
+    pub max_age: Option<Duration>,
+    /// After the GOAWAY of [`Self::max_age`], requests in flight have this
+    /// long before the connection is closed under them.
+    pub age_grace: Duration,
+    /// A response that makes no progress this long is given up.
+    pub write_timeout: Duration,
 }
 
-/// Serves `router` on `listener` (over TLS when `tls` is given) within
-/// `limits` until `shutdown`, then waits for open connections to finish
-/// their requests.
+/// One listener: its name (the metrics' `listener` label), bounds, TLS
+/// and metrics.
+pub struct ListenerSetup {
+    pub name: &'static str,
+    pub limits: ConnectionLimits,
+    pub tls: Option<TlsAcceptor>,
+    pub metrics: Arc<Metrics>,
+}
+
+/// Serves `router` on `listener` as `setup` says until `shutdown`, then
+/// waits for open connections to finish their requests.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     router: Router,
-    limits: ConnectionLimits,
-    tls: Option<TlsAcceptor>,
+    setup: ListenerSetup,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    let mut builder = Builder::new(TokioExecutor::new());
+    let limits = setup.limits;
+    let mut builder = Builder::new(StreamExec);
     builder
         .http1()
         .timer(TokioTimer::new())
@@ -52,17 +92,15 @@ pub async fn serve(
         .timer(TokioTimer::new())
         .keep_alive_interval(limits.keep_alive)
         .keep_alive_timeout(limits.keep_alive);
-    let slots = Arc::new(Semaphore::new(limits.max_connections.max(1)));
-    let graceful = GracefulShutdown::new();
+    let registry = Registry::new(
+        setup.name,
+        limits.max_connections,
+        limits.max_per_peer,
+        setup.metrics,
+    );
+    let (stop, stopped) = watch::channel(false);
     tokio::pin!(shutdown);
     loop {
-        let permit = tokio::select! {
-            _ = &mut shutdown => break,
-            p = slots.clone().acquire_owned() => match p {
-                Ok(p) => p,
-                Err(_) => break,
-            },
-        };
         let (stream, peer) = tokio::select! {
             _ = &mut shutdown => break,
             a = listener.accept() => match a {
@@ -75,51 +113,214 @@ pub async fn serve(
                 }
             },
         };
+        if !registry.peer_allowed(peer.ip()) {
+            debug!(%peer, "over the per-peer connection limit: closed");
+            continue;
+        }
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = registry.room() => {}
+        }
         let _ = stream.set_nodelay(true);
-        let service = TowerToHyperService::new(router.clone());
-        let builder = builder.clone();
-        let watcher = graceful.watcher();
-        let tls = tls.clone();
-        let handshake_timeout = limits.header_timeout;
+        let task = Connection {
+            conn: registry.admit(peer.ip()),
+            builder: builder.clone(),
+            router: router.clone(),
+            limits,
+            stopped: stopped.clone(),
+        };
+        let tls = setup.tls.clone();
         tokio::spawn(async move {
-            let served = match tls {
-                None => serve_one(&builder, watcher, stream, service).await,
-                Some(tls) => {
-                    match tokio::time::timeout(handshake_timeout, tls.accept(stream)).await {
-                        Ok(Ok(stream)) => serve_one(&builder, watcher, stream, service).await,
-                        Ok(Err(e)) => {
-                            debug!(%peer, error = %e, "TLS handshake failed");
-                            return;
-                        }
-                        Err(_) => {
-                            debug!(%peer, "TLS handshake timed out");
-                            return;
-                        }
-                    }
-                }
+            let reason = match tls {
+                None => task.drive(stream).await,
+                Some(tls) => task.handshake_and_drive(&tls, stream).await,
             };
-            if let Err(e) = served {
-                debug!(%peer, error = %e, "connection ended with an error");
-            }
-            drop(permit);
+            debug!(%peer, reason = reason.label(), "connection closed");
+            task.conn.registry().remove(&task.conn, reason);
         });
     }
     drop(listener);
-    graceful.shutdown().await;
+    let _ = stop.send(true);
+    registry.drained().await;
     Ok(())
 }
 
-/// Serves one connection's requests (plain or TLS), watched so that
-/// shutdown lets them finish.
-async fn serve_one<S>(
-    builder: &Builder<TokioExecutor>,
-    watcher: Watcher,
-    stream: S,
-    service: TowerToHyperService<Router>,
-) -> Result<(), Box<dyn std::error::Error + Send + Sync>>
-where
-    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
-{
-    let conn = builder.serve_connection_with_upgrades(TokioIo::new(stream), service);
-    watcher.watch(conn.into_owned()).await
+/// What a connection's task needs.
+struct Connection {
+    conn: Arc<Conn>,
+    builder: Builder<StreamExec>,
+    router: Router,
+    limits: ConnectionLimits,
+    stopped: watch::Receiver<bool>,
+}
+
+/// A connection told to go away: why, since when, and when it is cut off
+/// even with requests in flight.
+struct Leaving {
+    reason: CloseReason,
+    since: Instant,
+    cut_off: Option<Instant>,
+}
+
+impl Connection {
+    async fn handshake_and_drive(
+        &self,
+        tls: &TlsAcceptor,
+        stream: tokio::net::TcpStream,
+    ) -> CloseReason {
+        let handshake = tokio::time::timeout(self.limits.header_timeout, tls.accept(stream));
+        tokio::select! {
+            r = handshake => match r {
+                Ok(Ok(stream)) => self.drive(stream).await,
+                Ok(Err(e)) => {
+                    debug!(error = %e, "TLS handshake failed");
+                    CloseReason::Client
+                }
+                Err(_) => CloseReason::HeaderTimeout,
+            },
+            reason = self.conn.close_requested() => reason,
+        }
+    }
+
+    /// When this connection reaches its maximum age.
+    fn age_deadline(&self) -> Option<Instant> {
+        let age = self.limits.max_age?;
+        // 0.9 to 1.0 of the age, spread by the connection's id.
+        let spread =
+            (self.conn.id().wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 11) as f64 / (1u64 << 53) as f64;
+        Some(self.conn.opened + age.mul_f64(1.0 - 0.1 * spread))
+    }
+
+    /// Serves the connection's requests until it ends or is closed;
+    /// returns why it ended.
+    async fn drive<S>(&self, io: S) -> CloseReason
+    where
+        S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send + 'static,
+    {
+        let service =
+            TowerToHyperService::new(Tracked::new(self.router.clone(), self.conn.clone()));
+        let served = self
+            .builder
+            .serve_connection_with_upgrades(TokioIo::new(io), service);
+        tokio::pin!(served);
+        let limits = self.limits;
+        let registry = self.conn.registry();
+        let age_deadline = self.age_deadline();
+        let mut stopped = self.stopped.clone();
+        let mut leaving: Option<Leaving> = None;
+        // New requests and idle spells start without a wake-up; looking
+        // again this often catches each at its own deadline.
+        let recheck = limits.write_timeout.min(limits.idle_timeout);
+        loop {
+            let now = Instant::now();
+            let (in_flight, idle_since) = self.conn.in_flight();
+            let mut next = now + recheck;
+            let mut leave = None;
+            match &leaving {
+                Some(l) => {
+                    let idle_close =
+                        (in_flight == 0).then(|| idle_since.max(l.since) + CLOSE_GRACE);
+                    for t in [idle_close, l.cut_off].into_iter().flatten() {
+                        if now >= t {
+                            return l.reason;
+                        }
+                        next = next.min(t);
+                    }
+                }
+                None => {
+                    if in_flight == 0 {
+                        let idle_end = idle_since + limits.idle_timeout;
+                        if now >= idle_end {
+                            leave = Some(CloseReason::Idle);
+                        }
+                        next = next.min(idle_end);
+                    }
+                    if let Some(t) = age_deadline {
+                        if now >= t {
+                            leave = Some(CloseReason::Age);
+                        }
+                        next = next.min(t);
+                    }
+                }
+            }
+            for stalled in self.conn.stalled(now - limits.write_timeout) {
+                if !stalled.abort(CloseReason::WriteTimeout) {
+                    return CloseReason::WriteTimeout;
+                }
+                registry
+                    .metrics()
+                    .stream_reset(registry.name(), "write_timeout");
+            }
+            if let Some(t) = self.conn.oldest_handed() {
+                next = next.min(t + limits.write_timeout);
+            }
+            if let Some(reason) = leave {
+                served.as_mut().graceful_shutdown();
+                leaving = Some(self.leaving(reason));
+                continue;
+            }
+            tokio::select! {
+                r = served.as_mut() => return ended(r, leaving.map(|l| l.reason)),
+                reason = self.conn.close_requested() => {
+                    if reason == CloseReason::WriteTimeout {
+                        return reason;
+                    }
+                    if leaving.is_none() {
+                        served.as_mut().graceful_shutdown();
+                        leaving = Some(self.leaving(reason));
+                    }
+                }
+                _ = stopped.wait_for(|s| *s), if leaving.is_none() => {
+                    served.as_mut().graceful_shutdown();
+                    leaving = Some(self.leaving(CloseReason::Shutdown));
+                }
+                _ = tokio::time::sleep_until(next.into()) => {}
+            }
+        }
+    }
+
+    /// Marks the connection as going away (its GOAWAY, or HTTP/1's close
+    /// after the current request, has just been started).
+    fn leaving(&self, reason: CloseReason) -> Leaving {
+        self.conn.going_away();
+        let now = Instant::now();
+        let cut_off = match reason {
+            CloseReason::Age => Some(now + self.limits.age_grace),
+            CloseReason::Shutdown => None,
+            _ => Some(now + CLOSE_GRACE),
+        };
+        Leaving {
+            reason,
+            since: now,
+            cut_off,
+        }
+    }
+}
+
+/// Why a connection whose protocol task returned `r` ended.
+fn ended(
+    r: Result<(), Box<dyn std::error::Error + Send + Sync>>,
+    leaving: Option<CloseReason>,
+) -> CloseReason {
+    let Err(e) = r else {
+        return leaving.unwrap_or(CloseReason::Client);
+    };
+    if let Some(reason) = leaving {
+        return reason;
+    }
+    let mut source: Option<&(dyn std::error::Error + 'static)> = Some(e.as_ref());
+    while let Some(s) = source {
+        if s.downcast_ref::<hyper::Error>()
+            .is_some_and(hyper::Error::is_timeout)
+        {
+            return CloseReason::HeaderTimeout;
+        }
+        // hyper's keep-alive error type is private; its text is not.
+        if s.to_string() == "keep-alive timed out" {
+            return CloseReason::KeepAlive;
+        }
+        source = s.source();
+    }
+    debug!(error = %e, "connection ended with an error");
+    CloseReason::Client
 }

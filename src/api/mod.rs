@@ -7,6 +7,7 @@
 pub mod artefact;
 pub mod auth;
 pub mod call;
+pub mod connections;
 pub mod discard;
 pub mod error;
 pub mod file_stamp;
@@ -16,10 +17,13 @@ pub mod listener;
 pub mod model_info;
 pub mod openapi;
 pub mod proto;
+pub mod response_budget;
 pub mod rest;
 pub mod rest_body;
 pub mod rest_json;
+pub mod stream_exec;
 pub mod tls;
+pub mod tracked;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -40,6 +44,9 @@ pub struct ApiSettings {
     pub body_timeout: Duration,
     /// Each listener's connection bounds.
     pub connections: listener::ConnectionLimits,
+    /// Response bytes held in memory across both listeners at most
+    /// ([`response_budget`]).
+    pub response_budget: usize,
 }
 
 /// What both front ends share.
@@ -51,16 +58,21 @@ pub struct State {
     pub tls: Option<tokio_rustls::TlsAcceptor>,
     /// Requests need a bearer token when set.
     pub auth: Option<Arc<auth::Auth>>,
+    /// Response bytes held, both listeners together.
+    pub budget: Arc<response_budget::ResponseBudget>,
 }
 
 impl State {
     /// Plain text, no authentication.
     pub fn new(engine: Arc<Engine>, settings: ApiSettings) -> Self {
+        let budget =
+            response_budget::ResponseBudget::new(settings.response_budget, engine.metrics.clone());
         State {
             engine,
             settings,
             tls: None,
             auth: None,
+            budget,
         }
     }
 

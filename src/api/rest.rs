@@ -19,7 +19,7 @@ use axum::{Json, Router};
 use serde::Deserialize;
 
 use super::artefact::ArtefactKind;
-use super::call::{check_response_size, Call};
+use super::call::{charge_response, Call};
 use super::error::ApiError;
 use super::model_info::ModelDescription;
 use super::rest_body::{parse, Endpoint};
@@ -78,6 +78,24 @@ async fn read_within(
         })
 }
 
+/// The response for a run's payload.
+fn respond(id: &str, outcome: &crate::service::Outcome, payload: Payload) -> Response {
+    match payload {
+        Payload::Artefact(k, bytes) => (
+            [
+                (header::CONTENT_TYPE, k.content_type().to_string()),
+                (
+                    header::CONTENT_DISPOSITION,
+                    format!("attachment; filename=\"{}\"", k.file_name()),
+                ),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Payload::Json(e) => Json(ResponseJson::new(id, outcome, &e)).into_response(),
+    }
+}
+
 /// Runs an estimate or correct request through the shared wrapper.
 async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static str) -> Response {
     let headers = req.headers().clone();
@@ -88,12 +106,14 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         .unwrap_or_default();
     // A bad `output` or deadline header fails the call in the wrapper, so
     // it is logged and counted like any other bad input; so does a full
-    // stage, refused here, before the body is read.
+    // stage or a spent response budget, refused here, before the body is
+    // read.
     let (kind, deadline) = match ArtefactKind::from_query(query.output.as_deref()) {
         Ok(kind) => (kind, deadline(&headers, call.started)),
         Err(e) => (None, Err(e)),
     };
     let deadline = deadline.and_then(|d| {
+        state.budget.admit()?;
         match endpoint {
             Endpoint::Estimate => state.engine.batcher.check_capacity()?,
             Endpoint::Correct => state.engine.gdc.check_capacity()?,
@@ -114,6 +134,7 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
             parse(req, endpoint),
         ))
     };
+    let budget = state.budget.clone();
     let (id, result) = call
         .run(
             &state,
@@ -129,22 +150,14 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
                     // base64: 4 characters for every 3 bytes.
                     Payload::Json(e) => e.bytes().div_ceil(3) * 4,
                 };
-                check_response_size(bytes, limit)?;
-                Ok(payload)
+                let charge = charge_response(&budget, bytes, limit)?;
+                Ok((payload, charge))
             },
-            |id, outcome, payload| match payload {
-                Payload::Artefact(k, bytes) => (
-                    [
-                        (header::CONTENT_TYPE, k.content_type().to_string()),
-                        (
-                            header::CONTENT_DISPOSITION,
-                            format!("attachment; filename=\"{}\"", k.file_name()),
-                        ),
-                    ],
-                    bytes,
-                )
-                    .into_response(),
-                Payload::Json(e) => Json(ResponseJson::new(id, &outcome, &e)).into_response(),
+            |id, outcome, (payload, charge)| {
+                let mut resp = respond(id, &outcome, payload);
+                // Held until the body has been handed to the connection.
+                resp.extensions_mut().insert(charge);
+                resp
             },
         )
         .await;
@@ -285,9 +298,13 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
-    let limits = state.settings.connections;
-    let tls = state.tls.clone();
-    super::listener::serve(listener, router(state), limits, tls, shutdown)
+    let setup = super::listener::ListenerSetup {
+        name: "http",
+        limits: state.settings.connections,
+        tls: state.tls.clone(),
+        metrics: state.engine.metrics.clone(),
+    };
+    super::listener::serve(listener, router(state), setup, shutdown)
         .await
         .map_err(|e| Error::Internal(format!("HTTP server: {e}")))
 }

@@ -70,10 +70,42 @@ pub struct Config {
     /// connection is closed.
     #[arg(long, env = "PLPP_HEADER_TIMEOUT_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
     pub header_timeout_s: u64,
-    /// Open connections per listener; further ones wait in the kernel's
-    /// backlog until one closes.
+    /// Open connections per listener. At the limit, the connection idle
+    /// longest (no request in flight) is closed to make room, else the one
+    /// stalled longest on its client; only when every connection is busy
+    /// does a new one wait in the kernel's backlog.
     #[arg(long, env = "PLPP_MAX_CONNECTIONS", default_value_t = 1024, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub max_connections: usize,
+    /// Open connections per peer address and listener (0 = no limit);
+    /// beyond it a new connection is closed at once. Leave it 0 behind a
+    /// proxy or load balancer, whose one address carries every client.
+    #[arg(long, env = "PLPP_MAX_CONNECTIONS_PER_PEER", default_value_t = 0)]
+    pub max_connections_per_peer: usize,
+    /// A connection with no request in flight (HTTP/2: no open stream)
+    /// for this many seconds gets a GOAWAY and is closed (gRPC's
+    /// MAX_CONNECTION_IDLE).
+    #[arg(long, env = "PLPP_IDLE_TIMEOUT_S", default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+    pub idle_timeout_s: u64,
+    /// A connection older than this many seconds (less up to 10%, spread
+    /// per connection) gets a GOAWAY, so that long-lived clients spread over
+    /// replicas again (gRPC's MAX_CONNECTION_AGE); 0 = no limit.
+    #[arg(long, env = "PLPP_MAX_CONNECTION_AGE_S", default_value_t = 1800)]
+    pub max_connection_age_s: u64,
+    /// After the age GOAWAY, requests in flight have this many seconds
+    /// before the connection is closed under them
+    /// (MAX_CONNECTION_AGE_GRACE).
+    #[arg(long, env = "PLPP_MAX_CONNECTION_AGE_GRACE_S", default_value_t = 60)]
+    pub max_connection_age_grace_s: u64,
+    /// A response whose client takes none of it for this many seconds is
+    /// given up: HTTP/1 closes the connection, HTTP/2 resets the stream
+    /// (nginx's send_timeout).
+    #[arg(long, env = "PLPP_WRITE_TIMEOUT_S", default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
+    pub write_timeout_s: u64,
+    /// Encoded responses held in memory while their clients read them,
+    /// both listeners together (MiB); while it is spent, new requests are
+    /// refused (503 / RESOURCE_EXHAUSTED) before any work.
+    #[arg(long, env = "PLPP_RESPONSE_BUDGET_MB", default_value_t = 512, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub response_budget_mb: usize,
     /// HTTP/2 (gRPC and REST): a silent connection is pinged after this
     /// many seconds and closed if the ping is not answered within as many.
     #[arg(long, env = "PLPP_KEEPALIVE_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
@@ -179,9 +211,16 @@ impl Config {
             body_timeout: Duration::from_secs(self.body_timeout_s),
             connections: crate::api::listener::ConnectionLimits {
                 max_connections: self.max_connections,
+                max_per_peer: self.max_connections_per_peer,
                 header_timeout: Duration::from_secs(self.header_timeout_s),
                 keep_alive: Duration::from_secs(self.keepalive_s),
+                idle_timeout: Duration::from_secs(self.idle_timeout_s),
+                max_age: (self.max_connection_age_s > 0)
+                    .then(|| Duration::from_secs(self.max_connection_age_s)),
+                age_grace: Duration::from_secs(self.max_connection_age_grace_s),
+                write_timeout: Duration::from_secs(self.write_timeout_s),
             },
+            response_budget: self.response_budget_mb.saturating_mul(1 << 20),
         }
     }
 }

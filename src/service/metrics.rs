@@ -133,16 +133,69 @@ impl Metrics {
             "queue_full",
             "gdc_full",
             "abandoned_run",
+            "response_budget",
         ] {
             self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
                 .increment(0);
         }
     }
 
+    /// `plpp_connections_open{listener}` and `plpp_connections_idle{listener}`
+    /// (no request in flight): the connections of one listener now.
+    pub fn connections(&self, listener: &'static str, open: usize, idle: usize) {
+        let l = [("listener", listener.to_string())];
+        self.gauge("plpp_connections_open", &l).set(open as f64);
+        self.gauge("plpp_connections_idle", &l).set(idle as f64);
+    }
+
+    /// `plpp_connections_closed_total{listener,reason}`: a connection ended,
+    /// and why (`idle`, `age`, `evicted`, `header_timeout`, `write_timeout`,
+    /// `peer_limit`, `keepalive`, `shutdown`, `client`).
+    pub fn connection_closed(&self, listener: &'static str, reason: &'static str) {
+        self.listener_counter("plpp_connections_closed_total", listener, reason)
+            .increment(1);
+    }
+
+    fn listener_counter(
+        &self,
+        name: &'static str,
+        listener: &'static str,
+        reason: &'static str,
+    ) -> Counter {
+        self.counter(
+            name,
+            &[
+                ("listener", listener.to_string()),
+                ("reason", reason.to_string()),
+            ],
+        )
+    }
+
+    /// The closes series of one listener at zero (before the first close).
+    pub fn connection_closed_zero(&self, listener: &'static str, reason: &'static str) {
+        self.listener_counter("plpp_connections_closed_total", listener, reason)
+            .increment(0);
+    }
+
+    /// `plpp_streams_reset_total{listener,reason}`: an HTTP/2 stream reset
+    /// by the server (`write_timeout`: its response made no progress).
+    pub fn stream_reset(&self, listener: &'static str, reason: &'static str) {
+        self.listener_counter("plpp_streams_reset_total", listener, reason)
+            .increment(1);
+    }
+
+    /// `plpp_response_bytes_held`: encoded responses not yet handed to
+    /// their connections in full (the response budget's use).
+    pub fn response_bytes_held(&self, bytes: usize) {
+        self.gauge("plpp_response_bytes_held", &[])
+            .set(bytes as f64);
+    }
+
     /// `plpp_dropped_total{reason}`: queued work never run (`deadline`,
     /// `cancelled`), a model run stopped midway because nobody waited for
     /// it any more (`abandoned_run`, one per batch), or work refused
-    /// (`queue_full` for the model queue, `gdc_full` for the GDC stage).
+    /// (`queue_full` for the model queue, `gdc_full` for the GDC stage,
+    /// `response_budget` while the response budget is spent).
     pub fn dropped(&self, reason: &'static str) {
         self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
             .increment(1);

@@ -1,0 +1,73 @@
+//! The attack suite (`loadtest/attack`, `loadgen attack`) in its short
+//! form: every class for a few seconds against the tiny model, each
+//! against a fresh `plpp serve` process with a small connection limit and
+//! response budget. Every honest health check must answer within 1 s,
+//! readiness must hold, the server's RSS must stay within a bound, and
+//! each class's own expectation (GOAWAY codes, refusal codes) must hold.
+//!
+//! `PLPP_ATTACK_SERVER_BIN` runs the suite against another build of
+//! `plpp` (its settings go as `PLPP_*` variables, which an older build
+//! ignores where it does not know them).
+
+mod support;
+
+#[allow(dead_code)]
+#[path = "../loadtest/attack/mod.rs"]
+mod attack;
+
+use attack::server::Spawn;
+use attack::{Bounds, Class, Scale, Under};
+
+/// The connection limit of the servers under attack (the attack holds a
+/// quarter more connections than this).
+const MAX_CONNECTIONS: usize = 64;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_attack_class_in_short() {
+    if !support::ort("every_attack_class_in_short") {
+        return;
+    }
+    let bin = std::env::var_os("PLPP_ATTACK_SERVER_BIN").map_or_else(
+        || env!("CARGO_BIN_EXE_plpp").into(),
+        std::path::PathBuf::from,
+    );
+    let env = [
+        ("PLPP_BACKEND", "ort".to_string()),
+        ("PLPP_INTRA_OP_THREADS", "1".into()),
+        ("PLPP_GDC_WORKERS", "1".into()),
+        ("PLPP_MAX_CONNECTIONS", MAX_CONNECTIONS.to_string()),
+        // The gzip bomb of the short scale (64 MiB) is 4x this.
+        ("PLPP_MAX_MESSAGE_MB", "16".into()),
+        ("PLPP_RESPONSE_BUDGET_MB", "32".into()),
+        ("PLPP_WRITE_TIMEOUT_S", "2".into()),
+    ];
+    let mut under = Under::Spawn(Spawn {
+        bin,
+        model: support::tiny_model(),
+        env: env
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect(),
+    });
+    let bounds = Bounds {
+        health_max_s: 1.0,
+        rss_growth_mib: 300.0,
+    };
+    eprintln!("{}", attack::HEADER);
+    let reports = attack::suite(
+        &mut under,
+        &Class::ALL,
+        Scale::short(MAX_CONNECTIONS),
+        |r| eprintln!("{}", attack::row(r, &bounds)),
+    )
+    .await
+    .expect("the servers start");
+    let failed: Vec<String> = reports
+        .iter()
+        .filter_map(|r| {
+            let f = r.failures(&bounds);
+            (!f.is_empty()).then(|| format!("{}: {}", r.class.name(), f.join("; ")))
+        })
+        .collect();
+    assert!(failed.is_empty(), "classes failed:\n{}", failed.join("\n"));
+}
