@@ -7,7 +7,8 @@
 //!
 //! `PLPP_ATTACK_SERVER_BIN` runs the suite against another build of
 //! `plpp` (its settings go as `PLPP_*` variables, which an older build
-//! ignores where it does not know them).
+//! ignores where it does not know them); `PLPP_ATTACK_CLASSES` (names,
+//! comma-separated) runs only those classes.
 
 mod support;
 
@@ -36,6 +37,10 @@ async fn every_attack_class_in_short() {
         ("PLPP_INTRA_OP_THREADS", "1".into()),
         ("PLPP_GDC_WORKERS", "1".into()),
         ("PLPP_MAX_CONNECTIONS", MAX_CONNECTIONS.to_string()),
+        // Requests waiting hold their inputs (~8 MB for a KITTI-sized
+        // frame): a short queue keeps that part of the RSS small, so that
+        // the bound sees the responses.
+        ("PLPP_QUEUE_CAPACITY", "8".into()),
         // The gzip bomb of the short scale (64 MiB) is 4x this.
         ("PLPP_MAX_MESSAGE_MB", "16".into()),
         ("PLPP_RESPONSE_BUDGET_MB", "32".into()),
@@ -54,19 +59,30 @@ async fn every_attack_class_in_short() {
         rss_growth_mib: 300.0,
     };
     eprintln!("{}", attack::HEADER);
-    let reports = attack::suite(
-        &mut under,
-        &Class::ALL,
-        Scale::short(MAX_CONNECTIONS),
-        |r| eprintln!("{}", attack::row(r, &bounds)),
-    )
+    let classes: Vec<Class> = match std::env::var("PLPP_ATTACK_CLASSES") {
+        Ok(names) => names
+            .split(',')
+            .map(|n| <Class as clap::ValueEnum>::from_str(n, true).expect("a class name"))
+            .collect(),
+        Err(_) => Class::ALL.to_vec(),
+    };
+    let reports = attack::suite(&mut under, &classes, Scale::short(MAX_CONNECTIONS), |r| {
+        eprintln!("{}", attack::row(r, &bounds))
+    })
     .await
     .expect("the servers start");
     let failed: Vec<String> = reports
         .iter()
         .filter_map(|r| {
             let f = r.failures(&bounds);
-            (!f.is_empty()).then(|| format!("{}: {}", r.class.name(), f.join("; ")))
+            (!f.is_empty()).then(|| {
+                format!(
+                    "{}: {}\n{}",
+                    r.class.name(),
+                    f.join("; "),
+                    serde_json::to_string(r).unwrap_or_default()
+                )
+            })
         })
         .collect();
     assert!(failed.is_empty(), "classes failed:\n{}", failed.join("\n"));

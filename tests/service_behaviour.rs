@@ -354,23 +354,6 @@ async fn a_deadline_stops_long_gdc_work_and_frees_the_worker() {
     s.wait().await.unwrap();
 }
 
-/// The gRPC health status of the plpp service.
-async fn grpc_health(addr: std::net::SocketAddr) -> i32 {
-    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    tonic_health::pb::health_client::HealthClient::new(channel)
-        .check(tonic_health::pb::HealthCheckRequest {
-            service: "plpp.v1.Plpp".into(),
-        })
-        .await
-        .unwrap()
-        .into_inner()
-        .status
-}
-
 #[tokio::test]
 async fn readiness_turns_false_while_gdc_is_stalled_and_when_draining() {
     use tonic_health::pb::health_check_response::ServingStatus;
@@ -416,7 +399,7 @@ async fn readiness_turns_false_while_gdc_is_stalled_and_when_draining() {
     assert_eq!(seen, (503, "GDC workers stalled\n".to_string()));
     tokio::time::sleep(Duration::from_millis(600)).await;
     assert_eq!(
-        grpc_health(s.grpc_addr).await,
+        support::grpc_health(s.grpc_addr, "plpp.v1.Plpp").await,
         ServingStatus::NotServing as i32
     );
     // The long one stops at its deadline, the waiting one runs: ready again.
@@ -425,7 +408,7 @@ async fn readiness_turns_false_while_gdc_is_stalled_and_when_draining() {
     assert_eq!(readyz().await.0, 200);
     tokio::time::sleep(Duration::from_millis(600)).await;
     assert_eq!(
-        grpc_health(s.grpc_addr).await,
+        support::grpc_health(s.grpc_addr, "plpp.v1.Plpp").await,
         ServingStatus::Serving as i32
     );
     // Shutdown: not ready while in-flight work drains.

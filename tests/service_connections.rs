@@ -90,6 +90,19 @@ fn closed(listener: &str, reason: &str) -> String {
     format!(r#"plpp_connections_closed_total{{listener="{listener}",reason="{reason}"}}"#)
 }
 
+/// Checks the count of closes of `listener` for `reason`, then stops the
+/// server.
+async fn closes_were(s: plpp::server::RunningServer, listener: &str, reason: &str, n: f64) {
+    let text = support::metrics(s.http_addr).await;
+    assert_eq!(
+        support::metric(&text, &closed(listener, reason)),
+        n,
+        "{text}"
+    );
+    s.shutdown();
+    s.wait().await.unwrap();
+}
+
 #[tokio::test]
 async fn at_the_limit_the_longest_idle_connection_makes_room() {
     let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
@@ -105,27 +118,12 @@ async fn at_the_limit_the_longest_idle_connection_makes_room() {
     assert!(t0.elapsed() < Duration::from_secs(1), "{:?}", t0.elapsed());
     let (_, was_closed) = read_until_closed(&mut oldest, Duration::from_secs(3)).await;
     assert!(was_closed, "the longest-idle connection stayed open");
-    let text = support::metrics(s.http_addr).await;
-    assert_eq!(
-        support::metric(&text, &closed("http", "evicted")),
-        1.0,
-        "{text}"
-    );
-    s.shutdown();
-    s.wait().await.unwrap();
+    closes_were(s, "http", "evicted", 1.0).await;
 }
 
 #[tokio::test]
 async fn a_new_connection_waits_only_while_every_connection_is_busy() {
-    let fake = plpp::stereo::fake::FakeSettings {
-        delay: Duration::from_millis(1500),
-        ..Default::default()
-    };
-    let s = support::start_fake(fake, |c| {
-        c.max_connections = 1;
-        c.no_warmup = true;
-    })
-    .await;
+    let s = support::start_slow_fake(Duration::from_millis(1500), |c| c.max_connections = 1).await;
     let f = support::synthetic_frame_sized(320, 96);
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
@@ -240,14 +238,7 @@ async fn an_old_connection_gets_a_goaway_even_while_used() {
     let mut c = silent_h2(s.grpc_addr).await;
     let (bytes, was_closed) = read_bytes_until_closed(&mut c, Duration::from_secs(5)).await;
     assert!(was_closed && has_goaway(&bytes));
-    let text = support::metrics(s.http_addr).await;
-    assert_eq!(
-        support::metric(&text, &closed("grpc", "age")),
-        1.0,
-        "{text}"
-    );
-    s.shutdown();
-    s.wait().await.unwrap();
+    closes_were(s, "grpc", "age", 1.0).await;
 }
 
 const HELD: &str = "plpp_response_bytes_held";
@@ -284,14 +275,7 @@ async fn an_unread_response_is_given_up_and_the_budget_refuses_work_meanwhile() 
     assert_eq!(r.status(), 503);
     assert_eq!(r.headers()["retry-after"], "1");
     let body: serde_json::Value = r.json().await.unwrap();
-    assert_eq!(body["error"]["code"], "RESOURCE_EXHAUSTED", "{body}");
-    assert!(
-        body["error"]["message"]
-            .as_str()
-            .unwrap()
-            .contains("--response-budget-mb"),
-        "{body}"
-    );
+    support::assert_error(&body, "RESOURCE_EXHAUSTED", "--response-budget-mb");
     // The write timeout closes the stalled connection and frees the budget.
     let n = support::wait_metric(
         s.http_addr,
@@ -348,15 +332,7 @@ async fn an_unread_http2_response_has_its_stream_reset() {
     let text = support::metrics(s.http_addr).await;
     assert_eq!(support::metric(&text, HELD), 0.0, "{text}");
     // The server still answers gRPC.
-    let ch = tonic::transport::Endpoint::from_shared(format!("http://{}", s.grpc_addr))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    let mut h = tonic_health::pb::health_client::HealthClient::new(ch);
-    h.check(tonic_health::pb::HealthCheckRequest::default())
-        .await
-        .unwrap();
+    assert_eq!(support::grpc_health(s.grpc_addr, "").await, 1, "SERVING");
     s.shutdown();
     s.wait().await.unwrap();
 }

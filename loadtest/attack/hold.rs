@@ -92,3 +92,15 @@ where
     }
     held
 }
+
+/// [`hold`], as a class's outcome: what the held connections saw.
+pub async fn held<F, Fut>(addr: SocketAddr, n: usize, ctx: &super::Ctx, behave: F) -> super::Outcome
+where
+    F: Fn(TcpStream) -> Fut + Clone + Send + Sync + 'static,
+    Fut: Future<Output = ()> + Send + 'static,
+{
+    let held = hold(addr, n, ctx.until, ctx.scale.reopen, behave).await;
+    let mut notes = super::Notes::new();
+    held.notes(&mut notes);
+    super::Outcome::observed(notes)
+}

@@ -7,8 +7,8 @@ use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 
 use super::h2raw;
-use super::hold::{hold, until_closed};
-use super::{Ctx, Notes, Outcome};
+use super::hold::{held, until_closed};
+use super::{Ctx, Outcome};
 
 async fn h2_silent(mut s: TcpStream) {
     if s.write_all(&h2raw::hello()).await.is_err() {
@@ -25,30 +25,10 @@ async fn tcp_silent(mut s: TcpStream) {
 /// REST port (h2c with prior knowledge).
 pub async fn h2_idle(ctx: &Ctx, grpc: bool) -> Outcome {
     let addr = if grpc { ctx.grpc } else { ctx.http };
-    let held = hold(
-        addr,
-        ctx.scale.connections,
-        ctx.until,
-        ctx.scale.reopen,
-        h2_silent,
-    )
-    .await;
-    let mut notes = Notes::new();
-    held.notes(&mut notes);
-    Outcome::observed(notes)
+    held(addr, ctx.scale.connections, ctx, h2_silent).await
 }
 
 /// TCP connections that send nothing, on the REST port.
 pub async fn silent_tcp(ctx: &Ctx) -> Outcome {
-    let held = hold(
-        ctx.http,
-        ctx.scale.connections,
-        ctx.until,
-        ctx.scale.reopen,
-        tcp_silent,
-    )
-    .await;
-    let mut notes = Notes::new();
-    held.notes(&mut notes);
-    Outcome::observed(notes)
+    held(ctx.http, ctx.scale.connections, ctx, tcp_silent).await
 }

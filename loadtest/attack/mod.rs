@@ -146,6 +146,9 @@ pub struct Scale {
     /// Clients of the slow-read classes.
     pub slow_readers: usize,
     pub duration_s: f64,
+    /// The slow-read classes run this long instead: long enough for the
+    /// responses to pile up (and for the write timeout to act).
+    pub slow_read_s: f64,
     /// Inflated size of the gzip bomb.
     pub bomb_bytes: usize,
     /// Messages the unread EstimateStream tries to send.
@@ -166,6 +169,7 @@ impl Scale {
             connections: 1100,
             slow_readers: 1024,
             duration_s: 30.0,
+            slow_read_s: 60.0,
             bomb_bytes: 1 << 30,
             stream_messages: 400,
             reopen: true,
@@ -180,6 +184,7 @@ impl Scale {
             connections: max_connections + max_connections / 4,
             slow_readers: 48,
             duration_s: 3.0,
+            slow_read_s: 6.0,
             bomb_bytes: 64 << 20,
             stream_messages: 40,
             reopen: true,
@@ -357,7 +362,11 @@ pub async fn run_class(
     let bomb = (class == Class::Compressed).then(|| compressed::bomb(scale.bomb_bytes));
     let rss_before = server.pid.and_then(rss_mib);
     let peak = RssPeak::start(server.pid);
-    let until = Instant::now() + Duration::from_secs_f64(scale.duration_s);
+    let secs = match class {
+        Class::SlowRead | Class::SlowReadGrpc => scale.slow_read_s,
+        _ => scale.duration_s,
+    };
+    let until = Instant::now() + Duration::from_secs_f64(secs);
     let ctx = Ctx {
         grpc: server.grpc,
         http: server.http,
@@ -462,6 +471,8 @@ struct Args {
     #[arg(long)]
     duration_s: Option<f64>,
     #[arg(long)]
+    slow_read_s: Option<f64>,
+    #[arg(long)]
     bomb_mb: Option<usize>,
     #[arg(long)]
     stream_messages: Option<usize>,
@@ -546,6 +557,7 @@ pub fn main(argv: impl Iterator<Item = String>) -> i32 {
     scale.connections = a.connections.unwrap_or(scale.connections);
     scale.slow_readers = a.slow_readers.unwrap_or(scale.slow_readers);
     scale.duration_s = a.duration_s.unwrap_or(scale.duration_s);
+    scale.slow_read_s = a.slow_read_s.unwrap_or(scale.slow_read_s);
     scale.bomb_bytes = a.bomb_mb.map_or(scale.bomb_bytes, |m| m << 20);
     scale.stream_messages = a.stream_messages.unwrap_or(scale.stream_messages);
     scale.reopen = !a.no_reopen;

@@ -12,37 +12,57 @@ use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 
 use super::h2raw::{self, Stingy};
-use super::hold::hold;
 use super::{Ctx, Notes, Outcome};
+
+/// When the `i`th of `n` slow readers starts: spread over the first half
+/// of the attack, so that the server admits them as it frees room (all at
+/// once, most would be refused by the queue limit before any work).
+fn start_of(ctx: &Ctx, i: usize, n: usize) -> tokio::time::Instant {
+    let half = ctx
+        .until
+        .saturating_duration_since(std::time::Instant::now())
+        / 2;
+    tokio::time::Instant::now() + half.mul_f64(i as f64 / n.max(1) as f64)
+}
 
 /// REST: `POST /v1/estimate`, then nothing (the connection is kept until
 /// the attack ends; its response, sent or not, is never read).
 pub async fn rest(ctx: &Ctx) -> Outcome {
     let request = Arc::new(super::payload::rest_raw(&ctx.largest));
-    let sent = Arc::new(AtomicUsize::new(0));
-    let (r, s) = (request.clone(), sent.clone());
-    let held = hold(
-        ctx.http,
-        ctx.scale.slow_readers,
-        ctx.until,
-        false,
-        move |mut c: TcpStream| {
-            let (r, s) = (r.clone(), s.clone());
-            async move {
-                if c.write_all(&r).await.is_ok() {
-                    s.fetch_add(1, Ordering::Relaxed);
-                }
+    let counts: Arc<[AtomicUsize; 2]> = Arc::default();
+    let n = ctx.scale.slow_readers;
+    let mut tasks = Vec::new();
+    for i in 0..n {
+        let (request, counts, addr, until) = (request.clone(), counts.clone(), ctx.http, ctx.until);
+        let start = start_of(ctx, i, n);
+        tasks.push(tokio::spawn(async move {
+            tokio::time::sleep_until(start).await;
+            let run = async {
+                let mut c = TcpStream::connect(addr).await.ok()?;
+                counts[0].fetch_add(1, Ordering::Relaxed);
+                c.write_all(&request).await.ok()?;
+                counts[1].fetch_add(1, Ordering::Relaxed);
                 // Never read; hold the connection until the attack ends.
                 std::future::pending::<()>().await;
+                Some(())
+            };
+            tokio::select! {
+                _ = run => {}
+                _ = tokio::time::sleep_until(until.into()) => {}
             }
-        },
-    )
-    .await;
+        }));
+    }
+    for t in tasks {
+        let _ = t.await;
+    }
     let mut notes = Notes::new();
-    held.notes(&mut notes);
+    notes.insert(
+        "connections opened".into(),
+        counts[0].load(Ordering::Relaxed).into(),
+    );
     notes.insert(
         "requests sent in full".into(),
-        sent.load(Ordering::Relaxed).into(),
+        counts[1].load(Ordering::Relaxed).into(),
     );
     notes.insert("request bytes".into(), request.len().into());
     Outcome::observed(notes)
@@ -54,10 +74,13 @@ pub async fn grpc(ctx: &Ctx) -> Outcome {
     let block = Arc::new(h2raw::grpc_headers("/plpp.v1.Plpp/Estimate", &[]));
     let counts: Arc<[AtomicUsize; 3]> = Arc::default();
     let mut tasks = Vec::new();
-    for _ in 0..ctx.scale.slow_readers {
+    let n = ctx.scale.slow_readers;
+    for i in 0..n {
         let (msg, block, counts) = (msg.clone(), block.clone(), counts.clone());
         let (addr, until) = (ctx.grpc, ctx.until);
+        let start = start_of(ctx, i, n);
         tasks.push(tokio::spawn(async move {
+            tokio::time::sleep_until(start).await;
             let run = async {
                 let mut c = Stingy::open(addr, &[]).await?;
                 c.headers(1, &block, false).await?;

@@ -6,8 +6,8 @@ use std::time::Duration;
 use tokio::io::AsyncWriteExt;
 use tokio::net::TcpStream;
 
-use super::hold::{hold, until_closed};
-use super::{Ctx, Notes, Outcome};
+use super::hold::{held, until_closed};
+use super::{Ctx, Outcome};
 
 /// Writes `head`, then `drip` a byte a second until the server closes the
 /// connection (or answers: a refusal ends the trickle too).
@@ -46,30 +46,10 @@ async fn body(s: TcpStream) {
 
 /// Headers a byte a second.
 pub async fn slow_headers(ctx: &Ctx) -> Outcome {
-    let held = hold(
-        ctx.http,
-        ctx.scale.connections,
-        ctx.until,
-        ctx.scale.reopen,
-        headers,
-    )
-    .await;
-    let mut notes = Notes::new();
-    held.notes(&mut notes);
-    Outcome::observed(notes)
+    held(ctx.http, ctx.scale.connections, ctx, headers).await
 }
 
 /// A body a byte a second (the headers complete: the request is in flight).
 pub async fn slow_body(ctx: &Ctx) -> Outcome {
-    let held = hold(
-        ctx.http,
-        ctx.scale.connections,
-        ctx.until,
-        ctx.scale.reopen,
-        body,
-    )
-    .await;
-    let mut notes = Notes::new();
-    held.notes(&mut notes);
-    Outcome::observed(notes)
+    held(ctx.http, ctx.scale.connections, ctx, body).await
 }

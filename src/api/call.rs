@@ -69,10 +69,11 @@ pub fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
 }
 
 /// Refuses a response over the message limit (see
-/// [`check_response_size`]), else charges it to the response budget.
+/// [`check_response_size`]) or one the response budget has no room for,
+/// else charges it to the budget.
 pub fn charge_response(budget: &Arc<ResponseBudget>, bytes: usize, limit: usize) -> Result<Charge> {
     check_response_size(bytes, limit)?;
-    Ok(budget.charge(bytes))
+    budget.charge(bytes)
 }
 
 /// A parsed request: the body's own id and the job.

@@ -4,7 +4,8 @@
 //!
 //! At the limit a new connection does not simply wait: the connection
 //! idle longest is closed to make room (HTTP/2: no open stream; HTTP/1:
-//! between requests, or still sending its first headers). With none idle,
+//! between requests, or still sending its first headers; a new connection
+//! is spared for [`FRESH_GRACE`] to send its first request). With none idle,
 //! the one that has waited longest on its client (a request body that does
 //! not arrive, a response that is not read) for at least [`BLOCKED_AFTER`]
 //! goes. Only when every connection is busy on the server's side does the
@@ -26,7 +27,12 @@ use crate::service::metrics::Metrics;
 /// How long a connection must have waited on its client before it may be
 /// closed to make room for a new one: a client that reads its response a
 /// moment late is not a stalled one.
-pub const BLOCKED_AFTER: Duration = Duration::from_secs(1);
+pub const BLOCKED_AFTER: Duration = Duration::from_millis(500);
+
+/// How long a new connection that has not yet sent a request is spared:
+/// time to send its first one (otherwise, at the limit, each new arrival
+/// would close the one before it).
+pub const FRESH_GRACE: Duration = Duration::from_millis(500);
 
 /// How often a listener at its limit with no connection to close looks
 /// again (a connection turns idle with a wake-up; one that waits on its
@@ -207,7 +213,8 @@ impl Registry {
                 continue;
             }
             if a.in_flight == 0 {
-                if idle.is_none_or(|(since, _)| a.idle_since < since) {
+                let spared = !a.served && now.saturating_duration_since(c.opened) < FRESH_GRACE;
+                if !spared && idle.is_none_or(|(since, _)| a.idle_since < since) {
                     idle = Some((a.idle_since, c));
                 }
             } else if let Some(since) = a.blocked_since(self.clock) {
@@ -235,6 +242,7 @@ impl Registry {
                 idle_since: Instant::now(),
                 counted: true,
                 closing: false,
+                served: false,
                 removed: false,
                 requests: Vec::new(),
             }),
@@ -307,6 +315,8 @@ struct Activity {
     counted: bool,
     /// Told to close (GOAWAY sent or about to be).
     closing: bool,
+    /// Has had a request.
+    served: bool,
     /// Gone from the registry; late request ends change no counts.
     removed: bool,
     requests: Vec<Arc<RequestState>>,
@@ -419,6 +429,7 @@ impl Conn {
         });
         let mut a = self.activity();
         a.in_flight += 1;
+        a.served = true;
         a.requests.push(state.clone());
         let was_idle = a.in_flight == 1 && !a.removed;
         drop(a);
@@ -575,6 +586,7 @@ mod tests {
         let r = registry(2);
         let ip: IpAddr = [127, 0, 0, 1].into();
         let a = r.admit(ip);
+        drop(a.begin()); // served a request: idle, not spared
         tokio::time::sleep(Duration::from_millis(5)).await;
         let b = r.admit(ip);
         let busy = b.begin();

@@ -243,7 +243,12 @@ impl Connection {
                     }
                 }
             }
-            for stalled in self.conn.stalled(now - limits.write_timeout) {
+            // (No response can have stalled longer than the clock has run.)
+            let stalled_before = now.checked_sub(limits.write_timeout);
+            for stalled in stalled_before
+                .map(|t| self.conn.stalled(t))
+                .unwrap_or_default()
+            {
                 if !stalled.abort(CloseReason::WriteTimeout) {
                     return CloseReason::WriteTimeout;
                 }

@@ -6,11 +6,12 @@
 //! Admission: a new request is refused (503 / RESOURCE_EXHAUSTED) before
 //! any work is done while the bytes held reach the budget. An admitted
 //! request's response is charged when it has been encoded (its size is
-//! known only then), and the charge is released when the response body
-//! has been handed to the connection in full, or dropped (client gone,
-//! write timeout). Requests admitted together may overshoot the budget by
-//! what they produce; the admission limits (`--queue-capacity`,
-//! `--gdc-queue-capacity`) bound how many run at once.
+//! known only then): if it does not fit beside what is held, it is
+//! refused the same way, before its body is built, so that requests
+//! admitted together cannot overshoot the budget (one response larger
+//! than the whole budget is let through when nothing else is held). The
+//! charge is released when the response body has been handed to the
+//! connection in full, or dropped (client gone, write timeout).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -40,29 +41,48 @@ impl ResponseBudget {
         self.held.load(Ordering::Acquire)
     }
 
+    fn refusal(&self, held: usize) -> Error {
+        self.metrics.dropped("response_budget");
+        Error::Unavailable(format!(
+            "{:.0} MiB of responses wait for their clients to read them, the server's budget (--response-budget-mb {})",
+            held as f64 / f64::from(1 << 20),
+            self.limit >> 20
+        ))
+    }
+
     /// Refuses a new request while the budget is spent.
     pub fn admit(&self) -> Result<()> {
         let held = self.held();
         if held >= self.limit {
-            self.metrics.dropped("response_budget");
-            return Err(Error::Unavailable(format!(
-                "{:.0} MiB of responses wait for their clients to read them, the server's budget (--response-budget-mb {})",
-                held as f64 / f64::from(1 << 20),
-                self.limit >> 20
-            )));
+            return Err(self.refusal(held));
         }
         Ok(())
     }
 
     /// Charges a response of `bytes`, released when the returned charge
-    /// (and every clone of it) is dropped.
-    pub fn charge(self: &Arc<Self>, bytes: usize) -> Charge {
-        let now = self.held.fetch_add(bytes, Ordering::AcqRel) + bytes;
-        self.metrics.response_bytes_held(now);
-        Charge(Arc::new(Held {
+    /// (and every clone of it) is dropped; refuses it when it does not fit
+    /// beside what is held.
+    pub fn charge(self: &Arc<Self>, bytes: usize) -> Result<Charge> {
+        let mut held = self.held();
+        loop {
+            if held > 0 && held.saturating_add(bytes) > self.limit {
+                return Err(self.refusal(held));
+            }
+            match self.held.compare_exchange_weak(
+                held,
+                held + bytes,
+                Ordering::AcqRel,
+                Ordering::Acquire,
+            ) {
+                Ok(_) => break,
+                Err(now) => held = now,
+            }
+        }
+        self.metrics.response_bytes_held(held + bytes);
+        Ok(Charge(Arc::new(Held {
             budget: self.clone(),
             bytes,
-        }))
+        })))
     }
 }
 
@@ -86,6 +106,12 @@ impl Drop for Held {
 #[derive(Clone)]
 pub struct Charge(Arc<Held>);
 
+impl std::fmt::Debug for Charge {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("Charge").field(&self.0.bytes).finish()
+    }
+}
+
 impl Charge {
     pub fn bytes(&self) -> usize {
         self.0.bytes
@@ -100,18 +126,23 @@ mod tests {
     fn refuses_while_spent_and_frees_on_drop() {
         let b = ResponseBudget::new(100, Arc::new(Metrics::new()));
         b.admit().unwrap();
-        let c = b.charge(60);
+        let c = b.charge(60).unwrap();
         b.admit().unwrap();
-        let c2 = c.clone();
-        let d = b.charge(60);
-        assert_eq!(b.held(), 120);
-        let e = b.admit().unwrap_err();
+        // 60 + 60 does not fit: refused before the response is built.
+        let e = b.charge(60).unwrap_err();
         assert!(e.to_string().contains("--response-budget-mb"), "{e}");
+        let c2 = c.clone();
+        let d = b.charge(40).unwrap();
+        assert_eq!(b.held(), 100);
+        b.admit().unwrap_err();
         drop(d);
         b.admit().unwrap();
         drop(c);
         assert_eq!(b.held(), 60, "a clone still holds the share");
         drop(c2);
         assert_eq!(b.held(), 0);
+        // Alone, a response larger than the budget goes through.
+        let big = b.charge(500).unwrap();
+        assert_eq!(big.bytes(), 500);
     }
 }

@@ -146,6 +146,20 @@ pub async fn start_fake(fake: FakeSettings, tweak: impl FnOnce(&mut Config)) -> 
     ready(s).await
 }
 
+/// A server on a fake backend whose model runs take `delay`, with no
+/// warm-up run.
+pub async fn start_slow_fake(delay: Duration, tweak: impl FnOnce(&mut Config)) -> RunningServer {
+    let fake = FakeSettings {
+        delay,
+        ..Default::default()
+    };
+    start_fake(fake, |c| {
+        c.no_warmup = true;
+        tweak(c)
+    })
+    .await
+}
+
 /// A server with the tiny ONNX model on ONNX Runtime, on free loopback
 /// ports (`tweak` may change the model and the backend).
 pub async fn start_tiny(tweak: impl FnOnce(&mut Config)) -> RunningServer {
@@ -232,6 +246,31 @@ pub async fn wait_metric(
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
+}
+
+/// The gRPC health status of `service` ("" for the whole server), asked
+/// over a new connection.
+pub async fn grpc_health(addr: std::net::SocketAddr, service: &str) -> i32 {
+    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    tonic_health::pb::health_client::HealthClient::new(channel)
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: service.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .status
+}
+
+/// Checks an error envelope's code and that its message mentions `text`.
+pub fn assert_error(body: &serde_json::Value, code: &str, text: &str) {
+    assert_eq!(body["error"]["code"], code, "{body}");
+    let message = body["error"]["message"].as_str().unwrap_or_default();
+    assert!(message.contains(text), "{body}");
 }
 
 pub async fn grpc_client(

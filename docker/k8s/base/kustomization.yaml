@@ -45,3 +45,17 @@ configMapGenerator:
       - PLPP_MAX_BATCH_SIZE=4
       # Below terminationGracePeriodSeconds (45) minus the preStop pause (5).
       - PLPP_SHUTDOWN_GRACE_S=30
+      # Connections (docs/service.md, "Limits" and "Reliability"): idle ones
+      # go away after 20 s and any after 30 min (GOAWAY, 60 s for requests
+      # in flight), so gRPC clients of the headless Service spread over new
+      # replicas after a scale-up; a response not read for 30 s is given up.
+      - PLPP_IDLE_TIMEOUT_S=20
+      - PLPP_MAX_CONNECTION_AGE_S=1800
+      - PLPP_MAX_CONNECTION_AGE_GRACE_S=60
+      - PLPP_WRITE_TIMEOUT_S=30
+      # Responses waiting for slow clients, at most (with the bounded queues,
+      # what keeps 1,024 slow readers within the 4Gi limit).
+      - PLPP_RESPONSE_BUDGET_MB=512
+      # Off: behind the Services and any mesh or ingress, many clients can
+      # share one source address. Set it where clients connect directly.
+      - PLPP_MAX_CONNECTIONS_PER_PEER=0
