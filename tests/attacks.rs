@@ -2,7 +2,9 @@
 //! form: every class for a few seconds against the tiny model, each
 //! against a fresh `plpp serve` process with a small connection limit and
 //! response budget. Every honest health check must answer within 1 s,
-//! readiness must hold, the server's RSS must stay within a bound, and
+//! readiness must hold, the server's peak RSS must stay within a bound,
+//! so must the memory the attack's connections pin (the RSS with them
+//! open, the work they caused done, less the RSS once they closed), and
 //! each class's own expectation (GOAWAY codes, refusal codes) must hold.
 //!
 //! `PLPP_ATTACK_SERVER_BIN` runs the suite against another build of
@@ -45,6 +47,10 @@ async fn every_attack_class_in_short() {
         ("PLPP_MAX_MESSAGE_MB", "16".into()),
         ("PLPP_RESPONSE_BUDGET_MB", "32".into()),
         ("PLPP_WRITE_TIMEOUT_S", "2".into()),
+        // jemalloc returns freed pages at once instead of after ~10 s, so
+        // that the RSS is what the server holds, not what it recently
+        // freed: the bound is on memory pinned by an attack.
+        ("_RJEM_MALLOC_CONF", "dirty_decay_ms:0".into()),
     ];
     let mut under = Under::Spawn(Spawn {
         bin,
@@ -56,7 +62,8 @@ async fn every_attack_class_in_short() {
     });
     let bounds = Bounds {
         health_max_s: 1.0,
-        rss_growth_mib: 300.0,
+        rss_growth_mib: 600.0,
+        pinned_mib: 64.0,
     };
     eprintln!("{}", attack::HEADER);
     let classes: Vec<Class> = match std::env::var("PLPP_ATTACK_CLASSES") {

@@ -85,5 +85,5 @@ pub async fn run(ctx: &Ctx) -> Outcome {
             "the model queue should be empty after the attack (is {queue:?})"
         )),
     };
-    Outcome { notes, expected }
+    Outcome::expecting(notes, expected)
 }

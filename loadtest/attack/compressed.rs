@@ -145,5 +145,5 @@ pub async fn run(ctx: &Ctx) -> Outcome {
         "answers".into(),
         serde_json::to_value(&seen).unwrap_or_default(),
     );
-    Outcome { notes, expected }
+    Outcome::expecting(notes, expected)
 }

@@ -128,5 +128,5 @@ pub async fn run(ctx: &Ctx, kind: Abuse, want: &str) -> Outcome {
         "answers".into(),
         serde_json::to_value(&seen).unwrap_or_default(),
     );
-    Outcome { notes, expected }
+    Outcome::expecting(notes, expected)
 }

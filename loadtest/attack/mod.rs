@@ -119,20 +119,32 @@ pub type Notes = BTreeMap<String, serde_json::Value>;
 pub struct Outcome {
     pub notes: Notes,
     pub expected: Result<(), String>,
+    /// The server's RSS with the attack's connections open and its work
+    /// done, where the class measures it (MiB).
+    pub pinned_rss_mib: Option<f64>,
 }
 
 impl Outcome {
     pub fn observed(notes: Notes) -> Self {
-        Outcome {
-            notes,
-            expected: Ok(()),
-        }
+        Self::expecting(notes, Ok(()))
     }
 
     pub fn failed(notes: Notes, why: String) -> Self {
+        Self::expecting(notes, Err(why))
+    }
+
+    pub fn expecting(notes: Notes, expected: Result<(), String>) -> Self {
         Outcome {
             notes,
-            expected: Err(why),
+            expected,
+            pinned_rss_mib: None,
+        }
+    }
+
+    pub fn pinning(notes: Notes, pinned_rss_mib: Option<f64>) -> Self {
+        Outcome {
+            pinned_rss_mib,
+            ..Self::observed(notes)
         }
     }
 }
@@ -146,8 +158,9 @@ pub struct Scale {
     /// Clients of the slow-read classes.
     pub slow_readers: usize,
     pub duration_s: f64,
-    /// The slow-read classes run this long instead: long enough for the
-    /// responses to pile up (and for the write timeout to act).
+    /// The slow-read classes (and the unread stream) run this long
+    /// instead: long enough for the responses to pile up (and for the
+    /// write timeout to act).
     pub slow_read_s: f64,
     /// Inflated size of the gzip bomb.
     pub bomb_bytes: usize,
@@ -208,6 +221,8 @@ pub struct Ctx {
     /// The gzip bomb as a gRPC message, made before the attack starts
     /// (class `compressed` only).
     pub bomb: Option<bytes::Bytes>,
+    /// The server's process, when known (for RSS).
+    pub pid: Option<u32>,
 }
 
 /// The requests, made once.
@@ -297,6 +312,10 @@ pub struct Report {
     pub honest: Seen,
     pub rss_before_mib: Option<f64>,
     pub rss_peak_mib: Option<f64>,
+    /// Just before the attack ended, its connections still open (the
+    /// slow-read classes: once the server has finished the work they
+    /// caused): what the attack pins.
+    pub rss_end_mib: Option<f64>,
     /// 2 s after the attack ended.
     pub rss_after_mib: Option<f64>,
     pub server_alive: bool,
@@ -311,9 +330,19 @@ pub struct Bounds {
     pub health_max_s: f64,
     /// The peak RSS at most this far above the RSS before the attack.
     pub rss_growth_mib: f64,
+    /// The memory the attack's open connections pin, at most: the RSS at
+    /// the end of the attack less the RSS 2 s after its connections
+    /// closed.
+    pub pinned_mib: f64,
 }
 
 impl Report {
+    /// The RSS the attack's open connections held: at the end of the
+    /// attack less 2 s after they closed (MiB).
+    pub fn pinned_mib(&self) -> Option<f64> {
+        Some(self.rss_end_mib? - self.rss_after_mib?)
+    }
+
     /// Why this report fails `b` (empty: it passes).
     pub fn failures(&self, b: &Bounds) -> Vec<String> {
         let mut f = Vec::new();
@@ -342,6 +371,16 @@ impl Report {
                 ));
             }
         }
+        if let Some(pinned) = self.pinned_mib() {
+            if pinned > b.pinned_mib {
+                f.push(format!(
+                    "the attack's connections pinned {pinned:.0} MiB (RSS {:.0} with them open, {:.0} after), bound {} MiB",
+                    self.rss_end_mib.unwrap_or(0.0),
+                    self.rss_after_mib.unwrap_or(0.0),
+                    b.pinned_mib
+                ));
+            }
+        }
         if !self.server_alive {
             f.push("the server died".into());
         }
@@ -363,7 +402,7 @@ pub async fn run_class(
     let rss_before = server.pid.and_then(rss_mib);
     let peak = RssPeak::start(server.pid);
     let secs = match class {
-        Class::SlowRead | Class::SlowReadGrpc => scale.slow_read_s,
+        Class::SlowRead | Class::SlowReadGrpc | Class::StreamUnread => scale.slow_read_s,
         _ => scale.duration_s,
     };
     let until = Instant::now() + Duration::from_secs_f64(secs);
@@ -375,6 +414,7 @@ pub async fn run_class(
         largest: payloads.largest.clone(),
         normal: payloads.normal.clone(),
         bomb,
+        pid: server.pid,
     };
     let h = Honest {
         grpc: server.grpc,
@@ -383,10 +423,16 @@ pub async fn run_class(
         limit: Duration::from_secs_f64(scale.honest_limit_s),
         every: Duration::from_secs_f64(scale.probe_every_s),
     };
+    let pid = server.pid;
+    let end_sample = tokio::spawn(async move {
+        tokio::time::sleep_until((until - Duration::from_millis(200)).into()).await;
+        pid.and_then(rss_mib)
+    });
     let (outcome, seen) = tokio::join!(
         attack(class, &ctx),
         honest::run(h, until, payloads.normal.clone())
     );
+    let rss_end = outcome.pinned_rss_mib.or(end_sample.await.ok().flatten());
     let rss_peak = peak.stop();
     tokio::time::sleep(Duration::from_secs(2)).await;
     let rss_after = server.pid.and_then(rss_mib);
@@ -401,6 +447,7 @@ pub async fn run_class(
         honest: seen,
         rss_before_mib: rss_before,
         rss_peak_mib: rss_peak,
+        rss_end_mib: rss_end,
         rss_after_mib: rss_after,
         server_alive,
         server_counts,
@@ -484,6 +531,9 @@ struct Args {
     health_max_s: f64,
     #[arg(long, default_value_t = 1536.0)]
     rss_growth_mib: f64,
+    /// Pass bound: RSS the attack's open connections pin (MiB).
+    #[arg(long, default_value_t = 1536.0)]
+    pinned_mib: f64,
     #[arg(long)]
     json: bool,
 }
@@ -498,7 +548,7 @@ pub fn row(r: &Report, b: &Bounds) -> String {
     let q = &r.honest.requests;
     let fails = r.failures(b);
     format!(
-        "| {} | {:?} | {} / {} / {} | {}/{} | {} | {}/{} ({}) | {} -> {} -> {} | {} | {} |",
+        "| {} | {:?} | {} / {} / {} | {}/{} | {} | {}/{} ({}) | {} -> {} -> {} -> {} | {} | {} |",
         r.class.name(),
         r.port,
         fmt(h.p50_s, 3),
@@ -520,6 +570,7 @@ pub fn row(r: &Report, b: &Bounds) -> String {
             .join(", "),
         fmt(r.rss_before_mib, 0),
         fmt(r.rss_peak_mib, 0),
+        fmt(r.rss_end_mib, 0),
         fmt(r.rss_after_mib, 0),
         serde_json::to_string(&r.attack)
             .unwrap_or_default()
@@ -532,7 +583,7 @@ pub fn row(r: &Report, b: &Bounds) -> String {
     )
 }
 
-pub const HEADER: &str = "| class | port | honest health p50 / p99 / max (s) | health OK | ready throughout | honest Estimate OK/sent (codes) | server RSS before -> peak -> after (MiB) | attack | verdict |\n|---|---|---|---|---|---|---|---|---|";
+pub const HEADER: &str = "| class | port | honest health p50 / p99 / max (s) | health OK | ready throughout | honest Estimate OK/sent (codes) | server RSS before -> peak -> end -> after (MiB) | attack | verdict |\n|---|---|---|---|---|---|---|---|---|";
 
 /// `loadgen attack ...`: runs the suite; the exit status is 1 when a class
 /// fails its bounds.
@@ -564,6 +615,7 @@ pub fn main(argv: impl Iterator<Item = String>) -> i32 {
     let bounds = Bounds {
         health_max_s: a.health_max_s,
         rss_growth_mib: a.rss_growth_mib,
+        pinned_mib: a.pinned_mib,
     };
     let mut env = Vec::new();
     for e in &a.env {
