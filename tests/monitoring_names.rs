@@ -2,7 +2,8 @@
 //! (docker/monitoring/dashboard.json) name only metrics, and label values,
 //! that a live server exposes on /metrics: neither can drift from the code.
 //! A server on the fake backend serves one refused request (no token) and
-//! one REST estimate with LiDAR (stages, batch size, GDC, bias gauges);
+//! one REST estimate with LiDAR (stages, batch size, GDC, bias gauges)
+//! and one REST correct of the scene's true depth (the rig gauges);
 //! then its /metrics is checked against every selector.
 
 mod support;
@@ -256,6 +257,16 @@ async fn every_metric_in_the_rules_and_the_dashboard_exists() {
         .await
         .unwrap();
     assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
+    // a Correct of depth that matches the scene: the rig estimate gauges
+    let scene = plpp::synthetic::render_frame(1241, 376).unwrap();
+    let r = http
+        .post(format!("http://{}/v1/correct", s.http_addr))
+        .bearer_auth(TOKEN)
+        .multipart(support::correct_form(&f, &scene.truth.to_npy()))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200, "{}", r.text().await.unwrap());
     let text = support::metrics_with_token(&http, &format!("http://{}", s.http_addr), TOKEN).await;
     let scraped = series(&text);
 
@@ -292,6 +303,8 @@ async fn every_metric_in_the_rules_and_the_dashboard_exists() {
         "plpp_dropped_total",
         "plpp_request_seconds_bucket",
         "plpp_stereo_lidar_bias_ewma_metres",
+        "plpp_rig_disparity_offset_px_ewma",
+        "plpp_rig_fb_scale_ewma",
         "plpp_stage_seconds_bucket",
         "plpp_gdc_busy_workers",
         "plpp_queue_depth",

@@ -170,8 +170,8 @@ fn writes_the_tree_and_the_summary_agrees_with_eval_gdc() {
     // The pooled table is eval-gdc's on the same stereo maps, exactly.
     let summary = json(&out.join("summary.json"));
     let eval = eval_gdc(&kitti, &out.join("stereo_depth"));
-    assert_eq!(summary["before"], eval["before"]);
-    assert_eq!(summary["after"], eval["after"]);
+    assert_eq!(summary["before"], eval["pooled"]["before"]);
+    assert_eq!(summary["after"], eval["pooled"]["after"]);
     assert_eq!(summary["frames_evaluated"], 3);
     let all = &summary["after"]["all"];
     assert!(all["count"].as_u64().unwrap() > 1000);
@@ -448,8 +448,8 @@ fn the_40_kitti_frames_relabel_and_agree_with_eval_gdc() {
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["frames_evaluated"], n);
     let eval = eval_gdc(&kitti, &out.join("stereo_depth"));
-    assert_eq!(summary["before"], eval["before"]);
-    assert_eq!(summary["after"], eval["after"]);
+    assert_eq!(summary["before"], eval["pooled"]["before"]);
+    assert_eq!(summary["after"], eval["pooled"]["after"]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

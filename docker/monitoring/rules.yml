@@ -75,8 +75,30 @@ groups:
           summary: 'plpp {{ $labels.instance }} stereo bias moved {{ $value | printf "%.2f" }} m at {{ $labels.range }} m'
           description: "The stereo-minus-LiDAR bias in the {{ $labels.range }} m bin has moved past its bound against the day before, for 30 minutes: check the stereo rig's calibration."
 
+      # The rig's own estimate from each request's landmarks (disparity
+      # offset, px, and focal-baseline scale; plpp_rig_*_ewma over about
+      # the last 20 requests with LiDAR), the last hour against the day
+      # before. The absolute values carry the network's own bias at the
+      # landmarks, so it is the change that tells. Injected offsets and
+      # scales are recovered exactly (tests/rig_self_calibration.rs); the
+      # bounds are a 0.3 px offset or a 1% scale (docs/accuracy.md, Rig
+      # self-calibration).
+      - alert: PlppRigDrift
+        expr: abs(plpp:rig_disparity_offset_drift_px) > 0.3 or abs(plpp:rig_fb_scale_drift) > 0.01
+        for: 30m
+        labels:
+          severity: warning
+        annotations:
+          summary: 'plpp {{ $labels.instance }} rig estimate moved by {{ $value | printf "%.3f" }}'
+          description: "The stereo rig's disparity offset (bound 0.3 px) or focal-baseline scale (bound 0.01) estimated from the landmarks has moved against the day before, for 30 minutes: check the rig's calibration."
+
   - name: plpp-records
     rules:
       # The last hour's bias against the 24 hours before it (m, signed).
       - record: plpp:stereo_lidar_bias_drift_metres
         expr: avg_over_time(plpp_stereo_lidar_bias_ewma_metres[1h]) - avg_over_time(plpp_stereo_lidar_bias_ewma_metres[1d] offset 1h)
+      # The rig estimate's last hour against the 24 hours before it.
+      - record: plpp:rig_disparity_offset_drift_px
+        expr: avg_over_time(plpp_rig_disparity_offset_px_ewma[1h]) - avg_over_time(plpp_rig_disparity_offset_px_ewma[1d] offset 1h)
+      - record: plpp:rig_fb_scale_drift
+        expr: avg_over_time(plpp_rig_fb_scale_ewma[1h]) - avg_over_time(plpp_rig_fb_scale_ewma[1d] offset 1h)

@@ -131,3 +131,28 @@ tests:
             exp_annotations:
               summary: "plpp a:8080 stereo bias moved 0.58 m at 20-30 m"
               description: "The stereo-minus-LiDAR bias in the 20-30 m bin has moved past its bound against the day before, for 30 minutes: check the stereo rig's calibration."
+
+  # PlppRigDrift: a day at a steady estimate, then at 25 h a's offset moves
+  # by +0.5 px (bound 0.3); b's scale moves by -0.005 (bound 0.01) and its
+  # offset by +0.1 px: no alert for b.
+  - interval: 10m
+    input_series:
+      - series: 'plpp_rig_disparity_offset_px_ewma{job="plpp", instance="a:8080"}'
+        values: "0.4x150 0.9x30"
+      - series: 'plpp_rig_fb_scale_ewma{job="plpp", instance="a:8080"}'
+        values: "1x180"
+      - series: 'plpp_rig_disparity_offset_px_ewma{job="plpp", instance="b:8080"}'
+        values: "0.4x150 0.5x30"
+      - series: 'plpp_rig_fb_scale_ewma{job="plpp", instance="b:8080"}'
+        values: "1x150 0.995x30"
+    alert_rule_test:
+      - eval_time: 24h
+        alertname: PlppRigDrift
+        exp_alerts: []
+      - eval_time: 27h
+        alertname: PlppRigDrift
+        exp_alerts:
+          - exp_labels: {severity: warning, job: plpp, instance: "a:8080"}
+            exp_annotations:
+              summary: "plpp a:8080 rig estimate moved by 0.483"
+              description: "The stereo rig's disparity offset (bound 0.3 px) or focal-baseline scale (bound 0.01) estimated from the landmarks has moved against the day before, for 30 minutes: check the rig's calibration."

@@ -26,7 +26,8 @@ struct Arrived(Instant);
 
 /// The deadline of a call: its `grpc-timeout` counted from the arrival of
 /// its headers (the client counts from sending them, not from when its
-/// body finished uploading), brought forward by a small margin so that the
+/// body finished uploading), brought forward by a margin (a tenth of the
+/// timeout, at most 100 ms: room for a loaded server's answer) so that the
 /// server's DEADLINE_EXCEEDED reaches the client before its own timer
 /// turns the call into a local "cancelled".
 fn deadline<T>(req: &Request<T>) -> Option<Instant> {
@@ -40,7 +41,7 @@ fn deadline<T>(req: &Request<T>) -> Option<Instant> {
         .and_then(|v| v.to_str().ok())
         .and_then(|v| grpc_deadline(v, arrived))?;
     let margin =
-        (d.saturating_duration_since(arrived) / 10).min(std::time::Duration::from_millis(10));
+        (d.saturating_duration_since(arrived) / 10).min(std::time::Duration::from_millis(100));
     Some(d - margin)
 }
 

@@ -6,6 +6,7 @@ use super::model_info::ModelDescription;
 use super::proto as pb;
 use crate::camera::StructuredCalibration;
 use crate::cloud::Frame;
+use crate::correction::rig::RigEstimate;
 use crate::error::{Error, Result};
 use crate::service::decode::{CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput};
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
@@ -244,6 +245,17 @@ fn pb_timings(o: &Outcome) -> pb::Timings {
     }
 }
 
+fn pb_rig(r: &RigEstimate) -> pb::RigEstimate {
+    pb::RigEstimate {
+        offset_px: r.offset_px,
+        offset_sigma_px: r.offset_sigma_px,
+        fb_scale: r.fb_scale,
+        fb_scale_sigma: r.fb_scale_sigma,
+        points: u32::try_from(r.points).unwrap_or(u32::MAX),
+        inliers: u32::try_from(r.inliers).unwrap_or(u32::MAX),
+    }
+}
+
 fn diag_json(o: &Outcome) -> String {
     o.diagnostics
         .as_ref()
@@ -261,6 +273,7 @@ pub fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateRespon
     pb::EstimateResponse {
         timings: Some(pb_timings(&o)),
         gdc_diagnostics_json: diag_json(&o),
+        rig: o.rig.as_ref().map(pb_rig),
         request_id: id.to_string(),
         model_name,
         model_version,
@@ -280,6 +293,7 @@ pub fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse
     pb::CorrectResponse {
         timings: r.timings,
         gdc_diagnostics_json: r.gdc_diagnostics_json,
+        rig: r.rig,
         request_id: r.request_id,
         corrected_depth: r.corrected_depth,
         points: r.points,

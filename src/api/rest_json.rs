@@ -4,6 +4,7 @@
 use serde::{Serialize, Serializer};
 
 use crate::cloud::Frame;
+use crate::correction::rig::RigEstimate;
 use crate::gdc::Diagnostics;
 use crate::service::decode::DepthFormat;
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
@@ -60,6 +61,8 @@ pub struct ResponseJson<'a> {
     warnings: &'a [String],
     #[serde(skip_serializing_if = "Option::is_none")]
     gdc_diagnostics: Option<&'a Diagnostics>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rig: Option<&'a RigEstimate>,
 }
 
 fn depth_json(d: &EncodedDepth) -> DepthJson<'_> {
@@ -97,6 +100,7 @@ impl<'a> ResponseJson<'a> {
             timings: &o.timings,
             warnings: &o.warnings,
             gdc_diagnostics: o.diagnostics.as_ref(),
+            rig: o.rig.as_ref(),
         }
     }
 }

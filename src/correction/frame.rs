@@ -3,6 +3,7 @@
 
 use std::time::{Duration, Instant};
 
+use super::rig::{self, RigEstimate, RigSettings};
 use super::Warning;
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
@@ -27,6 +28,9 @@ pub struct FrameCorrection {
     /// GDC's output, when it ran.
     pub corrected: Option<DepthMap>,
     pub diagnostics: Option<Diagnostics>,
+    /// The rig's offset and scale from the frame's landmarks, when enough
+    /// of them qualify (reported whether or not it was applied).
+    pub rig: Option<RigEstimate>,
     pub warnings: Vec<Warning>,
     /// Time spent in GDC.
     pub elapsed: Duration,
@@ -76,8 +80,19 @@ pub fn correct_frame(
         return Ok(out);
     }
     let t0 = Instant::now();
+    out.rig = rig::estimate(
+        stereo,
+        landmarks,
+        calib.fb(),
+        disparity_std,
+        &RigSettings::default(),
+    );
+    let recalibrated = match (&out.rig, opts.self_calibrate) {
+        (Some(r), true) => Some(r.apply(stereo, calib.fb())),
+        _ => None,
+    };
     let input = gdc::Input {
-        depth: stereo,
+        depth: recalibrated.as_ref().unwrap_or(stereo),
         calib,
         lidar: landmarks,
         disparity_std,

@@ -18,6 +18,7 @@
 pub mod evaluation;
 mod frame;
 pub mod landmarks;
+pub mod rig;
 mod warning;
 
 pub use evaluation::{evaluated, evaluation_mask, Samples};

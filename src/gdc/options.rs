@@ -124,6 +124,12 @@ pub struct GdcOptions {
     /// [`super::visibility`]); `None` keeps every landmark.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub visibility: Option<Visibility>,
+    /// Corrects the stereo depth by the frame's own rig estimate (disparity
+    /// offset and focal-baseline scale from its landmarks, see
+    /// `correction::rig`) before GDC. Off by default: on the public frames
+    /// the estimate is mostly the network's own bias at the landmarks.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub self_calibrate: bool,
 }
 
 impl Default for GdcOptions {
@@ -155,6 +161,7 @@ impl Default for GdcOptions {
             weight_epsilon: 1e-12,
             confidence: None,
             visibility: None,
+            self_calibrate: false,
         }
     }
 }

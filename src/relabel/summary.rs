@@ -11,10 +11,11 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::outputs::Output;
+use crate::correction::rig::RigEstimate;
 use crate::correction::Samples;
 use crate::error::{Error, Result};
 use crate::protocol::EvalReport;
-use crate::stats::{BinStats, RangeStats, TwoPassStats};
+use crate::stats::{median_in_place, BinStats, RangeStats, TwoPassStats};
 
 /// Pooled statistics of a job's frames.
 #[derive(Clone, Debug, Serialize)]
@@ -30,6 +31,64 @@ pub struct Summary {
     /// Before GDC (the model's depth) and after, as `eval-gdc` reports them.
     pub before: RangeStats,
     pub after: RangeStats,
+    /// The frames' rig estimates pooled (`None`: no frame had one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rig: Option<RigPooled>,
+}
+
+/// The rig estimates of a job's frames: their medians and spreads (the
+/// median absolute deviation from the median, times 1.4826).
+#[derive(Clone, Debug, Serialize)]
+pub struct RigPooled {
+    pub frames: usize,
+    pub offset_px: f64,
+    pub offset_spread_px: f64,
+    pub fb_scale: f64,
+    pub fb_scale_spread: f64,
+}
+
+/// Median and robust spread of `v` (not empty).
+fn median_spread(mut v: Vec<f64>) -> (f64, f64) {
+    let m = median_in_place(&mut v).unwrap_or(f64::NAN);
+    let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    (m, 1.4826 * median_in_place(&mut dev).unwrap_or(f64::NAN))
+}
+
+/// The `rig` objects of the frames' `stats/ID.json` files, pooled.
+fn pool_rig(out: &Path, ids: &[String]) -> Result<Option<RigPooled>> {
+    #[derive(serde::Deserialize)]
+    struct FrameRig {
+        rig: Option<RigEstimate>,
+    }
+    let (mut offsets, mut scales) = (Vec::new(), Vec::new());
+    for id in ids {
+        let path = out.join(&Output::Stats.files(id)[0]);
+        let bytes = match std::fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(Error::io(&path, e)),
+        };
+        let f: FrameRig = serde_json::from_slice(&bytes).map_err(|e| {
+            Error::Internal(format!("{}: not a frame's statistics: {e}", path.display()))
+        })?;
+        if let Some(r) = f.rig {
+            offsets.push(r.offset_px);
+            scales.push(r.fb_scale);
+        }
+    }
+    if offsets.is_empty() {
+        return Ok(None);
+    }
+    let frames = offsets.len();
+    let (offset_px, offset_spread_px) = median_spread(offsets);
+    let (fb_scale, fb_scale_spread) = median_spread(scales);
+    Ok(Some(RigPooled {
+        frames,
+        offset_px,
+        offset_spread_px,
+        fb_scale,
+        fb_scale_spread,
+    }))
 }
 
 /// Pools the samples of `ids` found under `out`: exact medians over the
@@ -65,6 +124,7 @@ pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
         frames_missing: missing.into_iter().map(|(id, _)| id.clone()).collect(),
         before: before.finish().map_err(changed_any)?,
         after: after.finish().map_err(changed_any)?,
+        rig: pool_rig(out, ids)?,
     })
 }
 
@@ -104,12 +164,20 @@ impl Summary {
 
     /// The table `eval-gdc` prints, for the logs.
     pub fn table(&self) -> String {
-        EvalReport {
+        let mut t = EvalReport {
             before: self.before.clone(),
             after: self.after.clone(),
             frames: Vec::new(),
         }
-        .to_string()
+        .to_string();
+        if let Some(r) = &self.rig {
+            let _ = writeln!(
+                t,
+                "rig estimate over {} frames (median, spread): disparity offset {:+.3} px ({:.3}), fb scale {:.4} ({:.4})",
+                r.frames, r.offset_px, r.offset_spread_px, r.fb_scale, r.fb_scale_spread
+            );
+        }
+        t
     }
 
     pub fn to_json(&self) -> Result<Vec<u8>> {

@@ -12,6 +12,7 @@ use super::failures::{FrameFailure, Stage};
 use super::outputs::{timings_file, Output, OutputSet};
 use super::pseudo_lidar::{pseudo_lidar, sparsified_64, CloudSettings};
 use super::timings::{ms_since, FrameTimings};
+use crate::correction::rig::RigEstimate;
 use crate::error::{Error, Result};
 use crate::kitti::encode_scan;
 use crate::stats::RangeStats;
@@ -40,6 +41,8 @@ struct FrameStats<'a> {
     after: Option<RangeStats>,
     /// GDC's diagnostics without its `ms_*` timings.
     gdc: Option<serde_json::Value>,
+    /// The rig estimate from the frame's landmarks (`correction::rig`).
+    rig: Option<RigEstimate>,
     warnings: Vec<String>,
 }
 
@@ -76,6 +79,7 @@ fn stats_json(c: &CorrectedFrame, s: &WriteSettings) -> Result<Vec<u8>> {
         before,
         after,
         gdc: diagnostics_without_timings(c)?,
+        rig: c.correction.rig,
         warnings: c
             .correction
             .warnings

@@ -426,6 +426,11 @@ impl Engine {
                 self.metrics.range_bias(b);
             }
         }
+        // A Correct's depth comes from the caller's own rig too: its
+        // estimate is as much the rig's as an Estimate's.
+        if let Some(r) = &measured.rig {
+            self.metrics.rig(r);
+        }
         timings.gdc_ms = ms(measured.gdc);
         timings.total_ms = ms(t_start.elapsed());
         warnings.extend(measured.warnings);
@@ -437,6 +442,7 @@ impl Engine {
             left,
             stats: measured.stats,
             diagnostics: measured.diagnostics,
+            rig: measured.rig,
             warnings,
             timings,
             outputs: job.options.outputs.clone(),

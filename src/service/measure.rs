@@ -8,6 +8,7 @@ use super::holdout;
 use super::options::Options;
 use super::outcome::Statistics;
 use crate::camera::Calibration;
+use crate::correction::rig::{self, RigEstimate, RigSettings};
 use crate::correction::{self, OnGdcError, Samples, Warning};
 use crate::depth::DepthMap;
 use crate::error::Result;
@@ -20,6 +21,8 @@ pub struct Measured {
     pub corrected: Option<DepthMap>,
     pub stats: Statistics,
     pub diagnostics: Option<Diagnostics>,
+    /// The rig estimate from the landmarks, whether or not GDC ran.
+    pub rig: Option<RigEstimate>,
     pub warnings: Vec<String>,
     pub gdc: Duration,
 }
@@ -88,6 +91,10 @@ pub fn correct_and_measure(
     };
     let c = correction::correct_frame(frame, &options.gdc_options, OnGdcError::KeepStereo, stop)?;
     warnings.extend(c.warnings.iter().cloned());
+    let rig = c.rig.or_else(|| {
+        let l = landmarks.filter(|_| !run_gdc)?;
+        rig::estimate(depth, l, calib.fb(), disparity_std, &RigSettings::default())
+    });
     let corrected = c.corrected.as_ref();
     if let Some((keep, held)) = &split {
         if options.holdout_fraction > 0.0 && held.count_valid() > 0 {
@@ -106,6 +113,7 @@ pub fn correct_and_measure(
         warnings: warnings.iter().map(|w| w.to_string()).collect(),
         gdc: c.elapsed,
         diagnostics: c.diagnostics,
+        rig,
         corrected: c.corrected,
     })
 }

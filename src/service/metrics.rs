@@ -7,6 +7,7 @@ use std::sync::Mutex;
 use metrics::{Counter, Gauge, Histogram, Key, Label, Level, Metadata, Recorder};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusRecorder};
 
+use crate::correction::rig::RigEstimate;
 use crate::stats::RangeStats;
 
 const META: Metadata<'static> = Metadata::new("plpp", Level::INFO, Some("plpp::service"));
@@ -18,6 +19,8 @@ const BIAS_EWMA_ALPHA: f64 = 0.05;
 pub struct Metrics {
     recorder: PrometheusRecorder,
     bias_ewma: Mutex<Vec<Option<f64>>>,
+    /// Moving averages of the rig estimate: (offset px, fb scale).
+    rig_ewma: Mutex<Option<(f64, f64)>>,
 }
 
 impl Default for Metrics {
@@ -46,6 +49,7 @@ impl Metrics {
         Metrics {
             recorder,
             bias_ewma: Mutex::new(Vec::new()),
+            rig_ewma: Mutex::new(None),
         }
     }
 
@@ -237,6 +241,29 @@ impl Metrics {
             self.gauge("plpp_stereo_lidar_bias_ewma_metres", &[("range", range)])
                 .set(next);
         }
+    }
+
+    /// The rig estimate of the last request and its moving average (the
+    /// bias averages' weight): `plpp_rig_disparity_offset_px`,
+    /// `plpp_rig_fb_scale`, each also `_ewma`, and the last offset's
+    /// uncertainty `plpp_rig_disparity_offset_sigma_px`.
+    pub fn rig(&self, r: &RigEstimate) {
+        let mut ewma = self.rig_ewma.lock().unwrap_or_else(|p| p.into_inner());
+        let (o, s) = match *ewma {
+            None => (r.offset_px, r.fb_scale),
+            Some((o, s)) => (
+                o + BIAS_EWMA_ALPHA * (r.offset_px - o),
+                s + BIAS_EWMA_ALPHA * (r.fb_scale - s),
+            ),
+        };
+        *ewma = Some((o, s));
+        self.gauge("plpp_rig_disparity_offset_px", &[])
+            .set(r.offset_px);
+        self.gauge("plpp_rig_disparity_offset_sigma_px", &[])
+            .set(r.offset_sigma_px);
+        self.gauge("plpp_rig_fb_scale", &[]).set(r.fb_scale);
+        self.gauge("plpp_rig_disparity_offset_px_ewma", &[]).set(o);
+        self.gauge("plpp_rig_fb_scale_ewma", &[]).set(s);
     }
 
     /// Prometheus text exposition.

@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use super::options::OutputOptions;
 use crate::camera::Calibration;
+use crate::correction::rig::RigEstimate;
 use crate::depth::DepthMap;
 use crate::gdc::Diagnostics;
 use crate::rgb::RgbImage;
@@ -66,6 +67,9 @@ pub struct Outcome {
     pub left: Option<Arc<RgbImage>>,
     pub stats: Statistics,
     pub diagnostics: Option<Diagnostics>,
+    /// The rig's disparity offset and focal-baseline scale from the
+    /// landmarks (`correction::rig`).
+    pub rig: Option<RigEstimate>,
     pub warnings: Vec<String>,
     pub timings: Timings,
     /// What the caller asked to get back (the job's output options).

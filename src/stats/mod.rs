@@ -9,9 +9,10 @@ use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
 mod moments;
+pub(crate) use moments::median_in_place;
 mod two_pass;
 
-use moments::{median_in_place, Moments};
+use moments::Moments;
 pub use two_pass::TwoPassStats;
 
 /// The default bin edges, 0 to 80 m in 10 m steps.
