@@ -246,12 +246,9 @@ async fn model_info_and_health() {
         (512, 256, 3)
     );
     assert_eq!(i.max_message_bytes, 64 << 20);
-    let channel = tonic::transport::Channel::from_shared(format!("http://{}", s.grpc_addr))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let mut health = tonic_health::pb::health_client::HealthClient::new(
+        support::grpc_channel(s.grpc_addr).await,
+    );
     let mut status = 0;
     for _ in 0..100 {
         status = health

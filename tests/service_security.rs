@@ -9,13 +9,13 @@
 
 mod support;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use plpp::api::client::{ClientSettings, Connector};
 use plpp::api::proto as pb;
 use plpp::stereo::fake::FakeSettings;
 use support::*;
-use tonic::transport::{Certificate, Channel, ClientTlsConfig};
 
 const TOKEN: &str = "s3cr3t-token-0123456789";
 
@@ -57,14 +57,16 @@ fn https_client(ca_pem: &str) -> reqwest::Client {
         .unwrap()
 }
 
-async fn tls_channel(port: u16, ca_pem: &str) -> Channel {
-    Channel::from_shared(format!("https://localhost:{port}"))
-        .unwrap()
-        .tls_config(ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca_pem)))
-        .unwrap()
-        .connect()
-        .await
-        .expect("TLS connect")
+/// A gRPC client over TLS to `localhost:port`, trusting the CA in `ca`.
+async fn tls_client(port: u16, ca: &Path) -> plpp::api::client::Client {
+    Connector::new(ClientSettings {
+        tls_ca: Some(ca.to_path_buf()),
+        ..Default::default()
+    })
+    .unwrap()
+    .connect(&format!("https://localhost:{port}"))
+    .await
+    .expect("TLS connect")
 }
 
 #[tokio::test]
@@ -102,8 +104,7 @@ async fn both_listeners_serve_over_tls_and_refuse_plain_text() {
     assert!(untrusting.is_err());
 
     // gRPC over TLS (ALPN h2)
-    let ch = tls_channel(server.grpc_addr.port(), &s.cert_pem).await;
-    let mut client = pb::plpp_client::PlppClient::new(ch).max_decoding_message_size(64 << 20);
+    let mut client = tls_client(server.grpc_addr.port(), &s.cert).await;
     let info = client
         .get_model_info(pb::GetModelInfoRequest {})
         .await
@@ -117,7 +118,8 @@ async fn both_listeners_serve_over_tls_and_refuse_plain_text() {
         .into_inner();
     assert!(out.timings.is_some());
     // a plain-text gRPC client cannot talk to it
-    let plain = pb::plpp_client::PlppClient::connect(format!("http://{}", server.grpc_addr))
+    let plain = Connector::plain()
+        .connect(&server.grpc_addr.to_string())
         .await
         .map(|mut c| async move { c.get_model_info(pb::GetModelInfoRequest {}).await });
     match plain {
@@ -194,20 +196,24 @@ async fn requests_need_the_token_and_health_stays_open() {
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::Unauthenticated);
     assert!(e.message().contains("missing"), "{}", e.message());
-    let mut req = tonic::Request::new(estimate_request(&f, true));
-    req.metadata_mut()
-        .insert("authorization", format!("Bearer {TOKEN}").parse().unwrap());
-    assert!(client.estimate(req).await.is_ok());
-    let ch = Channel::from_shared(format!("http://{}", server.grpc_addr))
-        .unwrap()
-        .connect()
+    let mut with_token = Connector::new(ClientSettings {
+        token: Some(TOKEN.into()),
+        ..Default::default()
+    })
+    .unwrap()
+    .connect(&server.grpc_addr.to_string())
+    .await
+    .unwrap();
+    assert!(with_token
+        .estimate(estimate_request(&f, true))
         .await
-        .unwrap();
-    let health = tonic_health::pb::health_client::HealthClient::new(ch)
-        .check(tonic_health::pb::HealthCheckRequest {
-            service: String::new(),
-        })
-        .await;
+        .is_ok());
+    let health =
+        tonic_health::pb::health_client::HealthClient::new(grpc_channel(server.grpc_addr).await)
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: String::new(),
+            })
+            .await;
     assert!(health.is_ok(), "{health:?}");
     server.shutdown();
     server.wait().await.unwrap();
@@ -279,8 +285,8 @@ async fn a_renewed_certificate_serves_new_connections_without_a_restart() {
         !ok(s.cert_pem.clone()).await,
         "the old certificate is no longer served"
     );
-    let ch = tls_channel(server.grpc_addr.port(), &new_pem).await;
-    let mut client = pb::plpp_client::PlppClient::new(ch);
+    // the certificate file now holds the renewed certificate
+    let mut client = tls_client(server.grpc_addr.port(), &s.cert).await;
     assert!(client
         .get_model_info(pb::GetModelInfoRequest {})
         .await
@@ -347,11 +353,14 @@ async fn the_relabelers_remote_engine_connects_with_a_ca_and_a_token() {
         in_flight_per_server: 1,
         deadline: std::time::Duration::from_secs(20),
         max_backoff: std::time::Duration::from_secs(1),
-        tls_ca: ca,
-        token: token.map(str::to_string),
+        client: plpp::api::client::ClientSettings {
+            tls_ca: ca,
+            token: token.map(str::to_string),
+            ..Default::default()
+        },
     };
     // the server's own token file serves the client: its first token
-    let first = plpp::relabel::remote::read_token_file(&s.tokens).unwrap();
+    let first = plpp::api::client::read_token_file(&s.tokens).unwrap();
     assert_eq!(first, "old-token-abcdefghijklmnop");
     let ok = settings(Some(s.cert.clone()), Some(first.as_str()));
     let no_token = settings(Some(s.cert.clone()), None);

@@ -8,23 +8,17 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use super::{Ctx, Notes, Outcome};
-use plpp::api::proto as pb;
+use plpp::api::client::Connector;
 
 /// Calls per wave (the default model queue holds 32).
 const WAVE: usize = 48;
 
 pub(crate) async fn run(ctx: &Ctx) -> Outcome {
     let mut notes = Notes::new();
-    let ch = match tonic::transport::Endpoint::from_shared(format!("http://{}", ctx.grpc)) {
-        Ok(e) => match e.connect().await {
-            Ok(ch) => ch,
-            Err(e) => return Outcome::failed(notes, format!("connect: {e}")),
-        },
+    let client = match Connector::plain().connect(&ctx.grpc.to_string()).await {
+        Ok(c) => c,
         Err(e) => return Outcome::failed(notes, e.to_string()),
     };
-    let client = pb::plpp_client::PlppClient::new(ch)
-        .max_decoding_message_size(64 << 20)
-        .max_encoding_message_size(64 << 20);
     let mut answers: BTreeMap<String, usize> = BTreeMap::new();
     let mut waves = 0usize;
     while Instant::now() < ctx.until {

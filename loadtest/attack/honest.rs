@@ -8,6 +8,7 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use plpp::api::client::{ClientSettings, Connector};
 use plpp::api::proto as pb;
 use serde::Serialize;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -67,15 +68,22 @@ pub(crate) async fn http_text(
     .map_err(|_| format!("no answer within {:.0} s", limit.as_secs_f64()))?
 }
 
+/// Channels that give up after `limit` (connecting, and each call).
+fn connector(limit: Duration) -> Connector {
+    Connector::new(ClientSettings {
+        connect_timeout: Some(limit),
+        timeout: Some(limit),
+        ..ClientSettings::default()
+    })
+    .expect("no CA file or token to read")
+}
+
 /// A gRPC channel on a new connection.
 async fn channel(addr: SocketAddr, limit: Duration) -> Result<tonic::transport::Channel, String> {
-    tonic::transport::Endpoint::from_shared(format!("http://{addr}"))
-        .map_err(|e| e.to_string())?
-        .connect_timeout(limit)
-        .timeout(limit)
-        .connect()
+    connector(limit)
+        .channel(&addr.to_string())
         .await
-        .map_err(|e| format!("connect: {e}"))
+        .map_err(|e| e.to_string())
 }
 
 /// A gRPC health check of `service` ("" for the server as a whole) over a
@@ -246,9 +254,7 @@ async fn request(h: Honest, req: &pb::EstimateRequest) -> (String, f64, bool, Op
     let code = match h.port {
         Port::Grpc => match channel(h.grpc, h.limit).await {
             Ok(ch) => {
-                let mut c = pb::plpp_client::PlppClient::new(ch)
-                    .max_decoding_message_size(64 << 20)
-                    .max_encoding_message_size(64 << 20);
+                let mut c = connector(h.limit).client(ch);
                 let mut r = tonic::Request::new(req.clone());
                 r.set_timeout(h.limit);
                 match c.estimate(r).await {

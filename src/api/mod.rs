@@ -7,6 +7,7 @@
 pub mod artefact;
 pub mod auth;
 pub mod call;
+pub mod client;
 pub mod connections;
 pub mod discard;
 pub mod error;

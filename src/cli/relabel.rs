@@ -8,6 +8,7 @@ use std::time::Duration;
 use clap::CommandFactory;
 use tracing::info;
 
+use plpp::api::client::{read_token_file, ClientSettings};
 use plpp::relabel::frames::Selection;
 use plpp::relabel::progress::ProgressSettings;
 use plpp::relabel::pseudo_lidar::CloudSettings;
@@ -232,12 +233,15 @@ pub(super) fn run(a: Args) -> anyhow::Result<ExitCode> {
                 in_flight_per_server: a.server_in_flight,
                 deadline: Duration::from_secs_f64(a.frame_deadline_s),
                 max_backoff: Duration::from_secs(10),
-                tls_ca: a.server_ca.clone(),
-                token: a
-                    .server_token_file
-                    .as_deref()
-                    .map(plpp::relabel::remote::read_token_file)
-                    .transpose()?,
+                client: ClientSettings {
+                    tls_ca: a.server_ca.clone(),
+                    token: a
+                        .server_token_file
+                        .as_deref()
+                        .map(read_token_file)
+                        .transpose()?,
+                    ..ClientSettings::default()
+                },
             })?;
             plpp::relabel::run(&s, ModelStage::Remote(&remote))?
         }

@@ -21,8 +21,6 @@ use std::time::{Duration, Instant};
 
 use futures_util::StreamExt;
 use tokio::sync::Semaphore;
-use tonic::metadata::AsciiMetadataValue;
-use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::Code;
 use tracing::{debug, info};
 
@@ -31,36 +29,31 @@ use super::failures::{FrameFailure, Stage};
 use super::inputs::Loaded;
 use super::manifest::ModelUsed;
 use super::timings::{ms_since, FrameTimings};
+use crate::api::client::{error_chain, Client, ClientSettings, Connector};
 use crate::api::proto as pb;
-use crate::api::proto::plpp_client::PlppClient;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-
-/// Largest message either way (a raw stereo pair is about 3 MB).
-const MAX_MESSAGE: usize = 64 << 20;
 
 /// How the remote engine calls its servers.
 #[derive(Clone, Debug)]
 pub struct RemoteSettings {
-    /// `host:port` (or `http://host:port`) of each server.
+    /// `host:port` (or `http://host:port`, `https://host:port`) of each
+    /// server.
     pub servers: Vec<String>,
     pub in_flight_per_server: usize,
     /// Per frame, from its first call to its answer.
     pub deadline: Duration,
     pub max_backoff: Duration,
-    /// CA certificate (PEM) that `https://` servers' certificates chain to.
-    pub tls_ca: Option<std::path::PathBuf>,
-    /// Bearer token sent with every call.
-    pub token: Option<String>,
+    /// TLS trust, the bearer token and the message limit of every call.
+    pub client: ClientSettings,
 }
 
 /// The shared state of the calls.
 struct Calls {
-    clients: Vec<PlppClient<Channel>>,
+    clients: Vec<Client>,
     slots: Vec<Arc<Semaphore>>,
     next: AtomicUsize,
     settings: RemoteSettings,
-    authorization: Option<AsciiMetadataValue>,
 }
 
 /// Connected servers and the runtime their calls run on.
@@ -68,57 +61,6 @@ pub struct Remote {
     runtime: tokio::runtime::Runtime,
     calls: Arc<Calls>,
     model: ModelUsed,
-}
-
-fn endpoint(addr: &str) -> Result<Endpoint> {
-    let uri = if addr.contains("://") {
-        addr.to_string()
-    } else {
-        format!("http://{addr}")
-    };
-    Endpoint::from_shared(uri).map_err(|e| Error::invalid("server", format!("{addr:?}: {e}")))
-}
-
-/// The endpoint of `addr`, over TLS when it is `https://`: trusting `ca`,
-/// or without one the system's CA certificates.
-fn secured_endpoint(addr: &str, ca: Option<&[u8]>) -> Result<Endpoint> {
-    let e = endpoint(addr)?;
-    if !addr.starts_with("https://") {
-        return Ok(e);
-    }
-    let tls = match ca {
-        Some(ca) => ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca)),
-        None => ClientTlsConfig::new().with_native_roots(),
-    };
-    e.tls_config(tls)
-        .map_err(|e| Error::invalid("server-ca", format!("{addr}: {e}")))
-}
-
-/// The token a client sends, from a token file in the server's format (one
-/// token a line, `#` comments, validated as the server validates it): the
-/// first one, so that a client and a server can read the same file.
-pub fn read_token_file(path: &std::path::Path) -> Result<String> {
-    let first = crate::api::auth::read_tokens(path)?.swap_remove(0);
-    // read_tokens admits printable ASCII only, so this never replaces bytes
-    Ok(String::from_utf8_lossy(&first).into_owned())
-}
-
-/// `authorization: Bearer <token>`, checked once.
-fn authorization(token: Option<&str>) -> Result<Option<AsciiMetadataValue>> {
-    token
-        .map(|t| {
-            format!("Bearer {}", t.trim()).parse().map_err(|_| {
-                Error::invalid("server-token-file", "the token is not printable ASCII")
-            })
-        })
-        .transpose()
-}
-
-/// Adds the bearer token, when there is one, to a call.
-fn authorize<T>(call: &mut tonic::Request<T>, authorization: Option<&AsciiMetadataValue>) {
-    if let Some(v) = authorization {
-        call.metadata_mut().insert("authorization", v.clone());
-    }
 }
 
 impl Remote {
@@ -140,35 +82,20 @@ impl Remote {
             .enable_all()
             .build()
             .map_err(|e| Error::Internal(format!("cannot start the gRPC runtime: {e}")))?;
-        let ca = settings
-            .tls_ca
-            .as_ref()
-            .map(|p| std::fs::read(p).map_err(|e| Error::io(p, e)))
-            .transpose()?;
-        let authorization = authorization(settings.token.as_deref())?;
+        let connector = Connector::new(settings.client.clone())?;
         let clients = {
             let _g = runtime.enter();
             settings
                 .servers
                 .iter()
-                .map(|a| {
-                    Ok(
-                        PlppClient::new(secured_endpoint(a, ca.as_deref())?.connect_lazy())
-                            .max_decoding_message_size(MAX_MESSAGE)
-                            .max_encoding_message_size(MAX_MESSAGE),
-                    )
-                })
+                .map(|a| connector.connect_lazy(a))
                 .collect::<Result<Vec<_>>>()?
         };
         let model = runtime
-            .block_on(model_info(
-                &clients,
-                &settings.servers,
-                authorization.as_ref(),
-            ))
+            .block_on(model_info(&clients, &settings.servers))
             .map_err(|e| match e {
                 Error::Model(m)
-                    if ca.is_none()
+                    if !connector.has_ca()
                         && settings.servers.iter().any(|a| a.starts_with("https://")) =>
                 {
                     Error::Model(format!(
@@ -195,7 +122,6 @@ impl Remote {
                 slots,
                 next: AtomicUsize::new(0),
                 settings,
-                authorization,
             }),
             model,
         })
@@ -260,16 +186,11 @@ impl Remote {
     }
 }
 
-async fn model_info(
-    clients: &[PlppClient<Channel>],
-    addrs: &[String],
-    authorization: Option<&AsciiMetadataValue>,
-) -> Result<ModelUsed> {
+async fn model_info(clients: &[Client], addrs: &[String]) -> Result<ModelUsed> {
     let mut errors = Vec::new();
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
         req.set_timeout(Duration::from_secs(10));
-        authorize(&mut req, authorization);
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
@@ -290,20 +211,9 @@ async fn model_info(
     )))
 }
 
-/// A status's message and the errors under it (a transport error's
-/// message alone says little: the TLS or connection error is its source).
+/// A status's message and the errors under it.
 fn with_sources(s: &tonic::Status) -> String {
-    let mut out = s.message().to_string();
-    let mut source = std::error::Error::source(s);
-    while let Some(e) = source {
-        let text = e.to_string();
-        if !out.contains(&text) {
-            out.push_str(": ");
-            out.push_str(&text);
-        }
-        source = e.source();
-    }
-    out
+    error_chain(s.message(), std::error::Error::source(s))
 }
 
 /// The server's `retry-after` (seconds), if it sent one.
@@ -406,7 +316,6 @@ impl Calls {
             };
             let mut call = tonic::Request::new(req.clone());
             call.set_timeout(left);
-            authorize(&mut call, self.authorization.as_ref());
             let status = match self.clients[k].clone().estimate(call).await {
                 Ok(r) => {
                     break depth_of(r.into_inner(), l.left.width, l.left.height).map_err(fail)?
@@ -490,8 +399,5 @@ mod tests {
         s.metadata_mut()
             .insert("retry-after", "soon".parse().unwrap());
         assert_eq!(retry_after(&s), None);
-        assert!(endpoint("127.0.0.1:50051").is_ok());
-        assert!(endpoint("http://[::1]:50051").is_ok());
-        assert!(endpoint("bad host:1").is_err());
     }
 }

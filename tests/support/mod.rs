@@ -293,15 +293,18 @@ pub(crate) async fn wait_metric(
     }
 }
 
+/// A gRPC channel to `addr` over a new plain-text connection.
+pub(crate) async fn grpc_channel(addr: std::net::SocketAddr) -> tonic::transport::Channel {
+    plpp::api::client::Connector::plain()
+        .channel(&addr.to_string())
+        .await
+        .unwrap()
+}
+
 /// The gRPC health status of `service` ("" for the whole server), asked
 /// over a new connection.
 pub(crate) async fn grpc_health(addr: std::net::SocketAddr, service: &str) -> i32 {
-    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
-        .unwrap()
-        .connect()
-        .await
-        .unwrap();
-    tonic_health::pb::health_client::HealthClient::new(channel)
+    tonic_health::pb::health_client::HealthClient::new(grpc_channel(addr).await)
         .check(tonic_health::pb::HealthCheckRequest {
             service: service.into(),
         })
@@ -318,14 +321,13 @@ pub(crate) fn assert_error(body: &serde_json::Value, code: &str, text: &str) {
     assert!(message.contains(text), "{body}");
 }
 
-pub(crate) async fn grpc_client(
-    addr: std::net::SocketAddr,
-) -> plpp::api::proto::plpp_client::PlppClient<tonic::transport::Channel> {
-    plpp::api::proto::plpp_client::PlppClient::connect(format!("http://{addr}"))
+/// A Plpp client on a new plain-text connection, without a token, with
+/// the default message limits.
+pub(crate) async fn grpc_client(addr: std::net::SocketAddr) -> plpp::api::client::Client {
+    plpp::api::client::Connector::plain()
+        .connect(&addr.to_string())
         .await
         .unwrap()
-        .max_decoding_message_size(64 << 20)
-        .max_encoding_message_size(64 << 20)
 }
 
 /// The Estimate request for a frame, optionally with its scan as LiDAR.
