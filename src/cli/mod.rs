@@ -35,7 +35,9 @@ pub(crate) enum Command {
     Correct(correct::Args),
     /// The GDC evaluation protocol over a KITTI folder and depth maps.
     EvalGdc(eval_gdc::Args),
-    /// A PNG of a run: left image, depth before and after GDC, error bars.
+    /// A PNG of a run: left image, depth before and after GDC (keyed in
+    /// metres), error bars; with --lidar and --calib also the signed error
+    /// at the scan's pixels and a bird's-eye view with the landmark beams.
     Picture(picture::Args),
     /// Write a synthetic KITTI-layout frame with known depth.
     Sample(sample::Args),

@@ -1,6 +1,10 @@
 use std::path::PathBuf;
 
+use plpp::correction::landmarks::{landmarks, project};
 use plpp::depth::DepthMap;
+use plpp::kitti::{read_object_calib, read_scan};
+use plpp::lidar::BeamFilter;
+use plpp::picture::{Lidar, Scene};
 use plpp::rgb::RgbImage;
 use plpp::stats::RangeStats;
 
@@ -19,6 +23,17 @@ pub(crate) struct Args {
     /// give the error bars.
     #[arg(long)]
     pub report: PathBuf,
+    /// The frame's full LiDAR scan (.bin): the reference of the error
+    /// panels and, through --beams, the landmarks of the bird's-eye view.
+    #[arg(long, requires = "calib")]
+    pub lidar: Option<PathBuf>,
+    /// The frame's calibration (KITTI object format).
+    #[arg(long, requires = "lidar")]
+    pub calib: Option<PathBuf>,
+    /// The landmarks GDC used, simulated from the scan as `plpp correct
+    /// --beams` does: `4`, `2` or intervals; `all` for the whole scan.
+    #[arg(long, default_value = "4")]
+    pub beams: String,
     /// Output PNG.
     #[arg(long)]
     pub out: PathBuf,
@@ -38,7 +53,47 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
             )
         })
     };
-    let img = plpp::picture::render(&left, &before, &after, &table("before")?, &table("after")?)?;
+    let (stats_before, stats_after) = (table("before")?, table("after")?);
+    let size = (left.width, left.height);
+    let lidar = match (&a.lidar, &a.calib) {
+        (Some(scan), Some(calib)) => {
+            let calib = read_object_calib(calib)?;
+            let scan = read_scan(scan)?;
+            let (beams, name) = match a.beams.as_str() {
+                "all" => (None, "LiDAR scan".to_string()),
+                b => {
+                    let filter: BeamFilter = b
+                        .parse()
+                        .map_err(|e| anyhow::anyhow!("--beams {b}: {e}"))?;
+                    let name = match b {
+                        "4" | "2" => format!("{b} LiDAR beams"),
+                        _ => "LiDAR beams".to_string(),
+                    };
+                    (Some(filter), name)
+                }
+            };
+            let marks = landmarks(&scan, beams.as_ref(), &calib, size);
+            let reference = project(&scan, &calib, size);
+            Some((calib, reference, marks, name))
+        }
+        _ => None,
+    };
+    let scene = Scene {
+        left: &left,
+        before: &before,
+        after: &after,
+        stats_before: &stats_before,
+        stats_after: &stats_after,
+        lidar: lidar
+            .as_ref()
+            .map(|(calib, reference, landmarks, name)| Lidar {
+                calib,
+                reference,
+                landmarks,
+                name,
+            }),
+    };
+    let img = plpp::picture::render(&scene)?;
     img.save(&a.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
     println!("picture -> {}", a.out.display());

@@ -1,166 +1,183 @@
-//! A picture of a run a person can look at: the left image, the depth
-//! before and after GDC (colour by log depth from 3 to 80 m: near is warm),
-//! and bars of the median absolute error (m) per 10 m range before (orange)
-//! and after (blue), with their values.
+//! A picture of a run that a person can read without the docs: every panel
+//! titled, the depth panels with a colour key in metres (log depth from 3
+//! to 80 m: near is warm), and, given the LiDAR, the signed error of the
+//! depth before and after GDC at the full scan's evaluated pixels (with its
+//! key), the per-range median error bars (legend and pixel counts), and a
+//! bird's-eye view of the cloud before and after GDC with the landmark
+//! beams over it.
 
+mod bars;
+mod bev;
+mod canvas;
 mod font;
+mod maps;
+mod scale;
 
+use canvas::{Canvas, INK};
+
+use crate::camera::Calibration;
+use crate::correction::evaluation::evaluation_mask;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::rgb::RgbImage;
 use crate::stats::RangeStats;
 
-/// A rainbow from dark blue (far) through green and yellow to red (near),
-/// for `t` in [0, 1].
-fn colour(t: f32) -> [u8; 3] {
-    let t = t.clamp(0.0, 1.0);
-    let stops: [[f32; 3]; 5] = [
-        [0.19, 0.07, 0.23],
-        [0.16, 0.55, 0.95],
-        [0.30, 0.90, 0.40],
-        [0.98, 0.75, 0.15],
-        [0.80, 0.10, 0.05],
-    ];
-    let x = t * (stops.len() - 1) as f32;
-    let i = (x.floor() as usize).min(stops.len() - 2);
-    let f = x - i as f32;
-    let c = |k: usize| ((stops[i][k] * (1.0 - f) + stops[i + 1][k] * f) * 255.0) as u8;
-    [c(0), c(1), c(2)]
+/// The LiDAR of a frame, for the error panels and the bird's-eye view.
+#[derive(Clone, Copy, Debug)]
+pub struct Lidar<'a> {
+    pub calib: &'a Calibration,
+    /// The full scan's depth in the image: what the errors are against.
+    pub reference: &'a DepthMap,
+    /// The landmarks GDC corrected with (sparse depth in the image).
+    pub landmarks: &'a DepthMap,
+    /// What the landmarks are, for the titles (e.g. "4 LiDAR beams").
+    pub name: &'a str,
 }
 
-/// Depth as colour: log depth between 3 m (warm) and 80 m; no depth black.
-fn depth_image(d: &DepthMap) -> image::RgbImage {
-    let (near, far) = (3.0f32.ln(), 80.0f32.ln());
-    image::RgbImage::from_fn(d.width as u32, d.height as u32, |u, v| {
-        let z = d.get(u as usize, v as usize);
-        if DepthMap::valid(z) {
-            image::Rgb(colour((far - z.ln()) / (far - near)))
-        } else {
-            image::Rgb([0, 0, 0])
-        }
-    })
+/// What the picture shows; every map the left image's size.
+#[derive(Clone, Copy, Debug)]
+pub struct Scene<'a> {
+    pub left: &'a RgbImage,
+    pub before: &'a DepthMap,
+    pub after: &'a DepthMap,
+    /// Per-range statistics before and after GDC (the bars).
+    pub stats_before: &'a RangeStats,
+    pub stats_after: &'a RangeStats,
+    /// Without it, no error panels and no bird's-eye view.
+    pub lidar: Option<Lidar<'a>>,
 }
 
-const BEFORE: [u8; 3] = [230, 140, 40];
-const AFTER: [u8; 3] = [40, 120, 220];
-const INK: [u8; 3] = [30, 30, 30];
+/// Pixels between a panel and its key, and between parts.
+const GAP: usize = 6;
 
-/// Bars of the per-range median error, before (orange) and after (blue).
-fn chart(width: usize, before: &RangeStats, after: &RangeStats) -> image::RgbImage {
-    let height = 320usize;
-    let mut img = image::RgbImage::from_pixel(width as u32, height as u32, image::Rgb([250; 3]));
-    let bins = before.bins.len().min(after.bins.len());
-    let top = before
-        .bins
-        .iter()
-        .chain(&after.bins)
-        .filter_map(|b| b.median)
-        .fold(0.0f64, f64::max)
-        .max(1e-6);
-    let (base, plot_h) = (height - 40, height - 90);
-    let slot = width / bins.max(1);
-    let bar = slot / 3;
-    let mut fill = |x0: usize, w: usize, h: usize, rgb: [u8; 3]| {
-        for x in x0..(x0 + w).min(width) {
-            for y in base.saturating_sub(h)..base {
-                img.put_pixel(x as u32, y as u32, image::Rgb(rgb));
-            }
-        }
-    };
-    let mut labels = Vec::new();
-    for i in 0..bins {
-        let x = i * slot + slot / 6;
-        for (k, (stats, rgb)) in [(before, BEFORE), (after, AFTER)].into_iter().enumerate() {
-            if let Some(m) = stats.bins[i].median {
-                let h = (m / top * plot_h as f64) as usize;
-                fill(x + k * bar, bar - 2, h, rgb);
-                labels.push((x + k * bar, base - h - 14, format!("{m:.2}"), rgb));
-            }
-        }
-        let b = &before.bins[i];
-        labels.push((
-            i * slot + slot / 3,
-            base + 12,
-            format!("{}-{}", b.lo, b.hi),
-            INK,
+fn check_size(field: &str, d: &DepthMap, (w, h): (usize, usize)) -> Result<()> {
+    if (d.width, d.height) != (w, h) {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "{}x{}: the maps must be the image's size, {w}x{h}",
+                d.width, d.height
+            ),
         ));
     }
-    for x in 0..width {
-        img.put_pixel(x as u32, base as u32, image::Rgb(INK));
-    }
-    for (x, y, text, rgb) in labels {
-        let w = font::width(&text, 2);
-        font::draw(&mut img, x.saturating_sub(w / 4), y, &text, 2, rgb);
+    Ok(())
+}
+
+/// A titled panel with a key (or blank room for one) at its right.
+fn panel(width: usize, title: &str, body: Canvas, key: Option<Canvas>) -> Canvas {
+    let key = key.unwrap_or_else(|| canvas::blank(scale::KEY_WIDTH, 1));
+    canvas::stack(
+        width,
+        0,
+        &[canvas::title_strip(width, title), canvas::row(GAP, &[body, key])],
+    )
+}
+
+/// The legend of the bird's-eye views.
+fn bev_legend(width: usize, name: &str) -> Canvas {
+    let mut img = canvas::blank(width, canvas::STRIP);
+    let y = (canvas::STRIP - font::height(canvas::LABEL)) / 2;
+    let mut x = 4;
+    for (rgb, label) in [
+        ([90, 90, 90], "pseudo-LiDAR points (darker: denser)".to_string()),
+        (bev::LANDMARK, format!("the {name} GDC corrects with")),
+    ] {
+        canvas::fill(&mut img, x, y, 16, font::height(canvas::LABEL), rgb);
+        canvas::text(&mut img, x + 22, y, &label, canvas::LABEL, INK);
+        x += 22 + font::width(&label, canvas::LABEL) + 30;
     }
     img
 }
 
-/// The picture: left image, depth before, depth after, error bars, stacked.
-pub fn render(
-    left: &RgbImage,
-    before: &DepthMap,
-    after: &DepthMap,
-    stats_before: &RangeStats,
-    stats_after: &RangeStats,
-) -> Result<image::RgbImage> {
-    let (w, h) = (left.width, left.height);
-    if (before.width, before.height) != (w, h) || (after.width, after.height) != (w, h) {
-        return Err(Error::invalid(
-            "depth",
-            format!("the depth maps must be the image's size, {w}x{h}"),
-        ));
+/// A part of the picture: what it shows, and its pixels.
+pub(super) type Part = (&'static str, Canvas);
+
+/// The picture's parts, top to bottom: a header, the left image, the depth
+/// before and after GDC, (with the LiDAR) the error before and after, the
+/// error bars, (with the LiDAR) the bird's-eye views and their legend.
+fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
+    let size = (s.left.width, s.left.height);
+    check_size("depth", s.before, size)?;
+    check_size("corrected", s.after, size)?;
+    if let Some(l) = &s.lidar {
+        check_size("lidar", l.reference, size)?;
+        check_size("landmarks", l.landmarks, size)?;
     }
-    let left = image::RgbImage::from_raw(w as u32, h as u32, left.data.clone())
+    let left = Canvas::from_raw(size.0 as u32, size.1 as u32, s.left.data.clone())
         .ok_or_else(|| Error::invalid("image", "data does not fill width x height x 3"))?;
-    let bars = chart(w, stats_before, stats_after);
-    let gap = 6usize;
-    let total = 3 * (h + gap) + bars.height() as usize;
-    let mut out = image::RgbImage::from_pixel(w as u32, total as u32, image::Rgb([250; 3]));
-    for (i, part) in [left, depth_image(before), depth_image(after)]
-        .iter()
-        .enumerate()
-    {
-        image::imageops::replace(&mut out, part, 0, (i * (h + gap)) as i64);
+    let width = size.0 + GAP + scale::KEY_WIDTH;
+    let h = size.1;
+    let landmarks = s.lidar.map_or("LiDAR", |l| l.name);
+    let mut parts = vec![
+        ("header", header(width, landmarks)),
+        ("left", panel(width, "left camera image", left, None)),
+        (
+            "depth before",
+            panel(
+                width,
+                "depth before GDC (the stereo model's), m; black: no depth",
+                maps::depth_image(s.before),
+                Some(scale::depth_key(h)),
+            ),
+        ),
+        (
+            "depth after",
+            panel(
+                width,
+                &format!("depth after GDC (corrected with the {landmarks}), m"),
+                maps::depth_image(s.after),
+                Some(scale::depth_key(h)),
+            ),
+        ),
+    ];
+    if let Some(l) = &s.lidar {
+        let mask = evaluation_mask(s.before, Some(l.landmarks), l.reference);
+        for (name, when, d) in [("error before", "before", s.before), ("error after", "after", s.after)] {
+            let title = format!(
+                "error {when} GDC, depth - LiDAR at the scan's other pixels: blue nearer, red farther"
+            );
+            let body = maps::error_image(s.left, d, l.reference, &mask);
+            parts.push((name, panel(width, &title, body, Some(scale::error_key(h)))));
+        }
     }
-    image::imageops::replace(&mut out, &bars, 0, (3 * (h + gap)) as i64);
-    Ok(out)
+    let bars_title = "median absolute depth error per range bin, before and after GDC";
+    parts.push((
+        "bars",
+        canvas::stack(
+            width,
+            0,
+            &[
+                canvas::title_strip(width, bars_title),
+                bars::chart(width, s.stats_before, s.stats_after),
+            ],
+        ),
+    ));
+    if let Some(l) = &s.lidar {
+        parts.push(("bev legend", bev_legend(width, l.name)));
+        for (name, when, d) in [("bev before", "before", s.before), ("bev after", "after", s.after)] {
+            let title = format!("bird's-eye view {when} GDC: forward to the right, left up (m)");
+            let body = bev::view(width, d, l.landmarks, l.calib);
+            parts.push((name, canvas::stack(width, 0, &[canvas::title_strip(width, &title), body])));
+        }
+    }
+    Ok(parts)
+}
+
+/// The picture: [`parts`] stacked.
+pub fn render(s: &Scene<'_>) -> Result<image::RgbImage> {
+    let parts: Vec<Canvas> = parts(s)?.into_iter().map(|(_, c)| c).collect();
+    let width = parts.first().map_or(0, |p| p.width() as usize);
+    Ok(canvas::stack(width, GAP, &parts))
+}
+
+/// The picture's first line.
+fn header(width: usize, landmarks: &str) -> Canvas {
+    let mut img = canvas::blank(width, 40);
+    canvas::fill(&mut img, 0, 38, width, 2, INK);
+    let t = format!("plpp: stereo depth, corrected by GDC with the {landmarks}");
+    canvas::text(&mut img, 4, 8, &t, 3, INK);
+    img
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::stats::{range_stats, DEFAULT_EDGES};
-
-    #[test]
-    fn stacks_image_depths_and_bars_and_refuses_other_sizes() {
-        let left = RgbImage {
-            width: 320,
-            height: 100,
-            data: vec![90; 320 * 100 * 3],
-        };
-        let truth = DepthMap::from_vec(320, 100, vec![25.0; 320 * 100]).unwrap();
-        let before = DepthMap::from_vec(320, 100, vec![27.0; 320 * 100]).unwrap();
-        let after = DepthMap::from_vec(320, 100, vec![25.5; 320 * 100]).unwrap();
-        let sb = range_stats(&before, &truth, None, &DEFAULT_EDGES).unwrap();
-        let sa = range_stats(&after, &truth, None, &DEFAULT_EDGES).unwrap();
-        let img = render(&left, &before, &after, &sb, &sa).unwrap();
-        assert_eq!((img.width(), img.height()), (320, 3 * 106 + 320));
-        // The depth panels are coloured (25 m is neither black nor grey).
-        let p = img.get_pixel(10, 106 + 10).0;
-        assert!(p != [0, 0, 0] && !(p[0] == p[1] && p[1] == p[2]), "{p:?}");
-        // Both bars of the 20-30 m bin are drawn, the "before" one taller.
-        let column_height = |rgb: [u8; 3]| {
-            (0..320u32)
-                .map(|x| {
-                    (0..img.height())
-                        .filter(|&y| img.get_pixel(x, y).0 == rgb)
-                        .count()
-                })
-                .max()
-                .unwrap()
-        };
-        assert!(column_height(BEFORE) > column_height(AFTER) && column_height(AFTER) > 0);
-        let small = DepthMap::zeros(10, 10);
-        assert!(render(&left, &small, &after, &sb, &sa).is_err());
-    }
-}
+mod tests;

@@ -1,0 +1,144 @@
+use super::canvas::PAPER;
+use super::*;
+use crate::camera::tests::object_calib;
+use crate::stats::{range_stats, DEFAULT_EDGES};
+
+const W: usize = 400;
+const H: usize = 120;
+
+fn map(z: impl Fn(usize, usize) -> f32) -> DepthMap {
+    let data = (0..W * H).map(|i| z(i % W, i / W)).collect();
+    DepthMap::from_vec(W, H, data).unwrap()
+}
+
+/// Pixels of `part` (from column `x0` on) equal to `rgb`.
+fn count(part: &Canvas, x0: u32, rgb: [u8; 3]) -> usize {
+    part.enumerate_pixels()
+        .filter(|(x, _, p)| *x >= x0 && p.0 == rgb)
+        .count()
+}
+
+/// Distinct colours of `part` from column `x0` on, greys left out.
+fn colours(part: &Canvas, x0: u32) -> usize {
+    let set: std::collections::HashSet<[u8; 3]> = part
+        .enumerate_pixels()
+        .filter(|(x, _, p)| *x >= x0 && !(p.0[0] == p.0[1] && p.0[1] == p.0[2]))
+        .map(|(_, _, p)| p.0)
+        .collect();
+    set.len()
+}
+
+#[test]
+fn every_part_is_there_titled_keyed_and_drawn() {
+    let left = RgbImage {
+        width: W,
+        height: H,
+        data: vec![90; W * H * 3],
+    };
+    let truth = map(|_, _| 25.0);
+    let before = map(|_, _| 27.0);
+    let after = map(|_, _| 25.5);
+    // A scan: every 4th row; the landmarks: every 20th row.
+    let reference = map(|_, v| if v % 4 == 0 { 25.0 } else { 0.0 });
+    let landmarks = map(|_, v| if v % 20 == 0 { 25.0 } else { 0.0 });
+    let calib = object_calib();
+    let sb = range_stats(&before, &truth, None, &DEFAULT_EDGES).unwrap();
+    let sa = range_stats(&after, &truth, None, &DEFAULT_EDGES).unwrap();
+    let lidar = Lidar {
+        calib: &calib,
+        reference: &reference,
+        landmarks: &landmarks,
+        name: "4 LiDAR beams",
+    };
+    let scene = Scene {
+        left: &left,
+        before: &before,
+        after: &after,
+        stats_before: &sb,
+        stats_after: &sa,
+        lidar: Some(lidar),
+    };
+    let all = parts(&scene).unwrap();
+    let names: Vec<&str> = all.iter().map(|p| p.0).collect();
+    assert_eq!(
+        names,
+        [
+            "header",
+            "left",
+            "depth before",
+            "depth after",
+            "error before",
+            "error after",
+            "bars",
+            "bev legend",
+            "bev before",
+            "bev after"
+        ]
+    );
+    let width = (W + GAP + scale::KEY_WIDTH) as u32;
+    let part = |name: &str| &all.iter().find(|p| p.0 == name).unwrap().1;
+    for (name, p) in &all {
+        assert_eq!(p.width(), width, "{name}");
+        // Not blank: a title or a body drawn on the paper.
+        let drawn = p.pixels().filter(|q| q.0 != PAPER).count();
+        assert!(drawn > 500, "{name}: {drawn} pixels drawn");
+    }
+    let img = render(&scene).unwrap();
+    let height: u32 = all.iter().map(|p| p.1.height()).sum::<u32>() + (GAP * (all.len() - 1)) as u32;
+    assert_eq!((img.width(), img.height()), (width, height));
+
+    let key_x = (W + GAP) as u32;
+    // The depth keys: a rainbow beside each depth panel.
+    for name in ["depth before", "depth after"] {
+        assert!(colours(part(name), key_x) > 50, "{name}");
+    }
+    // The error panels: +2 m before, +0.5 m after, at the scan's pixels
+    // (not its landmark rows), and the signed key beside them.
+    let e = |x: f32| scale::error_colour(x);
+    let eb = part("error before");
+    let ea = part("error after");
+    assert!(count(eb, 0, e(2.0)) > W && count(ea, 0, e(0.5)) > W);
+    assert_eq!(count(eb, 0, e(0.5)), 0);
+    for p in [eb, ea] {
+        assert!(count(p, key_x, e(-scale::ERROR_LIMIT)) > 0);
+        assert!(count(p, key_x, e(scale::ERROR_LIMIT)) > 0);
+    }
+    // The bars: the 20-30 m bin's "before" bar the taller.
+    let column = |rgb: [u8; 3]| {
+        let b = part("bars");
+        (0..b.width())
+            .map(|x| (0..b.height()).filter(|&y| b.get_pixel(x, y).0 == rgb).count())
+            .max()
+            .unwrap()
+    };
+    assert!(column(bars::BEFORE) > column(bars::AFTER) && column(bars::AFTER) > 0);
+    // The bird's-eye views: cloud points and landmarks both drawn.
+    for name in ["bev before", "bev after"] {
+        let p = part(name);
+        assert!(count(p, 0, bev::LANDMARK) > 20, "{name}");
+        let grey = p
+            .pixels()
+            .filter(|q| q.0[0] == q.0[1] && q.0[1] == q.0[2] && q.0[0] < 225 && q.0[0] > 40)
+            .count();
+        assert!(grey > 100, "{name}: {grey}");
+    }
+    assert!(count(part("bev legend"), 0, bev::LANDMARK) > 0);
+
+    // Without the LiDAR: no error panels, no bird's-eye view.
+    let bare = Scene {
+        lidar: None,
+        ..scene
+    };
+    let names: Vec<&str> = parts(&bare).unwrap().iter().map(|p| p.0).collect();
+    assert_eq!(names, ["header", "left", "depth before", "depth after", "bars"]);
+    // Maps of another size are refused, naming the map.
+    let small = DepthMap::zeros(10, 10);
+    let wrong = Scene {
+        after: &small,
+        ..bare
+    };
+    match render(&wrong) {
+        Err(Error::Invalid { field, .. }) => assert_eq!(field, "corrected"),
+        other => panic!("{other:?}"),
+    }
+}
