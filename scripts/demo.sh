@@ -27,5 +27,7 @@ $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth"
 $plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams 4 \
     --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
 $plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
-    --corrected "$out/corrected.npy" --report "$out/report.json" --out "$out/demo.png"
-echo "outputs in $out (demo.png: left image, depth before and after GDC, error bars)"
+    --corrected "$out/corrected.npy" --report "$out/report.json" \
+    --lidar "$k/velodyne/$id.bin" --calib "$k/calib/$id.txt" --beams 4 --out "$out/demo.png"
+echo "outputs in $out (demo.png: left image, depth before and after GDC with their scales in metres,"
+echo "  the signed error at the scan's pixels, per-range error bars, bird's-eye views with the 4 beams)"

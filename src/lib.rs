@@ -14,6 +14,7 @@
 pub mod api;
 pub mod camera;
 pub mod cloud;
+pub mod cloud_filter;
 pub mod correction;
 pub mod depth;
 pub mod error;

@@ -170,8 +170,8 @@ fn writes_the_tree_and_the_summary_agrees_with_eval_gdc() {
     // The pooled table is eval-gdc's on the same stereo maps, exactly.
     let summary = json(&out.join("summary.json"));
     let eval = eval_gdc(&kitti, &out.join("stereo_depth"));
-    assert_eq!(summary["before"], eval["before"]);
-    assert_eq!(summary["after"], eval["after"]);
+    assert_eq!(summary["before"], eval["pooled"]["before"]);
+    assert_eq!(summary["after"], eval["pooled"]["after"]);
     assert_eq!(summary["frames_evaluated"], 3);
     let all = &summary["after"]["all"];
     assert!(all["count"].as_u64().unwrap() > 1000);
@@ -320,6 +320,32 @@ fn bad_frames_are_logged_the_job_goes_on_and_exits_3() {
 }
 
 #[test]
+fn dropping_tails_removes_points_and_keeps_the_rest_as_they_were() {
+    let tmp = tempfile::tempdir().unwrap();
+    let kitti = tmp.path().join("kitti");
+    let ids = dataset(&kitti, 1);
+    let cloud = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let o = run(relabel(&kitti, &out)
+            .args(["--outputs", "velodyne"])
+            .args(extra));
+        assert_eq!(code(&o), 0);
+        points(&out.join(format!("velodyne/{}.bin", ids[0])))
+    };
+    let all = cloud("all", &[]);
+    let kept = cloud("kept", &["--drop-tails"]);
+    assert!(
+        !kept.is_empty() && kept.len() < all.len(),
+        "{} of {}",
+        kept.len(),
+        all.len()
+    );
+    // Removal only: the kept points are points of the full cloud, in order.
+    let mut rest = all.iter();
+    assert!(kept.iter().all(|p| rest.any(|q| q == p)));
+}
+
+#[test]
 fn usage_errors_exit_2() {
     let tmp = tempfile::tempdir().unwrap();
     let (kitti, out) = (tmp.path().join("kitti"), tmp.path().join("out"));
@@ -332,6 +358,7 @@ fn usage_errors_exit_2() {
         &["--beams", "3"][..],
         &["--gdc-mode", "fast"][..],
         &["--max-depth", "-1"][..],
+        &["--drop-tails", "--tail-disparity-jump", "0"][..],
     ] {
         let o = run(relabel(&kitti, &out).args(args));
         assert_eq!(code(&o), 2, "{args:?}");
@@ -448,8 +475,8 @@ fn the_40_kitti_frames_relabel_and_agree_with_eval_gdc() {
     let summary = json(&out.join("summary.json"));
     assert_eq!(summary["frames_evaluated"], n);
     let eval = eval_gdc(&kitti, &out.join("stereo_depth"));
-    assert_eq!(summary["before"], eval["before"]);
-    assert_eq!(summary["after"], eval["after"]);
+    assert_eq!(summary["before"], eval["pooled"]["before"]);
+    assert_eq!(summary["after"], eval["pooled"]["after"]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -347,6 +347,23 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
             }),
         ),
         (
+            "options.outputs.cloud_filter.max_disparity_std",
+            Box::new(|r| {
+                r.options = Some(pb::Options {
+                    outputs: Some(pb::OutputOptions {
+                        points: true,
+                        cloud_filter: Some(pb::CloudFilter {
+                            tails: true,
+                            max_disparity_std: Some(0.0),
+                            ..Default::default()
+                        }),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                })
+            }),
+        ),
+        (
             // thread counts are the server's, not a request option
             "options.gdc_json",
             Box::new(|r| {

@@ -99,8 +99,46 @@ async fn json_estimate_with_base64_and_a_point_cloud_cap() {
         .unwrap();
     assert_eq!(rgb.len(), 3000);
     assert!(j.get("depth").is_none());
+    // The cloud filter: off by default; a height cap keeps exactly the
+    // points at or below it.
+    let (http, url) = (
+        reqwest::Client::new(),
+        format!("http://{}/v1/estimate", s.http_addr),
+    );
+    let all = filtered_points(&http, &url, &f, serde_json::json!({})).await;
+    let capped = filtered_points(&http, &url, &f, serde_json::json!({"max_height": 0.0})).await;
+    let low = all.iter().filter(|p| p[2] <= 0.0).count();
+    assert!(low > 0 && low < all.len(), "{low} of {}", all.len());
+    assert_eq!(capped.len(), low);
+    assert!(capped.iter().all(|p| p[2] <= 0.0));
     s.shutdown();
     s.wait().await.unwrap();
+}
+
+/// The cloud of a JSON estimate with `cloud_filter`, as points.
+async fn filtered_points(
+    http: &reqwest::Client,
+    url: &str,
+    f: &support::Frame,
+    filter: Value,
+) -> Vec<[f32; 3]> {
+    let b64 = |b: &[u8]| base64::engine::general_purpose::STANDARD.encode(b);
+    let body = serde_json::json!({
+        "left": b64(&f.left), "right": b64(&f.right), "calib": f.calib,
+        "options": {"outputs": {"points": true, "depth": false, "cloud_filter": filter}}
+    });
+    let r = http.post(url).json(&body).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let j: Value = r.json().await.unwrap();
+    let xyz = base64::engine::general_purpose::STANDARD
+        .decode(j["points"]["xyz"].as_str().unwrap())
+        .unwrap();
+    xyz.chunks_exact(12)
+        .map(|c| {
+            let v = |k: usize| f32::from_le_bytes(c[4 * k..4 * k + 4].try_into().unwrap());
+            [v(0), v(1), v(2)]
+        })
+        .collect()
 }
 
 #[tokio::test]
@@ -138,6 +176,14 @@ async fn bad_input_gets_400_with_the_field_named() {
         (
             support::form(&f, false, Some(r#"{"outputs": {"max_depth": 0}}"#)),
             "options.outputs.max_depth",
+        ),
+        (
+            support::form(
+                &f,
+                false,
+                Some(r#"{"outputs": {"cloud_filter": {"tail_disparity_jump": -1}}}"#),
+            ),
+            "options.outputs.cloud_filter.tail_disparity_jump",
         ),
         (
             support::form(&f, false, Some(r#"{"simulate_beem": 4}"#)),

@@ -46,14 +46,12 @@ impl ArtefactKind {
     /// The artefact's bytes, from the best depth of the run (cloud settings
     /// from the run's output options).
     pub fn render(self, outcome: &Outcome) -> Result<Vec<u8>> {
-        let (best, o) = (outcome.best_depth(), &outcome.outputs);
         Ok(match self {
-            ArtefactKind::DepthPng => best.to_png16()?,
-            ArtefactKind::PointsBin => to_kitti_bin(&encode::cloud(best, &outcome.calib, o)?),
-            ArtefactKind::PointsPly => to_ply(
-                &encode::cloud(best, &outcome.calib, o)?,
-                encode::colour(outcome),
-            ),
+            ArtefactKind::DepthPng => outcome.best_depth().to_png16()?,
+            ArtefactKind::PointsBin => to_kitti_bin(&encode::outcome_cloud(outcome)?),
+            ArtefactKind::PointsPly => {
+                to_ply(&encode::outcome_cloud(outcome)?, encode::colour(outcome))
+            }
         })
     }
 }

@@ -6,6 +6,7 @@ use super::model_info::ModelDescription;
 use super::proto as pb;
 use crate::camera::StructuredCalibration;
 use crate::cloud::Frame;
+use crate::cloud_filter::CloudFilter;
 use crate::error::{Error, Result};
 use crate::service::decode::{CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput};
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
@@ -123,9 +124,21 @@ fn options(o: Option<pb::Options>) -> Result<Options> {
             sparsify_width: (p.sparsify_width != 0).then_some(p.sparsify_width as usize),
             max_points: (p.max_points != 0).then_some(p.max_points as usize),
             max_depth: p.max_depth.unwrap_or(d.max_depth),
+            cloud_filter: p.cloud_filter.map(cloud_filter).unwrap_or_default(),
         };
     }
     Ok(out)
+}
+
+fn cloud_filter(p: pb::CloudFilter) -> CloudFilter {
+    let d = CloudFilter::default();
+    CloudFilter {
+        max_height: p.max_height,
+        model_range: p.model_range,
+        tails: p.tails,
+        tail_disparity_jump: p.tail_disparity_jump.unwrap_or(d.tail_disparity_jump),
+        max_disparity_std: p.max_disparity_std.unwrap_or(d.max_disparity_std),
+    }
 }
 
 fn ground_truth(b: Vec<u8>) -> Option<Vec<u8>> {

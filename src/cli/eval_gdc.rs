@@ -3,22 +3,15 @@ use std::path::PathBuf;
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
 use plpp::protocol::sequences::{predictions, SequenceTable};
-use plpp::protocol::{cv, evaluate, load_frames, EvalFrame, Source};
+use plpp::protocol::{cv, evaluate, EvalFrame};
 
 use super::GdcFlags;
 
 #[derive(clap::Args, Debug)]
 pub(crate) struct Args {
-    /// KITTI folder in the object layout (calib/, velodyne/).
-    #[arg(long)]
-    pub kitti: PathBuf,
-    /// Folder of stereo depth maps `<id>.npy` / `<id>.png`.
-    #[arg(long)]
-    pub depth_dir: PathBuf,
-    /// Folder of the network's disparity spread maps `<id>.npy` (px; a
-    /// model of contract 2 gives them), for the GDC option `confidence`.
-    #[arg(long)]
-    pub std_dir: Option<PathBuf>,
+    /// With --std-dir, for the GDC option `confidence`.
+    #[command(flatten)]
+    pub frames: super::FrameFlags,
     /// Landmark beams: `4`, `2` or intervals.
     #[arg(long, default_value = "4")]
     pub beams: String,
@@ -85,19 +78,14 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
 /// The frames of `--depth-dir` (and `--std-dir`).
 fn frames(a: &Args) -> anyhow::Result<Vec<EvalFrame>> {
     let beams: BeamFilter = a.beams.parse()?;
-    Ok(load_frames(&Source {
-        kitti: &a.kitti,
-        depth_dir: &a.depth_dir,
-        std_dir: a.std_dir.as_deref(),
-        beams: &beams,
-    })?)
+    a.frames.load(&beams)
 }
 
 /// Each frame's sequence: `<kitti>/frames.csv` when it exists, else the
 /// id's first two characters.
 fn sequences(a: &Args, frames: &[EvalFrame]) -> anyhow::Result<Vec<String>> {
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
-    let csv = std::fs::read_to_string(a.kitti.join("frames.csv")).ok();
+    let csv = std::fs::read_to_string(a.frames.kitti.join("frames.csv")).ok();
     Ok(cv::sequences_of(&ids, csv.as_deref())?)
 }
 

@@ -1,6 +1,7 @@
 //! The command line: each subcommand is a thin call into the library.
 
 mod correct;
+mod eval_cloud_filter;
 mod eval_gdc;
 mod picture;
 mod project;
@@ -35,6 +36,9 @@ pub(crate) enum Command {
     Correct(correct::Args),
     /// The GDC evaluation protocol over a KITTI folder and depth maps.
     EvalGdc(eval_gdc::Args),
+    /// What each cloud filter removes and the error of the kept points,
+    /// by range, over a KITTI folder and depth maps.
+    EvalCloudFilter(eval_cloud_filter::Args),
     /// A PNG of a run: left image, depth before and after GDC (keyed in
     /// metres), error bars; with --lidar and --calib also the signed error
     /// at the scan's pixels and a bird's-eye view with the landmark beams.
@@ -59,6 +63,7 @@ pub(crate) fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
         Command::Stats(a) => stats::run(a),
         Command::Correct(a) => correct::run(a),
         Command::EvalGdc(a) => eval_gdc::run(a),
+        Command::EvalCloudFilter(a) => eval_cloud_filter::run(a),
         Command::Picture(a) => picture::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Estimate(a) => Ok(a.run()?),
@@ -117,5 +122,35 @@ impl GdcFlags {
                 .build()?
                 .install(f)),
         }
+    }
+}
+
+/// Where `eval-gdc` and `eval-cloud-filter` read their frames.
+#[derive(clap::Args, Debug, Clone)]
+pub(crate) struct FrameFlags {
+    /// KITTI folder in the object layout (calib/, velodyne/).
+    #[arg(long)]
+    pub kitti: std::path::PathBuf,
+    /// Folder of stereo depth maps `<id>.npy` / `<id>.png`.
+    #[arg(long)]
+    pub depth_dir: std::path::PathBuf,
+    /// Folder of the network's disparity spread maps `<id>.npy` (px; a
+    /// model of contract 2 gives them).
+    #[arg(long)]
+    pub std_dir: Option<std::path::PathBuf>,
+}
+
+impl FrameFlags {
+    /// Every frame of `--depth-dir`, `beams` its landmarks.
+    pub(crate) fn load(
+        &self,
+        beams: &plpp::lidar::BeamFilter,
+    ) -> anyhow::Result<Vec<plpp::protocol::EvalFrame>> {
+        Ok(plpp::protocol::load_frames(&plpp::protocol::Source {
+            kitti: &self.kitti,
+            depth_dir: &self.depth_dir,
+            std_dir: self.std_dir.as_deref(),
+            beams,
+        })?)
     }
 }

@@ -20,7 +20,7 @@ pub(crate) struct Args {
     #[arg(long)]
     pub corrected: PathBuf,
     /// `plpp eval-gdc --json` output: its pooled `before`/`after` tables
-    /// give the error bars.
+    /// (under `pooled`, or at the top in older reports) give the error bars.
     #[arg(long)]
     pub report: PathBuf,
     /// The frame's full LiDAR scan (.bin): the reference of the error
@@ -45,8 +45,12 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let after = DepthMap::read(&a.corrected)?;
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&a.report)?)
         .map_err(|e| anyhow::anyhow!("{}: not JSON: {e}", a.report.display()))?;
+    let pooled = match report.get("pooled") {
+        Some(p) => p.clone(),
+        None => report,
+    };
     let table = |k: &str| -> anyhow::Result<RangeStats> {
-        serde_json::from_value(report[k].clone()).map_err(|e| {
+        serde_json::from_value(pooled[k].clone()).map_err(|e| {
             anyhow::anyhow!(
                 "{}: no '{k}' table (expected `plpp eval-gdc --json` output): {e}",
                 a.report.display()
@@ -62,9 +66,8 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
             let (beams, name) = match a.beams.as_str() {
                 "all" => (None, "LiDAR scan".to_string()),
                 b => {
-                    let filter: BeamFilter = b
-                        .parse()
-                        .map_err(|e| anyhow::anyhow!("--beams {b}: {e}"))?;
+                    let filter: BeamFilter =
+                        b.parse().map_err(|e| anyhow::anyhow!("--beams {b}: {e}"))?;
                     let name = match b {
                         "4" | "2" => format!("{b} LiDAR beams"),
                         _ => "LiDAR beams".to_string(),

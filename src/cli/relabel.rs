@@ -90,6 +90,20 @@ pub(crate) struct Args {
     /// Pseudo-LiDAR points at or above this height in the LiDAR frame (m) are dropped.
     #[arg(long, default_value_t = 1.0)]
     pub height_cap: f32,
+    /// Drop pseudo-LiDAR points at the ends of the model's depth range
+    /// (where its output is clamped).
+    #[arg(long)]
+    pub drop_model_range: bool,
+    /// Drop tails: points at depth discontinuities, or, with a model of
+    /// contract 2, points whose disparity spread exceeds --max-disparity-std.
+    #[arg(long)]
+    pub drop_tails: bool,
+    /// Disparity step (px) to a neighbour that makes a discontinuity.
+    #[arg(long, default_value_t = plpp::cloud_filter::DEFAULT_TAIL_JUMP)]
+    pub tail_disparity_jump: f32,
+    /// Largest disparity spread (px) kept by --drop-tails.
+    #[arg(long, default_value_t = plpp::cloud_filter::DEFAULT_MAX_STD)]
+    pub max_disparity_std: f32,
     /// Columns of velodyne_64's angular map (64 rows over the camera's 90 degrees).
     #[arg(long, default_value_t = 512)]
     pub sparsify_width: usize,
@@ -188,6 +202,13 @@ impl Args {
             max_depth: self.max_depth,
             height_cap: self.height_cap,
             sparsify_width: self.sparsify_width,
+            filter: plpp::cloud_filter::CloudFilter {
+                max_height: None,
+                model_range: self.drop_model_range,
+                tails: self.drop_tails,
+                tail_disparity_jump: self.tail_disparity_jump,
+                max_disparity_std: self.max_disparity_std,
+            },
         };
         if let Err(e) = cloud.validate() {
             usage(e);

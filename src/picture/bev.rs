@@ -15,8 +15,9 @@ pub(super) const RANGE: f32 = 80.0;
 /// Half the lateral extent shown (m).
 pub(super) const HALF_WIDTH: f32 = 16.0;
 /// Points between these heights (m, LiDAR frame: the sensor at 0, the
-/// road about 1.7 m below) are drawn.
-const HEIGHTS: (f32, f32) = (-3.0, 3.0);
+/// KITTI road 1.73 m below) are drawn: from 0.3 m above that road up, so
+/// the road's dense fan does not hide the cars and walls GDC moves.
+pub(super) const HEIGHTS: (f32, f32) = (-1.43, 3.0);
 pub(super) const LANDMARK: [u8; 3] = [215, 25, 30];
 /// Left margin (lateral labels) and bottom margin (range labels).
 const LEFT: usize = 48;
@@ -62,7 +63,11 @@ pub(super) fn view(
     let mut img = canvas::blank(width, v.rows + BOTTOM);
     let cloud = depth_to_cloud(depth, calib, Frame::Lidar, RANGE);
     let mut count = vec![0u32; width * v.rows];
-    for p in cloud.xyz.iter().filter(|p| (HEIGHTS.0..HEIGHTS.1).contains(&p[2])) {
+    for p in cloud
+        .xyz
+        .iter()
+        .filter(|p| (HEIGHTS.0..HEIGHTS.1).contains(&p[2]))
+    {
         if let Some((c, r)) = v.pixel(*p) {
             count[r * width + c] += 1;
         }
@@ -82,7 +87,7 @@ pub(super) fn view(
         for y in (0..v.rows).step_by(4) {
             canvas::fill(&mut img, x, y, 1, 2, FAINT);
         }
-        let s = if k == 8 { "80 m".to_string() } else { format!("{}", 10 * k) };
+        let s = format!("{}", 10 * k);
         canvas::text_centred(&mut img, x, v.rows + 6, &s, LABEL, INK);
     }
     for y_m in [10.0f32, 0.0, -10.0] {
@@ -93,12 +98,26 @@ pub(super) fn view(
         let s = format!("{y_m:+}");
         let s = if y_m == 0.0 { "0".to_string() } else { s };
         let sw = font::width(&s, LABEL);
-        canvas::text(&mut img, LEFT.saturating_sub(sw + 6), y.saturating_sub(label_h / 2), &s, LABEL, INK);
+        canvas::text(
+            &mut img,
+            LEFT.saturating_sub(sw + 6),
+            y.saturating_sub(label_h / 2),
+            &s,
+            LABEL,
+            INK,
+        );
     }
     let lm = depth_to_cloud(landmarks, calib, Frame::Lidar, RANGE);
     for p in &lm.xyz {
         if let Some((c, r)) = v.pixel(*p) {
-            canvas::fill(&mut img, c.saturating_sub(1), r.saturating_sub(1), 3, 3, LANDMARK);
+            canvas::fill(
+                &mut img,
+                c.saturating_sub(1),
+                r.saturating_sub(1),
+                3,
+                3,
+                LANDMARK,
+            );
         }
     }
     // The sensor, at the origin.
@@ -106,4 +125,25 @@ pub(super) fn view(
     canvas::fill(&mut img, v.x0, oy.saturating_sub(4), 6, 9, INK);
     canvas::frame(&mut img, v.x0, 0, width - v.x0, v.rows, INK);
     img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn points_land_where_the_axes_say() {
+        let v = View::new(1000);
+        let per_m = (1000 - LEFT - 12) as f32 / RANGE;
+        // 40 m ahead on the axis: 40 m right of the sensor, half-way down.
+        let (c, r) = v.pixel([40.0, 0.0, 0.0]).unwrap();
+        assert_eq!(c, LEFT + (40.0 * per_m) as usize);
+        assert_eq!(r, (HALF_WIDTH * per_m) as usize);
+        // 10 m to the left is up.
+        assert!(v.pixel([40.0, 10.0, 0.0]).unwrap().1 < r);
+        // Behind, beyond the range or too far aside: not drawn.
+        for p in [[-1.0, 0.0, 0.0], [80.5, 0.0, 0.0], [10.0, 16.5, 0.0]] {
+            assert!(v.pixel(p).is_none(), "{p:?}");
+        }
+    }
 }

@@ -69,7 +69,10 @@ pub(super) fn title_strip(width: usize, title: &str) -> Canvas {
 /// Stacks `parts` top to bottom, `gap` pixels apart, left-aligned on a
 /// page `width` wide.
 pub(super) fn stack(width: usize, gap: usize, parts: &[Canvas]) -> Canvas {
-    let height = parts.iter().map(|p| p.height() as usize + gap).sum::<usize>();
+    let height = parts
+        .iter()
+        .map(|p| p.height() as usize + gap)
+        .sum::<usize>();
     let mut out = blank(width, height.saturating_sub(gap));
     let mut y = 0usize;
     for p in parts {
@@ -81,7 +84,10 @@ pub(super) fn stack(width: usize, gap: usize, parts: &[Canvas]) -> Canvas {
 
 /// Places `parts` left to right, `gap` pixels apart, top-aligned.
 pub(super) fn row(gap: usize, parts: &[Canvas]) -> Canvas {
-    let width = parts.iter().map(|p| p.width() as usize + gap).sum::<usize>();
+    let width = parts
+        .iter()
+        .map(|p| p.width() as usize + gap)
+        .sum::<usize>();
     let height = parts.iter().map(|p| p.height() as usize).max().unwrap_or(0);
     let mut out = blank(width.saturating_sub(gap), height);
     let mut x = 0usize;

@@ -7,6 +7,11 @@
 const ADVANCE: usize = 6;
 /// Rows of a glyph.
 pub(super) const ROWS: usize = 7;
+/// Rows below the baseline: the glyphs of `DESCENDING` are drawn this much
+/// lower (their 7 rows: x-height and tail), so "depth" does not read
+/// "dePth".
+const DESCENT: usize = 2;
+const DESCENDING: &str = "gpqy";
 
 /// Rows of a glyph, top to bottom; bit 4 is the left column.
 fn glyph(c: char) -> Option<[u8; ROWS]> {
@@ -54,7 +59,7 @@ fn glyph(c: char) -> Option<[u8; ROWS]> {
         'd' => [1, 1, 13, 19, 17, 17, 15],
         'e' => [0, 0, 14, 17, 31, 16, 14],
         'f' => [6, 9, 8, 28, 8, 8, 8],
-        'g' => [0, 15, 17, 17, 15, 1, 14],
+        'g' => [15, 17, 17, 17, 15, 1, 14],
         'h' => [16, 16, 22, 25, 17, 17, 17],
         'i' => [4, 0, 12, 4, 4, 4, 14],
         'j' => [2, 0, 6, 2, 2, 18, 12],
@@ -63,8 +68,8 @@ fn glyph(c: char) -> Option<[u8; ROWS]> {
         'm' => [0, 0, 26, 21, 21, 17, 17],
         'n' => [0, 0, 22, 25, 17, 17, 17],
         'o' => [0, 0, 14, 17, 17, 17, 14],
-        'p' => [0, 0, 30, 17, 30, 16, 16],
-        'q' => [0, 0, 13, 19, 15, 1, 1],
+        'p' => [30, 17, 17, 17, 30, 16, 16],
+        'q' => [15, 17, 17, 17, 15, 1, 1],
         'r' => [0, 0, 22, 25, 16, 16, 16],
         's' => [0, 0, 14, 16, 14, 1, 30],
         't' => [8, 8, 28, 8, 8, 9, 6],
@@ -72,7 +77,7 @@ fn glyph(c: char) -> Option<[u8; ROWS]> {
         'v' => [0, 0, 17, 17, 17, 10, 4],
         'w' => [0, 0, 17, 17, 21, 21, 10],
         'x' => [0, 0, 17, 10, 4, 10, 17],
-        'y' => [0, 0, 17, 17, 15, 1, 14],
+        'y' => [17, 17, 17, 17, 15, 1, 14],
         'z' => [0, 0, 31, 2, 4, 8, 31],
         '.' => [0, 0, 0, 0, 0, 12, 12],
         ',' => [0, 0, 0, 0, 12, 4, 8],
@@ -117,9 +122,9 @@ pub(super) fn width(text: &str, scale: usize) -> usize {
     text.chars().count() * ADVANCE * scale
 }
 
-/// Height in pixels of a line at `scale`.
+/// Height in pixels of a line at `scale`, descenders included.
 pub(super) fn height(scale: usize) -> usize {
-    ROWS * scale
+    (ROWS + DESCENT) * scale
 }
 
 /// Draws `text` with its top-left corner at (x, y), clipped to the image.
@@ -134,7 +139,9 @@ pub(super) fn draw(
     let (w, h) = (img.width() as usize, img.height() as usize);
     for (i, c) in text.chars().enumerate() {
         let g = glyph(c).unwrap_or(MISSING);
+        let drop = if DESCENDING.contains(c) { DESCENT } else { 0 };
         for (row, bits) in g.iter().enumerate() {
+            let row = row + drop;
             for col in 0..5 {
                 if bits & (0b10000 >> col) == 0 {
                     continue;
@@ -159,9 +166,7 @@ mod tests {
 
     #[test]
     fn printable_ascii_is_covered_and_glyphs_are_distinct() {
-        let ascii: String = (' '..='~')
-            .filter(|c| !"$&@\\^`{}".contains(*c))
-            .collect();
+        let ascii: String = (' '..='~').filter(|c| !"$&@\\^`{}".contains(*c)).collect();
         assert!(covers(&ascii), "{ascii}");
         let mut seen = std::collections::HashMap::new();
         for c in ascii.chars().filter(|c| *c != ' ') {

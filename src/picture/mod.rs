@@ -69,22 +69,36 @@ fn panel(width: usize, title: &str, body: Canvas, key: Option<Canvas>) -> Canvas
     canvas::stack(
         width,
         0,
-        &[canvas::title_strip(width, title), canvas::row(GAP, &[body, key])],
+        &[
+            canvas::title_strip(width, title),
+            canvas::row(GAP, &[body, key]),
+        ],
     )
 }
 
-/// The legend of the bird's-eye views.
+/// The legend of the bird's-eye views: one line, or a line an entry when
+/// the two do not fit side by side.
 fn bev_legend(width: usize, name: &str) -> Canvas {
-    let mut img = canvas::blank(width, canvas::STRIP);
-    let y = (canvas::STRIP - font::height(canvas::LABEL)) / 2;
-    let mut x = 4;
-    for (rgb, label) in [
-        ([90, 90, 90], "pseudo-LiDAR points (darker: denser)".to_string()),
+    let entries = [
+        (
+            [90, 90, 90],
+            "bird's-eye views: points above the road (darker: denser)".to_string(),
+        ),
         (bev::LANDMARK, format!("the {name} GDC corrects with")),
-    ] {
-        canvas::fill(&mut img, x, y, 16, font::height(canvas::LABEL), rgb);
-        canvas::text(&mut img, x + 22, y, &label, canvas::LABEL, INK);
-        x += 22 + font::width(&label, canvas::LABEL) + 30;
+    ];
+    let room = |label: &String| 22 + font::width(label, canvas::LABEL) + 30;
+    let one_line = 4 + entries.iter().map(|(_, l)| room(l)).sum::<usize>() <= width;
+    let lines = if one_line { 1 } else { entries.len() };
+    let mut img = canvas::blank(width, lines * canvas::STRIP);
+    let (mut x, mut y) = (4, (canvas::STRIP - font::height(canvas::LABEL)) / 2);
+    for (rgb, label) in &entries {
+        canvas::fill(&mut img, x, y, 16, font::height(canvas::LABEL), *rgb);
+        canvas::text(&mut img, x + 22, y, label, canvas::LABEL, INK);
+        if one_line {
+            x += room(label);
+        } else {
+            y += canvas::STRIP;
+        }
     }
     img
 }
@@ -132,7 +146,10 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
     ];
     if let Some(l) = &s.lidar {
         let mask = evaluation_mask(s.before, Some(l.landmarks), l.reference);
-        for (name, when, d) in [("error before", "before", s.before), ("error after", "after", s.after)] {
+        for (name, when, d) in [
+            ("error before", "before", s.before),
+            ("error after", "after", s.after),
+        ] {
             let title = format!(
                 "error {when} GDC, depth - LiDAR at the scan's other pixels: blue nearer, red farther"
             );
@@ -154,10 +171,18 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
     ));
     if let Some(l) = &s.lidar {
         parts.push(("bev legend", bev_legend(width, l.name)));
-        for (name, when, d) in [("bev before", "before", s.before), ("bev after", "after", s.after)] {
-            let title = format!("bird's-eye view {when} GDC: forward to the right, left up (m)");
+        for (name, when, d) in [
+            ("bev before", "before", s.before),
+            ("bev after", "after", s.after),
+        ] {
+            let title = format!(
+                "bird's-eye view {when} GDC, LiDAR frame (m): forward to the right, left up"
+            );
             let body = bev::view(width, d, l.landmarks, l.calib);
-            parts.push((name, canvas::stack(width, 0, &[canvas::title_strip(width, &title), body])));
+            parts.push((
+                name,
+                canvas::stack(width, 0, &[canvas::title_strip(width, &title), body]),
+            ));
         }
     }
     Ok(parts)

@@ -66,7 +66,12 @@ pub(super) fn error_colour(e: f32) -> [u8; 3] {
 /// A vertical key `height` high: a colour bar (top: `t` = 0 of `colour_at`'s
 /// parameter run from top to bottom) with ticks at `ticks` = (position in
 /// [0, 1] from the top, label), a header line above.
-fn key(height: usize, header: &str, colour_at: impl Fn(f32) -> [u8; 3], ticks: &[(f32, String)]) -> Canvas {
+fn key(
+    height: usize,
+    header: &str,
+    colour_at: impl Fn(f32) -> [u8; 3],
+    ticks: &[(f32, String)],
+) -> Canvas {
     let mut img = canvas::blank(KEY_WIDTH, height);
     let (bar_x, bar_w) = (8usize, 22usize);
     let top = font::height(canvas::LABEL) + 10;
@@ -83,7 +88,9 @@ fn key(height: usize, header: &str, colour_at: impl Fn(f32) -> [u8; 3], ticks: &
         let y = top + (t.clamp(0.0, 1.0) * (span - 1) as f32).round() as usize;
         canvas::fill(&mut img, bar_x + bar_w, y, 6, 1, INK);
         let lo = top.saturating_sub(half);
-        let ty = y.saturating_sub(half).clamp(lo, bottom.saturating_sub(2 * half).max(lo));
+        let ty = y
+            .saturating_sub(half)
+            .clamp(lo, bottom.saturating_sub(2 * half).max(lo));
         canvas::text(&mut img, bar_x + bar_w + 9, ty, label, canvas::LABEL, INK);
     }
     img
@@ -112,7 +119,12 @@ pub(super) fn error_key(height: usize) -> Canvas {
             (0.5 - 0.5 * e / l, label)
         })
         .collect();
-    key(height, "error", |t| error_colour(l * (1.0 - 2.0 * t)), &ticks)
+    key(
+        height,
+        "error",
+        |t| error_colour(l * (1.0 - 2.0 * t)),
+        &ticks,
+    )
 }
 
 #[cfg(test)]
@@ -131,5 +143,40 @@ mod tests {
         assert!(neg[2] > neg[0] && pos[0] > pos[2], "{neg:?} {pos:?}");
         assert!(zero.iter().all(|&c| c > 240), "{zero:?}");
         assert_eq!(error_colour(-99.0), error_colour(-ERROR_LIMIT));
+    }
+
+    #[test]
+    fn known_values_take_known_colours() {
+        // The stops x 255, to within rounding: far, the log-middle, near.
+        let near = |got: [u8; 3], want: [f32; 3]| {
+            let ok = (0..3).all(|k| (got[k] as f32 - want[k] * 255.0).abs() <= 0.51);
+            assert!(ok, "{got:?} is not {want:?} x 255");
+        };
+        near(depth_colour(FAR), [0.19, 0.07, 0.23]);
+        near(depth_colour((NEAR * FAR).sqrt()), [0.30, 0.90, 0.40]);
+        near(depth_colour(NEAR), [0.80, 0.10, 0.05]);
+        near(error_colour(0.0), [0.97, 0.97, 0.97]);
+        near(error_colour(ERROR_LIMIT), [0.70, 0.09, 0.17]);
+        near(error_colour(-ERROR_LIMIT), [0.13, 0.40, 0.67]);
+        // Half-way to the limit: the second stop on each side.
+        near(error_colour(ERROR_LIMIT / 2.0), [0.94, 0.54, 0.38]);
+        near(error_colour(-ERROR_LIMIT / 2.0), [0.40, 0.66, 0.81]);
+    }
+
+    #[test]
+    fn the_depth_key_runs_from_far_at_the_top_to_near_at_the_bottom() {
+        let k = depth_key(300);
+        assert_eq!(k.width() as usize, KEY_WIDTH);
+        let top = font::height(canvas::LABEL) + 10;
+        let bottom = 300 - 8;
+        // The bar's column, first and last rows: the scale's ends.
+        assert_eq!(k.get_pixel(10, top as u32).0, depth_colour(FAR));
+        assert_eq!(k.get_pixel(10, (bottom - 1) as u32).0, depth_colour(NEAR));
+        let e = error_key(300);
+        assert_eq!(e.get_pixel(10, top as u32).0, error_colour(ERROR_LIMIT));
+        assert_eq!(
+            e.get_pixel(10, (bottom - 1) as u32).0,
+            error_colour(-ERROR_LIMIT)
+        );
     }
 }

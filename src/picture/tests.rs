@@ -84,7 +84,8 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         assert!(drawn > 500, "{name}: {drawn} pixels drawn");
     }
     let img = render(&scene).unwrap();
-    let height: u32 = all.iter().map(|p| p.1.height()).sum::<u32>() + (GAP * (all.len() - 1)) as u32;
+    let height: u32 =
+        all.iter().map(|p| p.1.height()).sum::<u32>() + (GAP * (all.len() - 1)) as u32;
     assert_eq!((img.width(), img.height()), (width, height));
 
     let key_x = (W + GAP) as u32;
@@ -107,7 +108,11 @@ fn every_part_is_there_titled_keyed_and_drawn() {
     let column = |rgb: [u8; 3]| {
         let b = part("bars");
         (0..b.width())
-            .map(|x| (0..b.height()).filter(|&y| b.get_pixel(x, y).0 == rgb).count())
+            .map(|x| {
+                (0..b.height())
+                    .filter(|&y| b.get_pixel(x, y).0 == rgb)
+                    .count()
+            })
             .max()
             .unwrap()
     };
@@ -122,7 +127,15 @@ fn every_part_is_there_titled_keyed_and_drawn() {
             .count();
         assert!(grey > 100, "{name}: {grey}");
     }
-    assert!(count(part("bev legend"), 0, bev::LANDMARK) > 0);
+    // The legend: both swatches, on a line each at this width.
+    let legend = part("bev legend");
+    assert_eq!(legend.height() as usize, 2 * canvas::STRIP);
+    let swatch = 16 * font::height(canvas::LABEL);
+    assert_eq!(count(legend, 0, bev::LANDMARK), swatch);
+    assert_eq!(
+        legend.get_pixel(6, canvas::STRIP as u32 + 10).0,
+        bev::LANDMARK
+    );
 
     // Without the LiDAR: no error panels, no bird's-eye view.
     let bare = Scene {
@@ -130,7 +143,10 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         ..scene
     };
     let names: Vec<&str> = parts(&bare).unwrap().iter().map(|p| p.0).collect();
-    assert_eq!(names, ["header", "left", "depth before", "depth after", "bars"]);
+    assert_eq!(
+        names,
+        ["header", "left", "depth before", "depth after", "bars"]
+    );
     // Maps of another size are refused, naming the map.
     let small = DepthMap::zeros(10, 10);
     let wrong = Scene {

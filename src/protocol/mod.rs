@@ -5,6 +5,7 @@
 //! before and after correction; [`cv`] chooses GDC settings by
 //! cross-validation over sequences.
 
+pub mod cloud_filter;
 pub mod cv;
 pub mod sequences;
 

@@ -18,6 +18,10 @@ pub struct CorrectedFrame {
     pub calib: Calibration,
     /// The model's depth.
     pub stereo: DepthMap,
+    /// The network's disparity spread and the model's depth range, for
+    /// the cloud filter.
+    pub disparity_std: Option<DepthMap>,
+    pub depth_range: Option<(f32, f32)>,
     pub correction: FrameCorrection,
     /// The evaluated pixels, when the frame has a full scan.
     pub samples: Option<Samples>,
@@ -65,6 +69,8 @@ pub fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameF
         id: e.id,
         calib: e.calib,
         stereo: e.stereo,
+        disparity_std: e.disparity_std,
+        depth_range: e.depth_range,
         correction: c,
         samples,
         landmark_pixels,

@@ -20,6 +20,8 @@ pub struct Estimated {
     pub stereo: DepthMap,
     /// The network's disparity spread (px), from a model of contract 2.
     pub disparity_std: Option<DepthMap>,
+    /// The model's `[depth_min, depth_max]` (m), for the cloud filter.
+    pub depth_range: Option<(f32, f32)>,
     pub timings: FrameTimings,
 }
 
@@ -47,6 +49,7 @@ pub fn estimate(model: &mut dyn StereoBackend, l: Loaded) -> Result<Estimated, F
         sparse: l.sparse,
         stereo: out.depth,
         disparity_std: out.disparity_std,
+        depth_range: Some((model.info().depth_min, model.info().depth_max)),
         timings: FrameTimings {
             read_ms: l.read_ms,
             model_ms: ms_since(t0),

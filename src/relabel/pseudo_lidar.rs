@@ -2,12 +2,14 @@
 //! convention (Pseudo-LiDAR `generate_lidar.py`): the depth map
 //! back-projected into the LiDAR frame, points kept with `x >= 0`
 //! (forward) and `z < height_cap` (default 1 m: above it are trees and
-//! buildings, no objects), reflectance 1.0, depths up to `max_depth`.
+//! buildings, no objects), reflectance 1.0, depths up to `max_depth`;
+//! then, when asked, [`crate::cloud_filter`]'s tests (off by default).
 
 use serde::Serialize;
 
 use crate::camera::Calibration;
 use crate::cloud::{depth_to_cloud, Frame};
+use crate::cloud_filter::{CloudFilter, Context};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::lidar::sparsify_64_lines;
@@ -21,6 +23,14 @@ pub struct CloudSettings {
     pub height_cap: f32,
     /// Columns of the 64-line angular map of `velodyne_64`.
     pub sparsify_width: usize,
+    /// Further points removed (model range, tails, a second height cap);
+    /// left out of the manifest while off, so older manifests still match.
+    #[serde(skip_serializing_if = "is_off")]
+    pub filter: CloudFilter,
+}
+
+fn is_off(f: &CloudFilter) -> bool {
+    !f.is_active()
 }
 
 impl Default for CloudSettings {
@@ -29,6 +39,7 @@ impl Default for CloudSettings {
             max_depth: 80.0,
             height_cap: 1.0,
             sparsify_width: 512,
+            filter: CloudFilter::default(),
         }
     }
 }
@@ -56,18 +67,32 @@ impl CloudSettings {
                 ),
             ));
         }
-        Ok(())
+        // The relabel flags' names: `--tail-disparity-jump`, ...
+        self.filter.validate("").map_err(|e| match e {
+            Error::Invalid { field, reason } => Error::Invalid {
+                field: field.replace('_', "-"),
+                reason,
+            },
+            other => other,
+        })
     }
 }
 
-/// The cloud of `depth` as KITTI points `[x, y, z, 1.0]`, in pixel order.
-pub fn pseudo_lidar(depth: &DepthMap, calib: &Calibration, s: &CloudSettings) -> Vec<[f32; 4]> {
-    depth_to_cloud(depth, calib, Frame::Lidar, s.max_depth)
+/// The cloud of `depth` as KITTI points `[x, y, z, 1.0]`, in pixel order;
+/// `ctx` serves the filter.
+pub fn pseudo_lidar(
+    depth: &DepthMap,
+    calib: &Calibration,
+    s: &CloudSettings,
+    ctx: &Context<'_>,
+) -> Result<Vec<[f32; 4]>> {
+    let depth = s.filter.filtered(depth, calib, ctx)?;
+    Ok(depth_to_cloud(&depth, calib, Frame::Lidar, s.max_depth)
         .xyz
         .into_iter()
         .filter(|p| p[0] >= 0.0 && p[2] < s.height_cap)
         .map(|p| [p[0], p[1], p[2], 1.0])
-        .collect()
+        .collect())
 }
 
 /// The cloud sparsified to 64 lines (one point per angular cell, the
@@ -93,7 +118,7 @@ mod tests {
         }
         d.data[601] = 90.0; // beyond max depth
         let s = CloudSettings::default();
-        let pts = pseudo_lidar(&d, &c, &s);
+        let pts = pseudo_lidar(&d, &c, &s, &Context::default()).unwrap();
         assert!(!pts.is_empty() && pts.len() < 375);
         assert!(pts.iter().all(|p| p[0] >= 0.0 && p[2] < 1.0 && p[3] == 1.0));
         let all = depth_to_cloud(&d, &c, Frame::Lidar, 80.0);

@@ -61,6 +61,8 @@ struct Calls {
     next: AtomicUsize,
     settings: RemoteSettings,
     authorization: Option<AsciiMetadataValue>,
+    /// The servers' model's `[depth_min, depth_max]` (m).
+    depth_range: (f32, f32),
 }
 
 /// Connected servers and the runtime their calls run on.
@@ -160,7 +162,7 @@ impl Remote {
                 })
                 .collect::<Result<Vec<_>>>()?
         };
-        let model = runtime
+        let (model, depth_range) = runtime
             .block_on(model_info(
                 &clients,
                 &settings.servers,
@@ -196,6 +198,7 @@ impl Remote {
                 next: AtomicUsize::new(0),
                 settings,
                 authorization,
+                depth_range,
             }),
             model,
         })
@@ -264,7 +267,7 @@ async fn model_info(
     clients: &[PlppClient<Channel>],
     addrs: &[String],
     authorization: Option<&AsciiMetadataValue>,
-) -> Result<ModelUsed> {
+) -> Result<(ModelUsed, (f32, f32))> {
     let mut errors = Vec::new();
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
@@ -273,13 +276,14 @@ async fn model_info(
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
-                return Ok(ModelUsed {
+                let used = ModelUsed {
                     name: m.name,
                     version: m.version,
                     backend: m.backend,
                     precision: m.precision,
                     model_file: m.model_file,
-                });
+                };
+                return Ok((used, (m.depth_min, m.depth_max)));
             }
             Err(s) => errors.push(format!("{a}: {}", with_sources(&s))),
         }
@@ -468,6 +472,7 @@ impl Calls {
             stereo: depth,
             // The servers' Estimate does not return the spread map.
             disparity_std: None,
+            depth_range: Some(self.depth_range),
             timings: FrameTimings {
                 read_ms: l.read_ms,
                 model_ms: ms_since(t0),

@@ -12,6 +12,7 @@ use super::failures::{FrameFailure, Stage};
 use super::outputs::{timings_file, Output, OutputSet};
 use super::pseudo_lidar::{pseudo_lidar, sparsified_64, CloudSettings};
 use super::timings::{ms_since, FrameTimings};
+use crate::cloud_filter::Context;
 use crate::error::{Error, Result};
 use crate::kitti::encode_scan;
 use crate::stats::RangeStats;
@@ -94,7 +95,11 @@ fn encode(c: &CorrectedFrame, s: &WriteSettings) -> Result<Vec<(PathBuf, Vec<u8>
     let at = |o: Output, i: usize| -> PathBuf { s.out.join(&o.files(&c.id)[i]) };
     let needs_cloud = s.outputs.has(Output::Velodyne) || s.outputs.has(Output::Velodyne64);
     let cloud = if needs_cloud {
-        pseudo_lidar(c.best(), &c.calib, &s.cloud)
+        let ctx = Context {
+            model_range: c.depth_range,
+            disparity_std: c.disparity_std.as_ref(),
+        };
+        pseudo_lidar(c.best(), &c.calib, &s.cloud, &ctx)?
     } else {
         Vec::new()
     };

@@ -7,6 +7,7 @@ use super::options::OutputOptions;
 use super::outcome::Outcome;
 use crate::camera::Calibration;
 use crate::cloud::{depth_to_cloud, Frame, PointCloud};
+use crate::cloud_filter::Context;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::lidar::sparsify_64_lines;
@@ -69,8 +70,15 @@ pub fn depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
     })
 }
 
-/// The cloud as asked: frame, 64-line sparsification, size cap.
-pub fn cloud(depth: &DepthMap, calib: &Calibration, o: &OutputOptions) -> Result<PointCloud> {
+/// The cloud as asked: filter, frame, 64-line sparsification, size cap.
+pub fn cloud(
+    depth: &DepthMap,
+    calib: &Calibration,
+    o: &OutputOptions,
+    ctx: &Context<'_>,
+) -> Result<PointCloud> {
+    let depth = o.cloud_filter.filtered(depth, calib, ctx)?;
+    let depth = depth.as_ref();
     let lidar = depth_to_cloud(depth, calib, Frame::Lidar, o.max_depth);
     let mut idx: Vec<usize> = match o.sparsify_width {
         Some(w) => {
@@ -95,6 +103,17 @@ pub fn cloud(depth: &DepthMap, calib: &Calibration, o: &OutputOptions) -> Result
         Frame::Lidar => lidar.select(&idx),
         Frame::Camera => depth_to_cloud(depth, calib, Frame::Camera, o.max_depth).select(&idx),
     })
+}
+
+/// The cloud of a run's best depth, as its caller asked: the filter's
+/// model range is the model's that made the depth (none for a caller's own
+/// map), its spread map the run's.
+pub fn outcome_cloud(outcome: &Outcome) -> Result<PointCloud> {
+    let ctx = Context {
+        model_range: outcome.model.as_ref().map(|m| m.depth_range),
+        disparity_std: outcome.disparity_std.as_deref(),
+    };
+    cloud(outcome.best_depth(), &outcome.calib, &outcome.outputs, &ctx)
 }
 
 /// The colour image for a cloud, when the caller asked for colour.
@@ -147,7 +166,7 @@ pub fn outputs(outcome: &Outcome) -> Result<Encoded> {
             .transpose()?;
     }
     if o.points {
-        let c = cloud(outcome.best_depth(), &outcome.calib, o)?;
+        let c = outcome_cloud(outcome)?;
         e.points = Some(encode_cloud(&c, colour(outcome)));
     }
     Ok(e)

@@ -386,6 +386,7 @@ impl Engine {
                 let run = ModelRun {
                     name: info.name.clone(),
                     version: info.version.clone(),
+                    depth_range: (info.depth_min, info.depth_max),
                 };
                 (out.depth, out.disparity_std, Some(run))
             }
@@ -399,6 +400,8 @@ impl Engine {
         };
         let depth = Arc::new(depth);
         let run_gdc = job.options.gdc || model.is_none();
+        let disparity_std = disparity_std.map(Arc::new);
+        let std = disparity_std.clone();
         let (c, dm, jj) = (calib.clone(), depth.clone(), job.clone());
         // GDC stops at its next check once the deadline passes or this
         // future is dropped (the caller went away, or a wrapper's timeout).
@@ -415,7 +418,7 @@ impl Engine {
                     calib: &c,
                     lidar: lidar.as_ref(),
                     ground_truth: ground_truth.as_ref(),
-                    disparity_std: disparity_std.as_ref(),
+                    disparity_std: std.as_deref(),
                 };
                 correct_and_measure(maps, &jj.options, run_gdc, &stop)
             })
@@ -433,6 +436,7 @@ impl Engine {
             depth,
             model,
             corrected: measured.corrected,
+            disparity_std,
             calib,
             left,
             stats: measured.stats,

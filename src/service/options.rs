@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::decode::DepthFormat;
 use crate::cloud::Frame;
+use crate::cloud_filter::CloudFilter;
 use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
 
@@ -31,6 +32,9 @@ pub struct OutputOptions {
     pub max_points: Option<usize>,
     /// Cloud range in metres.
     pub max_depth: f32,
+    /// Points removed from the cloud (height cap, model range, tails);
+    /// every test off by default.
+    pub cloud_filter: CloudFilter,
 }
 
 impl Default for OutputOptions {
@@ -45,6 +49,7 @@ impl Default for OutputOptions {
             sparsify_width: None,
             max_points: None,
             max_depth: 80.0,
+            cloud_filter: CloudFilter::default(),
         }
     }
 }
@@ -124,6 +129,7 @@ impl Options {
                 format!("{} must be a positive number of metres", o.max_depth),
             ));
         }
+        o.cloud_filter.validate("options.outputs.cloud_filter.")?;
         if o.depth_format == DepthFormat::Npy {
             return Err(Error::invalid(
                 "options.outputs.depth_format",
@@ -169,6 +175,10 @@ mod tests {
                 "options.outputs.max_depth",
             ),
             (r#"{"gdc_options": {"k": 0}}"#, "options.gdc_options.k"),
+            (
+                r#"{"outputs": {"cloud_filter": {"tail_disparity_jump": 0}}}"#,
+                "options.outputs.cloud_filter.tail_disparity_jump",
+            ),
         ] {
             let o: Options = serde_json::from_str(json).unwrap();
             match o.validate() {

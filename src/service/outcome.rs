@@ -50,6 +50,8 @@ pub struct Timings {
 pub struct ModelRun {
     pub name: String,
     pub version: String,
+    /// The model's `[depth_min, depth_max]` (m): its output's clamp.
+    pub depth_range: (f32, f32),
 }
 
 /// The result of one run.
@@ -61,6 +63,9 @@ pub struct Outcome {
     pub model: Option<ModelRun>,
     /// The corrected depth, when GDC ran.
     pub corrected: Option<DepthMap>,
+    /// The network's disparity spread (px): the model's (contract 2) or
+    /// the caller's, for the cloud filter's tails.
+    pub disparity_std: Option<Arc<DepthMap>>,
     pub calib: Calibration,
     /// The left image, when there is one (colours the cloud).
     pub left: Option<Arc<RgbImage>>,
