@@ -68,9 +68,11 @@ fn draw(s: &Summary, svg: &mut String) -> Drawn {
         .build_cartesian_2d(lo_x..hi_x, (y0..y1).log_scale())?;
     chart
         .configure_mesh()
-        .x_desc("LiDAR depth (m)")
+        .x_desc("LiDAR depth (m); n = evaluated pixels in the bin")
         .y_desc("median absolute error (m)")
         .x_labels(s.before.bins.len() + 1)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 16))
         .draw()?;
     let blue = RGBColor(31, 119, 180);
     let orange = RGBColor(255, 127, 14);
@@ -93,14 +95,63 @@ fn draw(s: &Summary, svg: &mut String) -> Drawn {
         Text::new(
             format!("n={}", b.count),
             (b.lo + 1.0, y0 * 1.3),
-            ("sans-serif", 12),
+            ("sans-serif", 14),
         )
     }))?;
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 16))
         .background_style(WHITE)
         .border_style(BLACK)
         .draw()?;
     root.present()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stats::StatsAccumulator;
+
+    fn summary(pairs: &[(f32, f32, f32)]) -> Summary {
+        let mut before = StatsAccumulator::with_default_edges();
+        let mut after = StatsAccumulator::with_default_edges();
+        for &(b, a, r) in pairs {
+            before.add_pair(b, r);
+            after.add_pair(a, r);
+        }
+        Summary {
+            frames: 2,
+            frames_with_stats: 2,
+            frames_evaluated: 2,
+            frames_missing: Vec::new(),
+            before: before.finish(),
+            after: after.finish(),
+        }
+    }
+
+    #[test]
+    fn the_plot_has_axis_titles_with_units_a_legend_and_the_bin_counts() {
+        let mut pairs = vec![(5.5, 5.1, 5.0); 5];
+        pairs.extend([(37.0, 36.0, 35.0); 3]);
+        let s = summary(&pairs);
+        let svg = summary_svg(&s).unwrap();
+        for text in [
+            "LiDAR depth (m); n = evaluated pixels in the bin",
+            "median absolute error (m)",
+            "\nstereo\n",
+            "\ncorrected (GDC)\n",
+            "\nn=5\n",
+            "\nn=3\n",
+            "\nn=0\n",
+            "2 frames (2 evaluated)",
+        ] {
+            assert!(svg.contains(text), "{text} missing");
+        }
+        // The same summary, the same bytes.
+        assert_eq!(svg, summary_svg(&s).unwrap());
+        // Nothing evaluated: said in words, no axes.
+        let empty = summary_svg(&summary(&[])).unwrap();
+        assert!(empty.contains("no evaluated pixels") && !empty.contains("LiDAR depth"));
+    }
 }
