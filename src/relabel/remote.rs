@@ -54,6 +54,8 @@ struct Calls {
     slots: Vec<Arc<Semaphore>>,
     next: AtomicUsize,
     settings: RemoteSettings,
+    /// The servers' model's `[depth_min, depth_max]` (m).
+    depth_range: (f32, f32),
 }
 
 /// Connected servers and the runtime their calls run on.
@@ -91,7 +93,7 @@ impl Remote {
                 .map(|a| connector.connect_lazy(a))
                 .collect::<Result<Vec<_>>>()?
         };
-        let model = runtime
+        let (model, depth_range) = runtime
             .block_on(model_info(&clients, &settings.servers))
             .map_err(|e| match e {
                 Error::Model(m)
@@ -122,6 +124,7 @@ impl Remote {
                 slots,
                 next: AtomicUsize::new(0),
                 settings,
+                depth_range,
             }),
             model,
         })
@@ -186,7 +189,7 @@ impl Remote {
     }
 }
 
-async fn model_info(clients: &[Client], addrs: &[String]) -> Result<ModelUsed> {
+async fn model_info(clients: &[Client], addrs: &[String]) -> Result<(ModelUsed, (f32, f32))> {
     let mut errors = Vec::new();
     for (c, a) in clients.iter().zip(addrs) {
         let mut req = tonic::Request::new(pb::GetModelInfoRequest {});
@@ -194,13 +197,14 @@ async fn model_info(clients: &[Client], addrs: &[String]) -> Result<ModelUsed> {
         match c.clone().get_model_info(req).await {
             Ok(r) => {
                 let m = r.into_inner();
-                return Ok(ModelUsed {
+                let used = ModelUsed {
                     name: m.name,
                     version: m.version,
                     backend: m.backend,
                     precision: m.precision,
                     model_file: m.model_file,
-                });
+                };
+                return Ok((used, (m.depth_min, m.depth_max)));
             }
             Err(s) => errors.push(format!("{a}: {}", with_sources(&s))),
         }
@@ -377,6 +381,7 @@ impl Calls {
             stereo: depth,
             // The servers' Estimate does not return the spread map.
             disparity_std: None,
+            depth_range: Some(self.depth_range),
             timings: FrameTimings {
                 read_ms: l.read_ms,
                 model_ms: ms_since(t0),
