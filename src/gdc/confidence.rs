@@ -3,10 +3,11 @@
 //! disparities (`disparity_std`, model contract 2).
 //!
 //! On the public KITTI frames the network's error is flat in its spread up
-//! to about 1.2 px and grows quickly beyond (docs/measurements.md,
-//! "Confidence"), so `sigma_d = disparity_noise + slope * max(0, std -
-//! threshold)`: pixels the network is sure of keep the constant noise,
-//! uncertain ones (edges, textureless regions) get more. In the diffuse
+//! to about 1.2 px and grows quickly beyond
+//! (docs/measurements.md#range-accuracy-steps), so
+//! `sigma_d = disparity_noise + slope * max(0, std - threshold)`: pixels
+//! the network is sure of keep the constant noise, uncertain ones (edges,
+//! textureless regions) get more. In the diffuse
 //! MAP, `sigma_d` sets each soft landmark's weight (the stereo's variance
 //! against the LiDAR's) and how strongly each node keeps its stereo value
 //! (the decay, scaled by `(disparity_noise / sigma_d)^2`).

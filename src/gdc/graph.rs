@@ -48,8 +48,8 @@ pub fn knn_graph(xyz: &[[f32; 3]], k: usize) -> KnnGraph {
 /// the candidates are the kept pixels in a `(2 half_rows + 1) x
 /// (2 half_cols + 1)` image window, ranked by 3-D distance (ties by index).
 /// Exact whenever the true neighbours lie in the window; how often they do
-/// on KITTI, and what the difference does to accuracy, is measured in the
-/// README (`examples/knn_agreement.rs`).
+/// on KITTI, and what the difference does to accuracy, is measured in
+/// docs/measurements.md#knn-agreement (`examples/knn_agreement.rs`).
 pub fn image_window_graph(
     node_of_pixel: &[u32],
     width: usize,

@@ -9,7 +9,7 @@
 //! skipped when its box is farther from the leaf's box than the worst
 //! current k-th distance of any query in the leaf. On the KITTI voxel
 //! clouds this is faster than `kiddo`'s per-query search (`cargo bench
-//! --bench gdc`; README, "Measured figures").
+//! --bench gdc`; docs/measurements.md#kdtree).
 //!
 //! # Exactness
 //! The result is the k smallest `(squared distance, index)` pairs in

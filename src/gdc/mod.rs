@@ -44,8 +44,8 @@
 //! cycle in f32, see [`multigrid`]) converges to the unique minimiser; the
 //! result no longer depends on when the solver stops beyond its tolerance
 //! (CG starts from zero corrections; the default tolerance 1e-2 trades a
-//! little accuracy for speed, 1e-4 gives the converged answer; the README
-//! has the measured comparison).
+//! little accuracy for speed, 1e-4 gives the converged answer; the measured
+//! comparison: docs/measurements.md#gdc-tolerance).
 //! The decay term makes a
 //! correction fade with graph distance from the landmarks instead of being
 //! extrapolated, and the maximum principle bounds every correction by the

@@ -108,8 +108,8 @@ pub struct GdcOptions {
     /// Diffuse mode: CG stops when `||r|| <= tolerance * ||b||`, from zero
     /// corrections. The default 1e-2 is chosen for speed, its accuracy
     /// table close to the converged one; set 1e-4 for the converged answer
-    /// (`--gdc-options '{"tolerance":1e-4}'`). The README has the measured
-    /// comparison.
+    /// (`--gdc-options '{"tolerance":1e-4}'`); the measured comparison:
+    /// docs/measurements.md#gdc-tolerance.
     pub tolerance: f64,
     pub max_iterations: usize,
     /// Step-1 regulariser (m^2) added to the centred neighbour variance.
@@ -135,7 +135,7 @@ pub struct GdcOptions {
 impl Default for GdcOptions {
     /// The default (diffuse) settings, chosen by leave-one-sequence-out
     /// cross-validation over the public frames' eight sequences (`plpp
-    /// eval-gdc --cv-by-sequence`, README): the setting five of the eight
+    /// eval-gdc --cv-by-sequence`, docs/measurements.md#cv-defaults): the setting five of the eight
     /// folds selected and the best over all sequences. A wider band than
     /// the paper's (corrections reach the 64-beam rows around the four
     /// beams), 0.1 m voxels, a depth-dependent gate, and soft landmarks

@@ -14,7 +14,7 @@ use crate::gdc::{multigrid, sell, standby, Domain};
 /// term would dominate its row tenfold (its correction within 10% of a
 /// fixed one's), and strong diagonal rows slow the multigrid-
 /// preconditioned CG by several iterations for no gain in sample
-/// (docs/measurements.md).
+/// (docs/measurements.md#gdc-speed).
 const HARD_LANDMARK: f64 = 10.0;
 
 /// The data weight of a landmark at LiDAR depth `g`, relative to its
@@ -109,7 +109,7 @@ pub(super) fn solve(p: &Problem<'_>, fb: f64, sigma: Option<&[f64]>) -> Solved {
     // Free nodes start from zero corrections: starting from each
     // node's nearest landmark correction (a breadth-first search)
     // took more iterations to the same relative residual and its
-    // table was no closer to the converged one (docs/measurements.md).
+    // table was no closer to the converged one (docs/measurements.md#gdc-speed).
     // The correction's own helper leaves after 2 ms without work
     // (a long sequential stage on a large cloud): CG asks again.
     let out = standby::with_standby_helper(|| {
