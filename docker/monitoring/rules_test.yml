@@ -6,6 +6,13 @@ rule_files:
 
 evaluation_interval: 15s
 
+# The recording rules first at every step, so that an alert reads this
+# step's drift (without an order promtool evaluates the groups in a random
+# one, and the alerts' values differ from run to run).
+group_eval_order:
+  - plpp-records
+  - plpp
+
 tests:
   # PlppDown: a stops answering at 30 s; b answers throughout.
   - interval: 15s
@@ -104,12 +111,12 @@ tests:
               description: "The 99th percentile of plpp_request_seconds has been above 20 s for 10 minutes."
 
   # PlppBiasDrift: a day at a steady bias, then at 25 h a's 40-50 m bias
-  # moves by +1.5 m (bound 1.0) and its 20-30 m bias by +0.6 m (bound 0.5);
+  # moves by +1.6 m (bound 1.0) and its 20-30 m bias by +0.6 m (bound 0.5);
   # b's 10-20 m bias moves by +0.2 m (bound 0.3) and its 40-50 m bias stays.
   - interval: 10m
     input_series:
       - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="a:8080", range="40-50"}'
-        values: "-4x150 -2.5x30"
+        values: "-4x150 -2.4x30"
       - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="a:8080", range="20-30"}'
         values: "-0.8x150 -0.2x30"
       - series: 'plpp_stereo_lidar_bias_ewma_metres{job="plpp", instance="b:8080", range="10-20"}'
@@ -125,7 +132,7 @@ tests:
         exp_alerts:
           - exp_labels: {severity: warning, job: plpp, instance: "a:8080", range: "40-50"}
             exp_annotations:
-              summary: "plpp a:8080 stereo bias moved 1.45 m at 40-50 m"
+              summary: "plpp a:8080 stereo bias moved 1.53 m at 40-50 m"
               description: "The stereo-minus-LiDAR bias in the 40-50 m bin has moved past its bound against the day before, for 30 minutes: check the stereo rig's calibration."
           - exp_labels: {severity: warning, job: plpp, instance: "a:8080", range: "20-30"}
             exp_annotations:
@@ -154,5 +161,5 @@ tests:
         exp_alerts:
           - exp_labels: {severity: warning, job: plpp, instance: "a:8080"}
             exp_annotations:
-              summary: "plpp a:8080 rig estimate moved by 0.483"
+              summary: "plpp a:8080 rig estimate moved by 0.479"
               description: "The stereo rig's disparity offset (bound 0.3 px) or focal-baseline scale (bound 0.01) estimated from the landmarks has moved against the day before, for 30 minutes: check the rig's calibration."
