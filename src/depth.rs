@@ -51,6 +51,21 @@ impl DepthMap {
         d.is_finite() && d > 0.0
     }
 
+    /// An error naming `field` unless this map is `depth`'s size (`what`
+    /// says what the map is, for the message).
+    pub fn expect_size_of(&self, depth: &DepthMap, field: &str, what: &str) -> Result<()> {
+        if (self.width, self.height) == (depth.width, depth.height) {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            field,
+            format!(
+                "{what} is {}x{} but the depth map is {}x{}",
+                self.width, self.height, depth.width, depth.height
+            ),
+        ))
+    }
+
     /// Number of pixels with a usable depth.
     pub fn count_valid(&self) -> usize {
         self.data.iter().filter(|d| Self::valid(**d)).count()

@@ -80,6 +80,14 @@ pub fn correct_frame(
         return Ok(out);
     }
     let t0 = Instant::now();
+    let mut input = gdc::Input {
+        depth: stereo,
+        calib,
+        lidar: landmarks,
+        disparity_std,
+    };
+    // Before the rig estimate, which reads the maps pixel by pixel.
+    input.check_sizes()?;
     out.rig = rig::estimate(
         stereo,
         landmarks,
@@ -91,12 +99,7 @@ pub fn correct_frame(
         (Some(r), true) => Some(r.apply(stereo, calib.fb())),
         _ => None,
     };
-    let input = gdc::Input {
-        depth: recalibrated.as_ref().unwrap_or(stereo),
-        calib,
-        lidar: landmarks,
-        disparity_std,
-    };
+    input.depth = recalibrated.as_ref().unwrap_or(stereo);
     match gdc::correct_input(input, opts, stop) {
         Ok(c) => {
             if c.diagnostics.landmarks_used == 0 {
@@ -196,6 +199,21 @@ mod tests {
             let e = correct_frame(of(&stereo, &calib, Some(&sparse)), &opts, policy, &|| true);
             assert!(matches!(e, Err(Error::DeadlineExceeded(_))), "{e:?}");
         }
+    }
+
+    #[test]
+    fn a_spread_map_of_another_size_is_refused_naming_it() {
+        let (stereo, calib, sparse, _) = frame();
+        let small = DepthMap::zeros(stereo.width / 2, stereo.height);
+        let f = Frame {
+            disparity_std: Some(&small),
+            ..of(&stereo, &calib, Some(&sparse))
+        };
+        let e = correct_frame(f, &GdcOptions::default(), OnGdcError::KeepStereo, &|| false);
+        assert!(
+            matches!(&e, Err(Error::Invalid { field, .. }) if field == "disparity_std"),
+            "{e:?}"
+        );
     }
 
     #[test]

@@ -101,7 +101,7 @@ pub use visibility::Visibility;
 
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// What GDC did, for logs, responses and tuning.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -197,6 +197,18 @@ pub struct Input<'a> {
     pub disparity_std: Option<&'a DepthMap>,
 }
 
+impl Input<'_> {
+    /// An error naming the map that is not the depth map's size.
+    pub fn check_sizes(&self) -> Result<()> {
+        self.lidar
+            .expect_size_of(self.depth, "lidar", "sparse LiDAR depth")?;
+        if let Some(m) = self.disparity_std {
+            m.expect_size_of(self.depth, "disparity_std", "disparity spread map")?;
+        }
+        Ok(())
+    }
+}
+
 /// [`correct_until`] on an [`Input`] (with a confidence map, when given).
 pub fn correct_input(
     input: Input<'_>,
@@ -204,25 +216,7 @@ pub fn correct_input(
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Correction> {
     opts.validate()?;
-    let depth = input.depth;
-    let size = (depth.width, depth.height);
-    let maps = [
-        Some(("lidar", "sparse LiDAR depth", input.lidar)),
-        input
-            .disparity_std
-            .map(|m| ("disparity_std", "disparity spread map", m)),
-    ];
-    for (field, what, map) in maps.into_iter().flatten() {
-        if (map.width, map.height) != size {
-            return Err(Error::invalid(
-                field,
-                format!(
-                    "{what} is {}x{} but the depth map is {}x{}",
-                    map.width, map.height, depth.width, depth.height
-                ),
-            ));
-        }
-    }
+    input.check_sizes()?;
     standby::with_standby_helper(|| stages::run(input, opts, stop))
 }
 

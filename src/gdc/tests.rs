@@ -14,6 +14,7 @@ use super::weights::reconstruction_weights;
 use super::*;
 use crate::camera::tests::object_calib;
 use crate::camera::Calibration;
+use crate::error::Error;
 
 /// A small wavy surface with distinct depths and a few landmarks.
 fn small_problem() -> (Vec<[f32; 3]>, Vec<f64>, Vec<Option<f64>>) {

@@ -91,15 +91,7 @@ impl EvalFrame {
         let disparity_std = match std_dir {
             Some(dir) => {
                 let m = DepthMap::read(&dir.join(format!("{id}.npy")))?;
-                if (m.width, m.height) != size {
-                    return Err(Error::invalid(
-                        "std-dir",
-                        format!(
-                            "{id}: spread map {}x{}, depth map {}x{}",
-                            m.width, m.height, size.0, size.1
-                        ),
-                    ));
-                }
+                m.expect_size_of(&stereo, "std-dir", &format!("{id}: spread map"))?;
                 Some(m)
             }
             None => None,
