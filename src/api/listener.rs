@@ -17,6 +17,7 @@
 //! a stalled HTTP/1 response closes its connection, a stalled HTTP/2
 //! response resets its stream.
 
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -26,7 +27,7 @@ use hyper_util::server::conn::auto::Builder;
 use hyper_util::service::TowerToHyperService;
 use tokio::sync::watch;
 use tokio_rustls::TlsAcceptor;
-use tracing::debug;
+use tracing::{debug, warn};
 
 use super::connections::{CloseReason, Conn, Registry};
 use super::stream_exec::StreamExec;
@@ -71,6 +72,37 @@ pub struct ListenerSetup {
     pub limits: ConnectionLimits,
     pub tls: Option<TlsAcceptor>,
     pub metrics: Arc<Metrics>,
+}
+
+/// A listening socket on `addr` whose kernel queue holds `backlog`
+/// connections not yet accepted (tokio's `TcpListener::bind` asks for 128:
+/// fewer than arrive while an attack churns the connection limit, and a
+/// SYN dropped by a full queue is retried only after a second).
+pub fn bind(addr: SocketAddr, backlog: u32) -> std::io::Result<tokio::net::TcpListener> {
+    let socket = if addr.is_ipv4() {
+        tokio::net::TcpSocket::new_v4()?
+    } else {
+        tokio::net::TcpSocket::new_v6()?
+    };
+    // As tokio's bind does: a restarted server may rebind at once.
+    socket.set_reuseaddr(true)?;
+    socket.bind(addr)?;
+    if let Some(cap) = somaxconn().filter(|&cap| cap < backlog) {
+        warn!(
+            backlog,
+            cap, "the kernel caps the listen backlog at net.core.somaxconn: raise it"
+        );
+    }
+    socket.listen(backlog)
+}
+
+/// The kernel's cap on listen backlogs, where it can be read.
+fn somaxconn() -> Option<u32> {
+    std::fs::read_to_string("/proc/sys/net/core/somaxconn")
+        .ok()?
+        .trim()
+        .parse()
+        .ok()
 }
 
 /// Serves `router` on `listener` as `setup` says until `shutdown`, then
@@ -328,4 +360,49 @@ fn ended(
     }
     debug!(error = %e, "connection ended with an error");
     CloseReason::Client
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Connections to a listener that accepts none of them, each given
+    /// `limit` to connect; returns how many did.
+    async fn queued(listener: &tokio::net::TcpListener, n: usize, limit: Duration) -> usize {
+        let addr = listener.local_addr().expect("local address");
+        let tries = (0..n).map(|_| {
+            tokio::spawn(tokio::time::timeout(
+                limit,
+                tokio::net::TcpStream::connect(addr),
+            ))
+        });
+        let mut held = Vec::new();
+        for t in tries.collect::<Vec<_>>() {
+            if let Ok(Ok(Ok(s))) = t.await {
+                held.push(s);
+            }
+        }
+        held.len()
+    }
+
+    /// The kernel queues as many connections as the backlog asked for
+    /// (well past tokio's 128), so a burst that arrives while the accept
+    /// loop makes room at the connection limit is not dropped; a dropped
+    /// SYN would be retried only after a second, past the 500 ms here.
+    #[tokio::test]
+    async fn the_backlog_holds_a_burst_of_connections_not_yet_accepted() {
+        let limit = Duration::from_millis(500);
+        if let Some(cap) = somaxconn().filter(|&cap| cap < 1024) {
+            eprintln!("SKIPPED: net.core.somaxconn is {cap}, under the 1024 this test asks for");
+            return;
+        }
+        let listener = bind("127.0.0.1:0".parse().unwrap(), 1024).expect("bind");
+        assert_eq!(queued(&listener, 400, limit).await, 400);
+        // The same burst against tokio's own bind: the queue overflows
+        // (this shows the test can fail).
+        let small = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        assert!(queued(&small, 400, limit).await < 400);
+    }
 }

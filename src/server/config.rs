@@ -81,6 +81,13 @@ pub struct Config {
     /// proxy or load balancer, whose one address carries every client.
     #[arg(long, env = "PLPP_MAX_CONNECTIONS_PER_PEER", default_value_t = 0)]
     pub max_connections_per_peer: usize,
+    /// Connections the kernel queues for each listener before they are
+    /// accepted (listen(2)'s backlog; the kernel caps it at
+    /// net.core.somaxconn). It must hold every connection that arrives
+    /// while the server makes room at the connection limit: a full queue
+    /// drops new SYNs, and a client's retry comes only after a second.
+    #[arg(long, env = "PLPP_LISTEN_BACKLOG", default_value_t = 4096, value_parser = clap::value_parser!(u32).range(1..=65_535))]
+    pub listen_backlog: u32,
     /// A connection with no request in flight (HTTP/2: no open stream)
     /// for this many seconds gets a GOAWAY and is closed (gRPC's
     /// MAX_CONNECTION_IDLE).

@@ -123,11 +123,9 @@ pub async fn start_with(config: &Config, backend: Box<dyn StereoBackend>) -> Res
         },
     );
 
-    let grpc_listener = tokio::net::TcpListener::bind(config.grpc_addr)
-        .await
+    let grpc_listener = api::listener::bind(config.grpc_addr, config.listen_backlog)
         .map_err(|e| bind_err(config.grpc_addr, e))?;
-    let http_listener = tokio::net::TcpListener::bind(config.http_addr)
-        .await
+    let http_listener = api::listener::bind(config.http_addr, config.listen_backlog)
         .map_err(|e| bind_err(config.http_addr, e))?;
     let grpc_addr = grpc_listener
         .local_addr()
