@@ -1,8 +1,9 @@
 //! Connection bounds of the listeners: request headers and bodies must
 //! arrive in time, connections at once are limited (an idle one makes
 //! room for a new one), idle and old connections go away, responses that
-//! are not read are given up, and the response budget refuses new work
-//! while it is spent.
+//! are not read are given up, the response budget refuses new work
+//! while it is spent, and a burst past the limit waits in the accept
+//! queue.
 
 mod support;
 
@@ -119,6 +120,47 @@ async fn at_the_limit_the_longest_idle_connection_makes_room() {
     let (_, was_closed) = read_until_closed(&mut oldest, Duration::from_secs(3)).await;
     assert!(was_closed, "the longest-idle connection stayed open");
     closes_were(s, "http", "evicted", 1.0).await;
+}
+
+/// A burst past the limit, all fresh (so none may yet be closed to make
+/// room), waits in the kernel's accept queue: every connection completes
+/// its handshake at once. With tokio's default backlog of 128 most of the
+/// burst was dropped, and a dropped SYN is retried only after 1 s.
+#[tokio::test]
+async fn a_burst_past_the_limit_is_queued_not_dropped() {
+    let cap = std::fs::read_to_string("/proc/sys/net/core/somaxconn")
+        .ok()
+        .and_then(|t| t.trim().parse::<u32>().ok());
+    if let Some(cap) = cap.filter(|&c| c < 1024) {
+        eprintln!(
+            "SKIPPED: net.core.somaxconn is {cap}: the kernel caps the backlog below the burst"
+        );
+        return;
+    }
+    let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
+    let addr = s.http_addr;
+    let tries: Vec<_> = (0..400)
+        .map(|_| {
+            tokio::spawn(tokio::time::timeout(
+                Duration::from_millis(800),
+                TcpStream::connect(addr),
+            ))
+        })
+        .collect();
+    let mut held = Vec::new();
+    for t in tries {
+        if let Ok(Ok(Ok(c))) = t.await {
+            held.push(c);
+        }
+    }
+    assert_eq!(
+        held.len(),
+        400,
+        "connections dropped by a full accept queue"
+    );
+    drop(held);
+    s.shutdown();
+    s.wait().await.unwrap();
 }
 
 #[tokio::test]

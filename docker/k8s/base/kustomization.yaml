@@ -59,3 +59,8 @@ configMapGenerator:
       # Off: behind the Services and any mesh or ingress, many clients can
       # share one source address. Set it where clients connect directly.
       - PLPP_MAX_CONNECTIONS_PER_PEER=0
+      # The accept queue: it must hold the connections that arrive while the
+      # server makes room at the limit (a dropped SYN is retried after 1 s).
+      # The kernel caps it at the pod's net.core.somaxconn (4096 on current
+      # kernels; the server logs a warning when it is lower).
+      - PLPP_LISTEN_BACKLOG=4096
