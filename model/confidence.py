@@ -16,6 +16,10 @@ same distribution, leaving every existing node (and so `depth` and
 - `depth_mode`: `disparity_mode` through the graph's own depth conversion,
   `clamp(fb / max(d, eps), depth_min, depth_max)`.
 
+With `--no-mode` only `disparity_std` is added (the mode's ArgMax and
+gather are most of the outputs' cost, and the server does not use the mode
+by default); the metadata then has no `mode_window`.
+
 The window is gathered (GatherElements of 2K+1 planes around the argmax),
 not masked, so it costs one ArgMax over the planes and a (2K+1)/P slice.
 
@@ -25,6 +29,7 @@ Both tails of the committed models are recognised: the 2D rewrite's
 numerically on the sample: the window's disparities are its plane indices).
 
   python model/confidence.py IN.onnx --out OUT.onnx [--window 4]
+  python model/confidence.py IN.onnx --out OUT.onnx --no-mode        # disparity_std only
   python model/confidence.py IN.onnx --out OUT.onnx --debug-logits   # keeps `logits` as an output (tests)
 
 The check runs ONNX Runtime fp32 before and after on a KITTI frame (or a
@@ -52,7 +57,9 @@ DEBUG_OUTPUT = "logits"
 P = "/plpp/conf/"
 
 
-def tag(window: int) -> str:
+def tag(window: int | None) -> str:
+    if window is None:
+        return "contract 2: disparity_std, from the soft-argmin's own distribution (model/confidence.py --no-mode)"
     return (f"contract 2: disparity_std, and disparity_mode / depth_mode = soft-argmin within +-{window} px "
             "of the argmax, from the soft-argmin's own distribution (model/confidence.py)")
 
@@ -135,61 +142,81 @@ def find_tail(g) -> Tail:
                 fb=div[0].input[0], eps=clip[0].input[1], depth_lo=last[0].input[1], depth_hi=last[0].input[2])
 
 
-def add_outputs(model: onnx.ModelProto, window: int, debug_logits: bool = False) -> onnx.ModelProto:
+class Builder:
+    """Nodes and initialisers added under the /plpp/conf/ prefix."""
+
+    def __init__(self):
+        self.nodes, self.inits = [], []
+
+    def node(self, op, inputs, name, out=None, **attrs):
+        """One node; its output is `P + name`, or `out` (a graph output)."""
+        out = out or P + name
+        self.nodes.append(helper.make_node(op, inputs, [out], name=P + name.capitalize(), **attrs))
+        return out
+
+    def const(self, name, array):
+        self.inits.append(numpy_helper.from_array(np.asarray(array), P + name))
+        return P + name
+
+
+def add_outputs(model: onnx.ModelProto, window: int, debug_logits: bool = False,
+                with_mode: bool = True) -> onnx.ModelProto:
+    """Adds `disparity_std` and, `with_mode`, `disparity_mode` and `depth_mode`."""
     g = model.graph
     if any(o.name in NEW_OUTPUTS for o in g.output):
         raise SystemExit("the model already has the contract-2 outputs")
     t = find_tail(g)
-    nodes, inits = [], []
-
-    def node(op, inputs, name, **attrs):
-        out = P + name
-        nodes.append(helper.make_node(op, inputs, [out], name=P + name.capitalize(), **attrs))
-        return out
-
-    def const(name, array):
-        inits.append(numpy_helper.from_array(np.asarray(array), P + name))
-        return P + name
-
-    axes = const("axes", np.array([1], np.int64))
-    # disparity_std: E[d^2] from the same weights, minus the mean squared; the
-    # sum over planes as one MatMul [1, P] x [N, P, H*W] (it reads the weights
-    # once and writes no [N, P, H, W] product: measured 3x cheaper on ONNX
-    # Runtime than Mul + ReduceSum, free on OpenVINO, which runs it in f32)
-    d2 = node("Reshape", [node("Mul", [t.dv, t.dv], "dv2"), const("row", np.array([1, -1], np.int64))], "d2")
-    wflat = node("Reshape", [t.weights, const("flat", np.array([0, 0, -1], np.int64))], "wflat")
-    s2 = node("Reshape", [node("MatMul", [d2, wflat], "s2flat"), node("Shape", ["disparity"], "dshape")], "s2")
-    e2 = node("Div", [s2, t.norm], "e2") if t.norm else s2
-    var = node("Sub", [e2, node("Mul", ["disparity", "disparity"], "mean2")], "var")
-    node("Sqrt", [node("Relu", [var], "var0")], "std")
-    nodes[-1].output[0] = "disparity_std"
-    # disparity_mode: the weights of the 2K+1 planes around the argmax, renormalised;
-    # planes outside 0..P-1 (clipped indices) get weight 0
-    peak = node("ArgMax", [t.logits], "peak", axis=1, keepdims=1)                  # [N, 1, H, W] int64
-    idx = node("Add", [peak, const("offsets", np.arange(-window, window + 1, dtype=np.int64).reshape(1, -1, 1, 1))],
-               "idx")
-    planes = node("Gather", [node("Shape", [t.logits], "shape"), const("one", np.array(1, np.int64))], "planes")
-    last = node("Sub", [planes, const("one_i", np.array(1, np.int64))], "last")
-    idxc = node("Clip", [idx, const("zero_i", np.array(0, np.int64)), last], "idxc")
-    valid = node("Cast", [node("Equal", [idx, idxc], "inside")], "valid", to=TensorProto.FLOAT)
-    win = node("Mul", [node("GatherElements", [t.weights, idxc], "gathered", axis=1), valid], "win")
-    dw = node("Cast", [idxc], "dw", to=TensorProto.FLOAT)
-    sw = node("ReduceSum", [win, axes], "sw", keepdims=0)
-    swd = node("ReduceSum", [node("Mul", [win, dw], "windw"), axes], "swd", keepdims=0)
-    node("Div", [swd, sw], "mode")
-    nodes[-1].output[0] = "disparity_mode"
-    dm = node("Clip", ["disparity_mode", t.eps, ""], "dmc")
-    node("Clip", [node("Div", [t.fb, dm], "fbd"), t.depth_lo, t.depth_hi], "depth_mode")
-    nodes[-1].output[0] = "depth_mode"
-    g.node.extend(nodes)
-    g.initializer.extend(inits)
+    b = Builder()
+    add_std(b, t)
+    if with_mode:
+        add_mode(b, t, window)
+    g.node.extend(b.nodes)
+    g.initializer.extend(b.inits)
     depth_out = next(o for o in g.output if o.name == "depth")
-    for name in NEW_OUTPUTS:
+    for name in new_outputs(with_mode):
         o = g.output.add()
         o.CopyFrom(depth_out)
         o.name = name
-    set_metadata(model, window)
+    set_metadata(model, window if with_mode else None)
     return expose_logits(model) if debug_logits else model
+
+
+def new_outputs(with_mode: bool) -> tuple[str, ...]:
+    return NEW_OUTPUTS if with_mode else NEW_OUTPUTS[:1]
+
+
+def add_std(b: Builder, t: Tail):
+    """disparity_std: E[d^2] from the same weights, minus the mean squared; the
+    sum over planes as one MatMul [1, P] x [N, P, H*W] (it reads the weights
+    once and writes no [N, P, H, W] product: measured 3x cheaper on ONNX
+    Runtime than Mul + ReduceSum, free on OpenVINO, which runs it in f32)."""
+    d2 = b.node("Reshape", [b.node("Mul", [t.dv, t.dv], "dv2"), b.const("row", np.array([1, -1], np.int64))], "d2")
+    wflat = b.node("Reshape", [t.weights, b.const("flat", np.array([0, 0, -1], np.int64))], "wflat")
+    s2 = b.node("Reshape", [b.node("MatMul", [d2, wflat], "s2flat"), b.node("Shape", ["disparity"], "dshape")], "s2")
+    e2 = b.node("Div", [s2, t.norm], "e2") if t.norm else s2
+    var = b.node("Sub", [e2, b.node("Mul", ["disparity", "disparity"], "mean2")], "var")
+    b.node("Sqrt", [b.node("Relu", [var], "var0")], "std", out="disparity_std")
+
+
+def add_mode(b: Builder, t: Tail, window: int):
+    """disparity_mode: the weights of the 2K+1 planes around the argmax,
+    renormalised; planes outside 0..P-1 (clipped indices) get weight 0; and
+    depth_mode from it."""
+    axes = b.const("axes", np.array([1], np.int64))
+    peak = b.node("ArgMax", [t.logits], "peak", axis=1, keepdims=1)                  # [N, 1, H, W] int64
+    offsets = b.const("offsets", np.arange(-window, window + 1, dtype=np.int64).reshape(1, -1, 1, 1))
+    idx = b.node("Add", [peak, offsets], "idx")
+    planes = b.node("Gather", [b.node("Shape", [t.logits], "shape"), b.const("one", np.array(1, np.int64))], "planes")
+    last = b.node("Sub", [planes, b.const("one_i", np.array(1, np.int64))], "last")
+    idxc = b.node("Clip", [idx, b.const("zero_i", np.array(0, np.int64)), last], "idxc")
+    valid = b.node("Cast", [b.node("Equal", [idx, idxc], "inside")], "valid", to=TensorProto.FLOAT)
+    win = b.node("Mul", [b.node("GatherElements", [t.weights, idxc], "gathered", axis=1), valid], "win")
+    dw = b.node("Cast", [idxc], "dw", to=TensorProto.FLOAT)
+    sw = b.node("ReduceSum", [win, axes], "sw", keepdims=0)
+    swd = b.node("ReduceSum", [b.node("Mul", [win, dw], "windw"), axes], "swd", keepdims=0)
+    b.node("Div", [swd, sw], "mode", out="disparity_mode")
+    dm = b.node("Clip", ["disparity_mode", t.eps, ""], "dmc")
+    b.node("Clip", [b.node("Div", [t.fb, dm], "fbd"), t.depth_lo, t.depth_hi], "depth_mode", out="depth_mode")
 
 
 def expose_logits(model: onnx.ModelProto) -> onnx.ModelProto:
@@ -202,14 +229,18 @@ def expose_logits(model: onnx.ModelProto) -> onnx.ModelProto:
     return model
 
 
-def set_metadata(model: onnx.ModelProto, window: int):
+def set_metadata(model: onnx.ModelProto, window: int | None):
+    """Contract 2's keys; `window` None: no mode outputs, no `mode_window`."""
     props = {p.key: p.value for p in model.metadata_props}
     order = [p.key for p in model.metadata_props]
     props["plpp.contract"] = CONTRACT
     props["outputs"] = ",".join(o.name for o in model.graph.output)
-    props["mode_window"] = str(window)
+    keys = ["outputs", "graph"]
+    if window is not None:
+        props["mode_window"] = str(window)
+        keys.insert(1, "mode_window")
     props["graph"] = (props["graph"] + "; " if props.get("graph") else "") + tag(window)
-    for k in ("outputs", "mode_window", "graph"):
+    for k in keys:
         if k not in order:
             order.append(k)
     del model.metadata_props[:]
@@ -240,21 +271,25 @@ def check(before: Path, after_debug: Path, window: int, feeds: dict):
 
     d0, disp0 = ort_session(before).run(["depth", "disparity"], feeds)
     meta = {p.key: p.value for p in onnx.load(str(before), load_external_data=False).metadata_props}
-    names = ["depth", "disparity", *NEW_OUTPUTS, DEBUG_OUTPUT]
+    after_outputs = {o.name for o in onnx.load(str(after_debug), load_external_data=False).graph.output}
+    with_mode = "disparity_mode" in after_outputs
+    names = ["depth", "disparity", *new_outputs(with_mode), DEBUG_OUTPUT]
     out = dict(zip(names, ort_session(after_debug).run(names, feeds)))
     mean, std, mode = reference(out[DEBUG_OUTPUT], window)
     del out[DEBUG_OUTPUT]
-    fb = feeds["fb"].reshape(-1, 1, 1).astype(np.float64)
-    depth_mode = np.clip(fb / np.maximum(mode, 1e-3), float(meta["depth_min"]), float(meta["depth_max"]))
-    return {
+    errs = {
         "depth (rel, vs before)": rel_err(out["depth"], d0).max(),
         "disparity (rel, vs before)": rel_err(out["disparity"], disp0).max(),
         "disparity (px, vs numpy mean)": np.abs(out["disparity"] - mean).max(),
         "disparity_std (px, vs numpy)": np.abs(out["disparity_std"] - std).max(),
         "disparity_std (px, vs numpy, median)": np.median(np.abs(out["disparity_std"] - std)),
-        "disparity_mode (px, vs numpy)": np.abs(out["disparity_mode"] - mode).max(),
-        "depth_mode (rel, vs numpy)": rel_err(out["depth_mode"], depth_mode).max(),
-    }, out
+    }
+    if with_mode:
+        fb = feeds["fb"].reshape(-1, 1, 1).astype(np.float64)
+        depth_mode = np.clip(fb / np.maximum(mode, 1e-3), float(meta["depth_min"]), float(meta["depth_max"]))
+        errs["disparity_mode (px, vs numpy)"] = np.abs(out["disparity_mode"] - mode).max()
+        errs["depth_mode (rel, vs numpy)"] = rel_err(out["depth_mode"], depth_mode).max()
+    return errs, out
 
 
 def sample_feeds(kitti: Path, frame: str, size=(384, 1248)):
@@ -276,13 +311,15 @@ def main():
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--window", type=int, default=4, help="K: the mode's window is the argmax +-K planes (px)")
     ap.add_argument("--debug-logits", action="store_true", help="keep the softmax's input as output 'logits'")
+    ap.add_argument("--no-mode", action="store_true",
+                    help="disparity_std only: no disparity_mode / depth_mode (and no mode_window key)")
     ap.add_argument("--kitti", type=Path, default=Path(__file__).resolve().parents[2] / "shared/kitti/odometry")
     ap.add_argument("--frame", default="000000")
     ap.add_argument("--tol", type=float, default=1e-6, help="max relative change of depth and disparity")
     ap.add_argument("--out-tol", type=float, default=1e-2, help="max abs difference (px) of the new outputs to numpy")
     ap.add_argument("--no-check", action="store_true")
     args = ap.parse_args()
-    v2 = add_outputs(onnx.load(str(args.model)), args.window, args.debug_logits)
+    v2 = add_outputs(onnx.load(str(args.model)), args.window, args.debug_logits, with_mode=not args.no_mode)
     onnx.checker.check_model(v2)
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td) / "v2.onnx"

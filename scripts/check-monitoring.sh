@@ -6,7 +6,7 @@
 #   promtool check config  prometheus.yml (the compose Prometheus; its rule file)
 #   dashboard.json         parses as JSON, every panel has a query
 #
-# That the metrics they name exist is tests/monitoring_names.rs (cargo test).
+# That the metrics they name exist is tests/e2e/monitoring_names.rs (cargo test).
 # promtool: the one on PATH, else from Debian's prometheus package, unpacked
 # (not installed: no daemon) by scripts/unpack-deb.sh into
 # ${PLPP_CACHE:-~/.cache/plpp}/deb/prometheus. Where it cannot be had (no

@@ -2,7 +2,7 @@
 # prometheus.yml). Checked by scripts/check-monitoring.sh: `promtool check
 # rules` and `promtool test rules rules_test.yml` (series that fire and
 # series that do not); every metric named here must exist on a live
-# server's /metrics (tests/monitoring_names.rs). Keep each expr on one line:
+# server's /metrics (tests/e2e/monitoring_names.rs). Keep each expr on one line:
 # that test reads `expr:` lines.
 #
 # The bounds are starting points, not measured service levels: change them

@@ -1,7 +1,7 @@
 //! Injected faults: a model file missing or corrupt at start, a failing
 //! model batch. (A panicking GDC worker: `service::pool`'s unit test.)
 
-mod support;
+use crate::support;
 
 use std::process::Command;
 use std::time::Duration;

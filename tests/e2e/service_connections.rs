@@ -5,10 +5,10 @@
 //! while it is spent, and a burst past the limit waits in the accept
 //! queue.
 
-mod support;
+use crate::support;
 
 #[allow(dead_code)]
-#[path = "../loadtest/attack/payload.rs"]
+#[path = "../../loadtest/attack/payload.rs"]
 mod payload;
 
 use std::time::{Duration, Instant};

@@ -7,7 +7,7 @@
 //! connects with a CA and a token; bad TLS or token files stop the server
 //! at start with the file named.
 
-mod support;
+use crate::support;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -3,7 +3,7 @@
 //! `max_queue_delay` holds requests in the queue long enough to act on them
 //! with the fast tiny model.
 
-mod support;
+use crate::support;
 
 use std::time::Duration;
 

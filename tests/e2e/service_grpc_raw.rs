@@ -4,7 +4,7 @@
 //! or a reset stream; gzip messages are accepted, a gzip bomb is refused
 //! with RESOURCE_EXHAUSTED, and responses are gzipped when asked.
 
-mod support;
+use crate::support;
 
 use std::time::Duration;
 

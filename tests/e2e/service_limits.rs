@@ -1,7 +1,7 @@
 //! Message size limits: over the configured limit is a clear error on both
 //! front ends (here with a 3 MiB limit; the default is 64 MiB).
 
-mod support;
+use crate::support;
 
 use serde_json::Value;
 

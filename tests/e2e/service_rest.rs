@@ -2,7 +2,7 @@
 //! JSON) against an in-process server on loopback, on the fake backend and
 //! synthetic frames.
 
-mod support;
+use crate::support;
 
 use base64::Engine;
 use serde_json::Value;

@@ -6,7 +6,7 @@
 //! and one REST correct of the scene's true depth (the rig gauges);
 //! then its /metrics is checked against every selector.
 
-mod support;
+use crate::support;
 
 use std::collections::{BTreeMap, BTreeSet};
 

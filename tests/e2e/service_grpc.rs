@@ -3,7 +3,7 @@
 //! the KITTI data): Estimate, EstimateStream, Correct, GetModelInfo,
 //! health, bad input.
 
-mod support;
+use crate::support;
 
 use plpp::api::proto as pb;
 use plpp::kitti::parse_object_calib;

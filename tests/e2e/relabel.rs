@@ -3,7 +3,7 @@
 //! it corrects the tiny model's depth), and on the 40 real frames of
 //! `../shared/kitti/odometry` when present.
 
-mod support;
+use crate::support;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
