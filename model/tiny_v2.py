@@ -13,6 +13,7 @@ the softmax's input stays an output (`logits`, [N, P, H, W]) so that a test
 can recompute every output from it independently.
 
   python model/tiny_v2.py --out models/tiny_v2.onnx
+  python model/tiny_v2.py --no-mode --out models/tiny_v2_std.onnx   # disparity_std only
 """
 from __future__ import annotations
 
@@ -144,8 +145,9 @@ def build() -> onnx.ModelProto:
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=Path("models/tiny_v2.onnx"))
+    ap.add_argument("--no-mode", action="store_true", help="disparity_std only (models/tiny_v2_std.onnx)")
     args = ap.parse_args()
-    m = add_outputs(build(), WINDOW, debug_logits=True)
+    m = add_outputs(build(), WINDOW, debug_logits=True, with_mode=not args.no_mode)
     onnx.checker.check_model(m, full_check=True)
     onnx.save(m, str(args.out))
     print(f"wrote {args.out}")

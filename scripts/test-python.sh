@@ -3,7 +3,8 @@
 #
 #   scripts/test-python.sh [PYTEST ARGS...]
 #
-# Builds target/debug/plpp (the fixtures start `plpp serve` from it), makes
+# Builds target/debug/plpp as `cargo test` does (the fixtures start `plpp
+# serve` from it), makes
 # or reuses a venv in ${PLPP_CACHE:-~/.cache/plpp}/python-client-venv,
 # `pip install`s ./clients/python[test] into it (again whenever the
 # client's files or proto/plpp.proto change: the wheel's stubs are
@@ -17,7 +18,11 @@ PY=${PYTHON:-python3}
 ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
 export ORT_DYLIB_PATH
 
-cargo build --locked --bin plpp
+# The binary `cargo test` builds (for the Rust tests' CARGO_BIN_EXE_plpp):
+# after scripts/test.sh's cargo test this is a no-op, where `cargo build
+# --bin plpp` would build the dependencies again without the
+# dev-dependencies' features (minutes on CI's two cores).
+cargo test --locked --no-run --quiet
 export PLPP_BIN=$PWD/target/debug/plpp
 
 # What the installed client was built from: the proto and the package's files.

@@ -1,8 +1,9 @@
 //! Model contract 2 (the confidence outputs) on both backends, with the tiny
 //! v2 model (model/tiny_v2.py), whose softmax input is an extra output
 //! `logits`: every confidence map the backends return is recomputed here,
-//! independently of the graph, from that distribution. A contract-1 model
-//! keeps loading and running, without confidence maps.
+//! independently of the graph, from that distribution. A contract-2 model
+//! without the mode (`tiny_v2_std.onnx`) returns the std alone; a
+//! contract-1 model keeps loading and running, without confidence maps.
 
 mod support;
 
@@ -241,7 +242,7 @@ fn a_contract_2_model_without_its_outputs_is_refused_at_load() {
         .err()
         .expect("refused")
         .to_string();
-    assert!(e.contains("no output 'depth_mode'"), "{e}");
+    assert!(e.contains("no output 'disparity_std'"), "{e}");
     if !support::openvino(test) {
         return;
     }
@@ -250,7 +251,7 @@ fn a_contract_2_model_without_its_outputs_is_refused_at_load() {
         .err()
         .expect("refused")
         .to_string();
-    assert!(e.contains("depth_mode"), "{e}");
+    assert!(e.contains("disparity_std"), "{e}");
 }
 
 #[test]
@@ -308,6 +309,42 @@ fn contract_2_outputs_match_the_distribution_on_openvino() {
         "bf16 std median difference {}",
         d[d.len() / 2]
     );
+}
+
+/// A contract-2 model without the mode (model/confidence.py --no-mode):
+/// both backends return `disparity_std`, matching the distribution, and no
+/// `depth_mode`. `tiny_v2_std.onnx` is `tiny_v2.onnx` less the mode, so the
+/// reference comes from the latter's logits.
+#[test]
+fn a_contract_2_model_without_the_mode_gives_disparity_std_on_both_backends() {
+    let test = "a_contract_2_model_without_the_mode_gives_disparity_std_on_both_backends";
+    if !support::ort(test) {
+        return;
+    }
+    let path = support::root().join("models/tiny_v2_std.onnx");
+    let mut model = OrtBackend::load(&path, &support::one_thread()).unwrap();
+    assert_eq!((model.info().contract, model.info().mode_window), (2, None));
+    assert!(model.info().has_confidence() && !model.info().has_mode());
+    let images = images();
+    let pairs = pairs(&images);
+    let want = reference(&pairs, 4);
+    let check = |got: &[StereoOutput], depth_tol: f32, std_tol: f32| {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(&want) {
+            assert!(g.depth_mode.is_none(), "a depth_mode without the mode");
+            let std = g.disparity_std.as_ref().expect("disparity_std");
+            let d = support::max_relative_difference(&g.depth.data, &w.0.data);
+            assert!(d < depth_tol, "depth vs the distribution's mean: {d}");
+            let s = max_abs_difference(&std.data, &w.2.data);
+            assert!(s < std_tol, "disparity_std vs the distribution's (px): {s}");
+        }
+    };
+    check(&model.infer_outputs(&pairs, &|| false).unwrap(), 1e-5, 1e-3);
+    if !support::openvino(test) {
+        return;
+    }
+    let mut ov = support::openvino_flags(Precision::F32).load(&path).unwrap();
+    check(&ov.infer_outputs(&pairs, &|| false).unwrap(), 1e-4, 1e-2);
 }
 
 #[test]

@@ -35,9 +35,9 @@ pub struct BackendInfo {
 pub struct StereoOutput {
     /// Depth from the soft-argmin (metres, 0 = no depth): what `infer` returns.
     pub depth: DepthMap,
-    /// Contract 2: depth from the mode-centred disparity (the soft-argmin
-    /// within the model's `mode_window` px of the distribution's peak),
-    /// metres, clamped like `depth`.
+    /// Contract 2 with the mode: depth from the mode-centred disparity (the
+    /// soft-argmin within the model's `mode_window` px of the distribution's
+    /// peak), metres, clamped like `depth`.
     pub depth_mode: Option<DepthMap>,
     /// Contract 2: the standard deviation of the distribution over
     /// disparities, in pixels of the image (not metres: a map of the same
@@ -62,12 +62,13 @@ impl StereoOutput {
 
     /// Per-pair outputs from the batch's maps of each output, in the order
     /// of [`ModelInfo::output_names`]: `depth`, then for contract 2
-    /// `depth_mode` and `disparity_std` (one map a pair in each).
+    /// `disparity_std`, then `depth_mode` where the model has it (one map a
+    /// pair in each).
     pub fn from_maps(maps: Vec<Vec<DepthMap>>) -> Vec<Self> {
         let mut maps = maps.into_iter();
         let depth = maps.next().unwrap_or_default();
-        let mut mode = maps.next().map(Vec::into_iter);
         let mut std = maps.next().map(Vec::into_iter);
+        let mut mode = maps.next().map(Vec::into_iter);
         depth
             .into_iter()
             .map(|depth| StereoOutput {

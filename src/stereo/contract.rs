@@ -29,8 +29,10 @@ pub const REQUIRED_KEYS: [&str; 13] = [
 /// (from 1) is read too.
 pub const CONTRACT_VERSION: &str = "2";
 
-/// Keys a contract-2 model carries besides [`REQUIRED_KEYS`].
-pub const REQUIRED_KEYS_V2: [&str; 2] = ["outputs", "mode_window"];
+/// Keys a contract-2 model carries besides [`REQUIRED_KEYS`]; one whose
+/// `outputs` list the mode ([`DISPARITY_MODE`], [`DEPTH_MODE`]) carries
+/// `mode_window` too.
+pub const REQUIRED_KEYS_V2: [&str; 1] = ["outputs"];
 
 /// Contract 2's outputs (besides `depth` and `disparity`), computed from the
 /// distribution over disparities that the soft-argmin averages
@@ -217,22 +219,32 @@ impl ModelInfo {
         })
     }
 
-    /// Whether the model has contract 2's confidence outputs.
+    /// Whether the model has contract 2's confidence output
+    /// (`disparity_std`).
     pub fn has_confidence(&self) -> bool {
         self.contract >= 2
     }
 
+    /// Whether the model has the mode-centred outputs too (a contract-2
+    /// model with a `mode_window`).
+    pub fn has_mode(&self) -> bool {
+        self.has_confidence() && self.mode_window.is_some()
+    }
+
     /// The outputs a backend reads, in the order [`StereoOutput::from_maps`]
-    /// takes them: `depth`, then for contract 2 `depth_mode` and
-    /// `disparity_std`.
+    /// takes them: `depth`, then for contract 2 `disparity_std`, then
+    /// `depth_mode` where the model has it.
     ///
     /// [`StereoOutput::from_maps`]: super::backend::StereoOutput::from_maps
     pub fn output_names(&self) -> Vec<&'static str> {
+        let mut names = vec!["depth"];
         if self.has_confidence() {
-            vec!["depth", DEPTH_MODE, DISPARITY_STD]
-        } else {
-            vec!["depth"]
+            names.push(DISPARITY_STD);
         }
+        if self.has_mode() {
+            names.push(DEPTH_MODE);
+        }
+        names
     }
 
     /// The common padded size of a batch of images of sizes `(w, h)`: the
@@ -273,8 +285,16 @@ fn v2_keys(get: &impl Fn(&str) -> Option<String>, bad: &mut Vec<String>) -> Opti
     }
     let outputs = get("outputs").unwrap_or_default();
     let listed: Vec<&str> = outputs.split(',').map(str::trim).collect();
-    let absent: Vec<&str> = ["depth", DISPARITY_STD, DISPARITY_MODE, DEPTH_MODE]
-        .into_iter()
+    // The mode is optional, but both its maps or neither.
+    let with_mode = listed.contains(&DISPARITY_MODE) || listed.contains(&DEPTH_MODE);
+    let needed: &[&str] = if with_mode {
+        &["depth", DISPARITY_STD, DISPARITY_MODE, DEPTH_MODE]
+    } else {
+        &["depth", DISPARITY_STD]
+    };
+    let absent: Vec<&str> = needed
+        .iter()
+        .copied()
         .filter(|o| !listed.contains(o))
         .collect();
     if !absent.is_empty() {
@@ -283,7 +303,15 @@ fn v2_keys(get: &impl Fn(&str) -> Option<String>, bad: &mut Vec<String>) -> Opti
             absent.join(", ")
         ));
     }
-    let window = get("mode_window").unwrap_or_default();
+    if !with_mode {
+        return None;
+    }
+    let Some(window) = get("mode_window") else {
+        bad.push(format!(
+            "plpp.contract 2 with {DISPARITY_MODE} needs mode_window"
+        ));
+        return None;
+    };
     match window.trim().parse::<u32>() {
         Ok(k) if k > 0 => Some(k),
         _ => {
@@ -357,12 +385,33 @@ pub(crate) mod tests {
         assert!(info.has_confidence());
     }
 
+    pub(crate) fn v2_std_only_metadata() -> HashMap<String, String> {
+        let mut md = psmnet_metadata();
+        md.insert("plpp.contract".into(), "2".into());
+        md.insert("outputs".into(), "depth,disparity,disparity_std".into());
+        md
+    }
+
+    #[test]
+    fn reads_contract_2_without_the_mode() {
+        let info = parse(&v2_std_only_metadata()).unwrap();
+        assert_eq!((info.contract, info.mode_window), (2, None));
+        assert!(info.has_confidence() && !info.has_mode());
+        assert_eq!(info.output_names(), ["depth", DISPARITY_STD]);
+        let full = parse(&v2_metadata()).unwrap();
+        assert_eq!(full.output_names(), ["depth", DISPARITY_STD, DEPTH_MODE]);
+    }
+
     #[test]
     fn contract_2_needs_its_keys() {
         for (k, v) in [
             ("outputs", None),
             ("mode_window", None),
-            ("outputs", Some("depth,disparity,disparity_std")),
+            ("outputs", Some("depth,disparity")),
+            (
+                "outputs",
+                Some("depth,disparity,disparity_std,disparity_mode"),
+            ),
             ("mode_window", Some("0")),
             ("mode_window", Some("four")),
         ] {
