@@ -3,10 +3,9 @@
 #
 #   scripts/test-python.sh [PYTEST ARGS...]
 #
-# Builds target/debug/plpp as `cargo test` does (the fixtures start `plpp
-# serve` from it), makes
-# or reuses a venv in ${PLPP_CACHE:-~/.cache/plpp}/python-client-venv,
-# `pip install`s ./clients/python[test] into it (again whenever the
+# Builds target/debug/plpp as `cargo test` does (the fixtures start
+# `plpp serve` from it), makes or reuses a venv in
+# ${PLPP_CACHE:-~/.cache/plpp}/python-client-venv, `pip install`s ./clients/python[test] into it (again whenever the
 # client's files or proto/plpp.proto change: the wheel's stubs are
 # generated from the proto when it is built), then runs pytest on
 # clients/python/tests. Called by scripts/test.sh after cargo test.

@@ -96,8 +96,9 @@ pub fn bind(addr: SocketAddr, backlog: u32) -> std::io::Result<tokio::net::TcpLi
     socket.listen(backlog)
 }
 
-/// The kernel's cap on listen backlogs, where it can be read.
-fn somaxconn() -> Option<u32> {
+/// The kernel's cap on listen backlogs (net.core.somaxconn), where it can
+/// be read.
+pub fn somaxconn() -> Option<u32> {
     std::fs::read_to_string("/proc/sys/net/core/somaxconn")
         .ok()?
         .trim()
@@ -360,49 +361,4 @@ fn ended(
     }
     debug!(error = %e, "connection ended with an error");
     CloseReason::Client
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Connections to a listener that accepts none of them, each given
-    /// `limit` to connect; returns how many did.
-    async fn queued(listener: &tokio::net::TcpListener, n: usize, limit: Duration) -> usize {
-        let addr = listener.local_addr().expect("local address");
-        let tries = (0..n).map(|_| {
-            tokio::spawn(tokio::time::timeout(
-                limit,
-                tokio::net::TcpStream::connect(addr),
-            ))
-        });
-        let mut held = Vec::new();
-        for t in tries.collect::<Vec<_>>() {
-            if let Ok(Ok(Ok(s))) = t.await {
-                held.push(s);
-            }
-        }
-        held.len()
-    }
-
-    /// The kernel queues as many connections as the backlog asked for
-    /// (well past tokio's 128), so a burst that arrives while the accept
-    /// loop makes room at the connection limit is not dropped; a dropped
-    /// SYN would be retried only after a second, past the 500 ms here.
-    #[tokio::test]
-    async fn the_backlog_holds_a_burst_of_connections_not_yet_accepted() {
-        let limit = Duration::from_millis(500);
-        if let Some(cap) = somaxconn().filter(|&cap| cap < 1024) {
-            eprintln!("SKIPPED: net.core.somaxconn is {cap}, under the 1024 this test asks for");
-            return;
-        }
-        let listener = bind("127.0.0.1:0".parse().unwrap(), 1024).expect("bind");
-        assert_eq!(queued(&listener, 400, limit).await, 400);
-        // The same burst against tokio's own bind: the queue overflows
-        // (this shows the test can fail).
-        let small = tokio::net::TcpListener::bind("127.0.0.1:0")
-            .await
-            .expect("bind");
-        assert!(queued(&small, 400, limit).await < 400);
-    }
 }

@@ -122,30 +122,13 @@ async fn at_the_limit_the_longest_idle_connection_makes_room() {
     closes_were(s, "http", "evicted", 1.0).await;
 }
 
-/// A burst past the limit, all fresh (so none may yet be closed to make
-/// room), waits in the kernel's accept queue: every connection completes
-/// its handshake at once. With tokio's default backlog of 128 most of the
-/// burst was dropped, and a dropped SYN is retried only after 1 s.
-#[tokio::test]
-async fn a_burst_past_the_limit_is_queued_not_dropped() {
-    let cap = std::fs::read_to_string("/proc/sys/net/core/somaxconn")
-        .ok()
-        .and_then(|t| t.trim().parse::<u32>().ok());
-    if let Some(cap) = cap.filter(|&c| c < 1024) {
-        eprintln!(
-            "SKIPPED: net.core.somaxconn is {cap}: the kernel caps the backlog below the burst"
-        );
-        return;
-    }
-    let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
-    let addr = s.http_addr;
-    let tries: Vec<_> = (0..400)
-        .map(|_| {
-            tokio::spawn(tokio::time::timeout(
-                Duration::from_millis(800),
-                TcpStream::connect(addr),
-            ))
-        })
+/// `n` connects to `addr` at once, each given `limit`: the ones that
+/// connected. Nothing accepts them here, so they wait in the kernel's
+/// accept queue; a connect whose SYN a full queue dropped is retried only
+/// after 1 s, past any `limit` under it.
+async fn connect_burst(addr: std::net::SocketAddr, n: usize, limit: Duration) -> Vec<TcpStream> {
+    let tries: Vec<_> = (0..n)
+        .map(|_| tokio::spawn(tokio::time::timeout(limit, TcpStream::connect(addr))))
         .collect();
     let mut held = Vec::new();
     for t in tries {
@@ -153,6 +136,56 @@ async fn a_burst_past_the_limit_is_queued_not_dropped() {
             held.push(c);
         }
     }
+    held
+}
+
+/// Whether the kernel caps listen backlogs below `backlog` (the test that
+/// asks for it says SKIPPED).
+fn backlog_capped_below(backlog: u32, test: &str) -> bool {
+    match plpp::api::listener::somaxconn().filter(|&cap| cap < backlog) {
+        Some(cap) => {
+            eprintln!("SKIPPED {test}: net.core.somaxconn is {cap}, under the {backlog} it needs");
+            true
+        }
+        None => false,
+    }
+}
+
+/// The kernel queues as many connections as the backlog asked for (well
+/// past tokio's 128), so a burst that arrives while the accept loop makes
+/// room at the connection limit is not dropped.
+#[tokio::test]
+async fn the_backlog_holds_a_burst_of_connections_not_yet_accepted() {
+    if backlog_capped_below(
+        1024,
+        "the_backlog_holds_a_burst_of_connections_not_yet_accepted",
+    ) {
+        return;
+    }
+    let limit = Duration::from_millis(500);
+    let listener = plpp::api::listener::bind("127.0.0.1:0".parse().unwrap(), 1024).expect("bind");
+    let addr = listener.local_addr().expect("local address");
+    assert_eq!(connect_burst(addr, 400, limit).await.len(), 400);
+    // The same burst against tokio's own bind: the queue overflows
+    // (this shows the test can fail).
+    let small = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let addr = small.local_addr().expect("local address");
+    assert!(connect_burst(addr, 400, limit).await.len() < 400);
+}
+
+/// A burst past the limit, all fresh (so none may yet be closed to make
+/// room), waits in the kernel's accept queue: every connection completes
+/// its handshake at once. With tokio's default backlog of 128 most of the
+/// burst was dropped.
+#[tokio::test]
+async fn a_burst_past_the_limit_is_queued_not_dropped() {
+    if backlog_capped_below(1024, "a_burst_past_the_limit_is_queued_not_dropped") {
+        return;
+    }
+    let s = support::start_fake(Default::default(), |c| c.max_connections = 2).await;
+    let held = connect_burst(s.http_addr, 400, Duration::from_millis(800)).await;
     assert_eq!(
         held.len(),
         400,
