@@ -22,6 +22,7 @@ pub mod error;
 pub mod fuzz;
 pub mod gdc;
 pub mod kitti;
+pub mod kitti_sequence;
 pub mod lidar;
 pub mod npy;
 pub mod picture;
@@ -33,6 +34,7 @@ pub mod server;
 pub mod service;
 pub mod stats;
 pub mod stereo;
+pub mod sweep;
 pub mod synthetic;
 
 pub use error::{Error, Result};

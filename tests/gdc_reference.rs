@@ -20,6 +20,7 @@ fn run(test: &str, opts: &GdcOptions) -> Option<EvalReport> {
         depth_dir: &reference.join("psmnet_depth"),
         std_dir: None,
         beams: &BeamFilter::four_beam(),
+        sweeps: None,
     })
     .unwrap();
     Some(evaluate(&frames, opts).unwrap())
@@ -113,7 +114,7 @@ fn cross_validated_by_sequence_the_defaults_generalise() {
     let frames: Vec<EvalFrame> = frame_files(&reference.join("psmnet_depth"))
         .unwrap()
         .iter()
-        .map(|p| EvalFrame::load(&dataset, p, None, &BeamFilter::four_beam()).unwrap())
+        .map(|p| EvalFrame::load(&dataset, p, None, &BeamFilter::four_beam(), None).unwrap())
         .collect();
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(kitti.join("odometry/frames.csv")).unwrap();

@@ -41,7 +41,7 @@ fn injected_offsets_and_scales_are_recovered_on_real_frames() {
     let settings = RigSettings::default();
     let mut worst = (0.0f64, 0.0f64);
     for path in &files {
-        let f = EvalFrame::load(&dataset, path, None, &BeamFilter::four_beam()).unwrap();
+        let f = EvalFrame::load(&dataset, path, None, &BeamFilter::four_beam(), None).unwrap();
         let fb = f.calib.fb();
         let base = estimate(&f.stereo, &f.sparse, fb, None, &settings)
             .unwrap_or_else(|| panic!("{}: no estimate", f.id));

@@ -14,6 +14,7 @@ use super::grpc_convert::{
 use super::model_info::ModelDescription;
 use super::proto as pb;
 use super::response_budget::Charge;
+use super::stream_sweeps::StreamSweeps;
 use super::{grpc_deadline, State};
 use crate::error::{Error, Result};
 use crate::service::encode::{self, Encoded};
@@ -157,14 +158,21 @@ impl pb::plpp_server::Plpp for PlppService {
             // Err: the engine is gone, which ends the stream too.
             let _ = readiness.wait_for(|r| *r == Readiness::Draining).await;
         };
+        // Frames with poses get the stream's last scans as sweeps; the
+        // history is updated here, in request order.
+        let mut history = StreamSweeps::default();
         let out = inbound
             .take_until(Box::pin(draining))
             .map(move |msg| {
                 let svc = svc.clone();
                 let header_id = header_id.clone();
+                let prepared = msg.map(|mut r| {
+                    let attached = history.attach(&mut r);
+                    (r, attached)
+                });
                 async move {
-                    match msg {
-                        Ok(r) => {
+                    match prepared {
+                        Ok((r, Ok(()))) => {
                             let (id, res) = svc
                                 .run(
                                     "EstimateStream",
@@ -178,19 +186,11 @@ impl pb::plpp_server::Plpp for PlppService {
                             // A streamed response's budget share is
                             // released as it is handed to tonic: the
                             // stream window bounds what waits behind it.
-                            Ok(res.map(|(r, _charge)| r).unwrap_or_else(|e| {
-                                let body = super::error::ErrorBody::from_error(&e);
-                                pb::EstimateResponse {
-                                    request_id: id,
-                                    error: Some(pb::ErrorDetail {
-                                        code: body.code.into(),
-                                        field: body.field,
-                                        message: body.message,
-                                    }),
-                                    ..Default::default()
-                                }
-                            }))
+                            Ok(res
+                                .map(|(r, _charge)| r)
+                                .unwrap_or_else(|e| stream_error(id, &e)))
                         }
+                        Ok((r, Err(e))) => Ok(stream_error(r.request_id, &e)),
                         Err(status) => Err(status),
                     }
                 }
@@ -212,6 +212,20 @@ impl pb::plpp_server::Plpp for PlppService {
         _request: Request<pb::GetModelInfoRequest>,
     ) -> std::result::Result<Response<pb::ModelInfo>, Status> {
         Ok(Response::new(model_info(ModelDescription::of(&self.state))))
+    }
+}
+
+/// A stream item's error, in its response.
+fn stream_error(request_id: String, e: &Error) -> pb::EstimateResponse {
+    let body = super::error::ErrorBody::from_error(e);
+    pb::EstimateResponse {
+        request_id,
+        error: Some(pb::ErrorDetail {
+            code: body.code.into(),
+            field: body.field,
+            message: body.message,
+        }),
+        ..Default::default()
     }
 }
 

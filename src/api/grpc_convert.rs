@@ -9,7 +9,9 @@ use crate::cloud::Frame;
 use crate::cloud_filter::CloudFilter;
 use crate::correction::rig::RigEstimate;
 use crate::error::{Error, Result};
-use crate::service::decode::{CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput};
+use crate::service::decode::{
+    CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput, SweepInput,
+};
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
 use crate::service::outcome::Statistics;
 use crate::service::{Job, Options, Outcome, OutputOptions, StereoSource};
@@ -146,44 +148,87 @@ fn ground_truth(b: Vec<u8>) -> Option<Vec<u8>> {
     (!b.is_empty()).then_some(b)
 }
 
-/// An `Estimate` request as an engine job.
+fn sweeps(s: Vec<pb::Sweep>) -> Vec<SweepInput> {
+    s.into_iter()
+        .map(
+            |pb::Sweep {
+                 points,
+                 transform,
+                 time_lag,
+             }| SweepInput {
+                points,
+                transform,
+                time_lag,
+            },
+        )
+        .collect()
+}
+
+/// An `Estimate` request as an engine job. Destructured whole: a field
+/// added to the message does not compile until it is mapped here.
 pub fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
+    let pb::EstimateRequest {
+        request_id,
+        left,
+        right,
+        calib: c,
+        lidar: l,
+        ground_truth_points,
+        options: o,
+        sweeps: s,
+        // Read by EstimateStream (`stream_sweeps`), which turns the
+        // stream's earlier poses into sweeps; a unary call has no history.
+        pose: _,
+    } = r;
     Ok(Parsed {
-        body_id: r.request_id,
+        body_id: request_id,
         job: Job {
             stereo: StereoSource::Model {
-                left: image("left", r.left)?,
-                right: image("right", r.right)?,
+                left: image("left", left)?,
+                right: image("right", right)?,
             },
             colour: None,
-            calib: calib(r.calib)?,
-            lidar: lidar(r.lidar)?,
-            ground_truth: ground_truth(r.ground_truth_points),
+            calib: calib(c)?,
+            lidar: lidar(l)?,
+            ground_truth: ground_truth(ground_truth_points),
             disparity_std: None,
-            options: options(r.options)?,
+            sweeps: sweeps(s),
+            options: options(o)?,
             deadline: None,
         },
     })
 }
 
-/// A `Correct` request as an engine job.
+/// A `Correct` request as an engine job, destructured whole as
+/// [`estimate_job`].
 pub fn correct_job(r: pb::CorrectRequest) -> Result<Parsed> {
+    let pb::CorrectRequest {
+        request_id,
+        depth,
+        calib: c,
+        lidar: l,
+        ground_truth_points,
+        options: o,
+        left,
+        disparity_std,
+        sweeps: s,
+    } = r;
     Ok(Parsed {
-        body_id: r.request_id,
+        body_id: request_id,
         job: Job {
             stereo: StereoSource::Given(depth_input(
                 "depth",
-                r.depth.ok_or_else(|| missing("depth"))?,
+                depth.ok_or_else(|| missing("depth"))?,
             )?),
-            colour: r.left.map(|l| image("left", Some(l))).transpose()?,
-            calib: calib(r.calib)?,
-            lidar: Some(lidar(r.lidar)?.ok_or_else(|| missing("lidar"))?),
-            ground_truth: ground_truth(r.ground_truth_points),
-            disparity_std: r
-                .disparity_std
+            colour: left.map(|l| image("left", Some(l))).transpose()?,
+            calib: calib(c)?,
+            lidar: Some(lidar(l)?.ok_or_else(|| missing("lidar"))?),
+            ground_truth: ground_truth(ground_truth_points),
+            disparity_std: disparity_std
                 .map(|d| depth_input("disparity_std", d))
                 .transpose()?,
-            options: options(r.options)?,
+            sweeps: sweeps(s),
+            options: options(o)?,
             deadline: None,
         },
     })

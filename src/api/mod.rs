@@ -23,6 +23,7 @@ pub mod rest;
 pub mod rest_body;
 pub mod rest_json;
 pub mod stream_exec;
+mod stream_sweeps;
 pub mod tls;
 pub mod tracked;
 

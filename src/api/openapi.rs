@@ -8,7 +8,7 @@ use utoipa::openapi::{RefOr, SchemaFormat};
 use utoipa::OpenApi;
 
 use super::error::ErrorBody;
-use super::rest_body::{CorrectJson, EstimateJson, ImageJson};
+use super::rest_body::{CorrectJson, EstimateJson, ImageJson, SweepJson};
 use crate::service::{Options, OutputOptions};
 
 /// `{"error": {...}}`.
@@ -40,6 +40,14 @@ pub struct EstimateForm {
     /// A full scan (.bin) to measure against.
     #[schema(value_type = Option<String>, format = Binary)]
     ground_truth: Option<Vec<u8>>,
+    /// Other sweeps of the LiDAR: one part per sweep, KITTI .bin in the
+    /// sweep's own frame (repeat the part).
+    #[schema(value_type = Option<Vec<String>>, format = Binary)]
+    sweep_points: Option<Vec<Vec<u8>>>,
+    /// With `sweep_points`: a JSON array, one `{"transform": [16 numbers,
+    /// row-major, sweep frame -> request frame], "time_lag": s}` per part,
+    /// in order.
+    sweep_poses: Option<String>,
     /// Options as JSON (the `Options` schema).
     options: Option<String>,
     request_id: Option<String>,
@@ -67,6 +75,18 @@ pub struct CorrectForm {
     /// Left image, for a coloured cloud.
     #[schema(value_type = Option<String>, format = Binary)]
     left: Option<Vec<u8>>,
+    /// The stereo network's disparity spread map (px; .npy or 16-bit
+    /// PNG), the depth map's size, for confidence-aware GDC.
+    #[schema(value_type = Option<String>, format = Binary)]
+    disparity_std: Option<Vec<u8>>,
+    /// Other sweeps of the LiDAR: one part per sweep, KITTI .bin in the
+    /// sweep's own frame (repeat the part).
+    #[schema(value_type = Option<Vec<String>>, format = Binary)]
+    sweep_points: Option<Vec<Vec<u8>>>,
+    /// With `sweep_points`: a JSON array, one `{"transform": [16 numbers,
+    /// row-major, sweep frame -> request frame], "time_lag": s}` per part,
+    /// in order.
+    sweep_poses: Option<String>,
     /// Options as JSON (the `Options` schema).
     options: Option<String>,
     request_id: Option<String>,
@@ -92,6 +112,7 @@ pub struct CorrectForm {
         EstimateForm,
         CorrectForm,
         ImageJson,
+        SweepJson,
         ErrorBody,
         ErrorEnvelope
     ))

@@ -9,7 +9,7 @@ use serde::Deserialize;
 
 use super::call::Parsed;
 use crate::error::{Error, Result};
-use crate::service::decode::{CalibInput, DepthInput, ImageInput, LidarInput};
+use crate::service::decode::{CalibInput, DepthInput, ImageInput, LidarInput, SweepInput};
 use crate::service::{Job, Options, StereoSource};
 
 /// Which endpoint a body is for.
@@ -33,6 +33,28 @@ pub enum ImageJson {
     },
 }
 
+/// Another sweep of the LiDAR in a JSON body.
+#[derive(Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SweepJson {
+    /// base64 KITTI .bin points in the sweep's own LiDAR frame.
+    pub points: String,
+    /// Row-major 4x4 rigid transform from the sweep's LiDAR frame into the
+    /// request's (16 numbers).
+    pub transform: Vec<f64>,
+    /// Request time minus sweep time (s): positive past, negative future.
+    pub time_lag: f64,
+}
+
+/// A sweep's pose in the multipart part `sweep_poses` (a JSON array, one
+/// per `sweep_points` part, in order).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepPose {
+    transform: Vec<f64>,
+    time_lag: f64,
+}
+
 /// `POST /v1/estimate` as JSON.
 #[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -50,6 +72,9 @@ pub struct EstimateJson {
     pub lidar_depth: Option<String>,
     /// base64 KITTI .bin full scan for evaluation.
     pub ground_truth: Option<String>,
+    /// Other sweeps of the LiDAR, with `lidar`.
+    #[serde(default)]
+    pub sweeps: Vec<SweepJson>,
     #[serde(default)]
     #[schema(value_type = Object)]
     pub options: Options,
@@ -73,6 +98,9 @@ pub struct CorrectJson {
     /// Optional base64 disparity spread map (px; .npy or PNG16) from the
     /// stereo network, for confidence-aware GDC.
     pub disparity_std: Option<String>,
+    /// Other sweeps of the LiDAR.
+    #[serde(default)]
+    pub sweeps: Vec<SweepJson>,
     #[serde(default)]
     #[schema(value_type = Object)]
     pub options: Options,
@@ -90,6 +118,11 @@ struct Fields {
     ground_truth: Option<Vec<u8>>,
     depth: Option<Vec<u8>>,
     disparity_std: Option<Vec<u8>>,
+    sweeps: Vec<SweepInput>,
+    /// Multipart: the `sweep_points` parts and the `sweep_poses` part,
+    /// paired in `into_job`.
+    sweep_points: Vec<Vec<u8>>,
+    sweep_poses: Option<Vec<SweepPose>>,
     options: Options,
 }
 
@@ -98,7 +131,8 @@ fn missing(field: &str) -> Error {
 }
 
 impl Fields {
-    fn into_job(self, endpoint: Endpoint) -> Result<Parsed> {
+    fn into_job(mut self, endpoint: Endpoint) -> Result<Parsed> {
+        self.pair_sweep_parts()?;
         let lidar = match (self.lidar, self.lidar_depth) {
             (Some(_), Some(_)) => {
                 return Err(Error::invalid(
@@ -157,11 +191,64 @@ impl Fields {
                 lidar,
                 ground_truth: self.ground_truth,
                 disparity_std,
+                sweeps: self.sweeps,
                 options: self.options,
                 deadline: None,
             },
         })
     }
+}
+
+impl Fields {
+    /// Pairs the multipart `sweep_points` parts with the `sweep_poses`
+    /// entries, in order.
+    fn pair_sweep_parts(&mut self) -> Result<()> {
+        let points = std::mem::take(&mut self.sweep_points);
+        let poses = self.sweep_poses.take();
+        match (points.is_empty(), poses) {
+            (true, None) => Ok(()),
+            (false, None) => Err(Error::invalid(
+                "sweep_poses",
+                format!(
+                    "missing: {} sweep_points parts need a JSON array of {{transform, time_lag}}",
+                    points.len()
+                ),
+            )),
+            (_, Some(poses)) if poses.len() != points.len() => Err(Error::invalid(
+                "sweep_poses",
+                format!(
+                    "{} poses for {} sweep_points parts",
+                    poses.len(),
+                    points.len()
+                ),
+            )),
+            (_, Some(poses)) => {
+                self.sweeps = points
+                    .into_iter()
+                    .zip(poses)
+                    .map(|(points, p)| SweepInput {
+                        points,
+                        transform: p.transform,
+                        time_lag: p.time_lag,
+                    })
+                    .collect();
+                Ok(())
+            }
+        }
+    }
+}
+
+fn sweeps_json(s: Vec<SweepJson>) -> Result<Vec<SweepInput>> {
+    s.into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            Ok(SweepInput {
+                points: b64(&format!("sweeps[{i}].points"), &s.points)?,
+                transform: s.transform,
+                time_lag: s.time_lag,
+            })
+        })
+        .collect()
 }
 
 fn b64(field: &str, s: &str) -> Result<Vec<u8>> {
@@ -263,6 +350,13 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             "ground_truth" => p.ground_truth = Some(data),
             "depth" => p.depth = Some(data),
             "disparity_std" => p.disparity_std = Some(data),
+            "sweep_points" => p.sweep_points.push(data),
+            "sweep_poses" => {
+                p.sweep_poses = Some(
+                    serde_json::from_slice(&data)
+                        .map_err(|e| Error::invalid("sweep_poses", e.to_string()))?,
+                )
+            }
             "options" => {
                 p.options = serde_json::from_slice(&data)
                     .map_err(|e| Error::invalid("options", e.to_string()))?
@@ -270,7 +364,7 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             other => {
                 return Err(Error::invalid(
                     other,
-                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, disparity_std, options, request_id)",
+                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, disparity_std, sweep_points, sweep_poses, options, request_id)",
                 ))
             }
         }
@@ -320,7 +414,9 @@ async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
                 ground_truth: b64_opt("ground_truth", j.ground_truth)?,
                 depth: None,
                 disparity_std: None,
+                sweeps: sweeps_json(j.sweeps)?,
                 options: j.options,
+                ..Fields::default()
             }
         }
         Endpoint::Correct => {
@@ -335,7 +431,9 @@ async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
                 ground_truth: b64_opt("ground_truth", j.ground_truth)?,
                 depth: Some(b64("depth", &j.depth)?),
                 disparity_std: b64_opt("disparity_std", j.disparity_std)?,
+                sweeps: sweeps_json(j.sweeps)?,
                 options: j.options,
+                ..Fields::default()
             }
         }
     })

@@ -1,11 +1,12 @@
 use std::path::PathBuf;
 
+use plpp::correction::{correct_frame, FrameMaps, OnGdcError};
 use plpp::depth::DepthMap;
-use plpp::gdc::correct;
 use plpp::kitti::{read_object_calib, read_scan};
+use plpp::kitti_sequence::Sequence;
 use plpp::lidar::{project_to_depth, BeamFilter, ProjectionOptions};
 
-use super::GdcFlags;
+use super::{GdcFlags, WindowFlag};
 
 #[derive(clap::Args, Debug)]
 pub(crate) struct Args {
@@ -17,9 +18,24 @@ pub(crate) struct Args {
     pub lidar: PathBuf,
     #[arg(long)]
     pub calib: PathBuf,
-    /// Simulate a sparse LiDAR from a full scan first: `4`, `2` or intervals.
+    /// Simulate a sparse LiDAR from a full scan first: `4`, `2` or
+    /// intervals (applied to every sweep).
     #[arg(long)]
     pub beams: Option<String>,
+    /// The network's disparity spread map (.npy, px), for the GDC option
+    /// `confidence`.
+    #[arg(long)]
+    pub disparity_std: Option<PathBuf>,
+    /// KITTI odometry sequence folder (`velodyne/`, `poses.txt`,
+    /// `times.txt`, `calib.txt`): the frame's neighbouring sweeps become
+    /// landmarks too. Needs --frame.
+    #[arg(long, requires = "frame")]
+    pub sequence: Option<PathBuf>,
+    /// The frame's number in --sequence.
+    #[arg(long, requires = "sequence")]
+    pub frame: Option<usize>,
+    #[command(flatten)]
+    pub window: WindowFlag,
     /// Corrected depth: .png or .npy.
     #[arg(long)]
     pub out: PathBuf,
@@ -28,12 +44,17 @@ pub(crate) struct Args {
 }
 
 pub(super) fn run(a: Args) -> anyhow::Result<()> {
-    let opts = a.gdc.options()?;
+    let opts = a.window.apply(a.gdc.options()?);
     let depth = DepthMap::read(&a.depth)?;
     let calib = read_object_calib(&a.calib)?;
+    let beams = a
+        .beams
+        .as_deref()
+        .map(str::parse::<BeamFilter>)
+        .transpose()?;
     let mut scan = read_scan(&a.lidar)?;
-    if let Some(b) = &a.beams {
-        scan = b.parse::<BeamFilter>()?.apply(&scan);
+    if let Some(b) = &beams {
+        scan = b.apply(&scan);
     }
     let sparse = project_to_depth(
         &scan,
@@ -42,9 +63,32 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         depth.height,
         ProjectionOptions::default(),
     );
-    let out = a.gdc.run(|| correct(&depth, &calib, &sparse, &opts))??;
-    out.depth.write(&a.out)?;
-    eprintln!("{}", serde_json::to_string_pretty(&out.diagnostics)?);
+    let disparity_std = a.disparity_std.as_deref().map(DepthMap::read).transpose()?;
+    let sweeps = match (&a.sequence, a.frame) {
+        (Some(dir), Some(frame)) => Sequence::open(dir)?.sweeps_around(
+            frame,
+            WindowFlag::read_window(&opts),
+            beams.as_ref(),
+        )?,
+        _ => Vec::new(),
+    };
+    let maps = FrameMaps::new(&depth, &calib)
+        .with_landmarks(Some(&sparse))
+        .with_disparity_std(disparity_std.as_ref())
+        .with_sweeps(&sweeps);
+    let out = a
+        .gdc
+        .run(|| correct_frame(maps, &opts, OnGdcError::Fail, &|| false))??;
+    let corrected = out.best(&depth);
+    corrected.write(&a.out)?;
+    let report = serde_json::json!({
+        "diagnostics": out.diagnostics,
+        "rig": out.rig,
+        "sweeps": out.sweeps,
+        "damped_pixels": out.damped_pixels,
+        "warnings": out.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
+    });
+    eprintln!("{}", serde_json::to_string_pretty(&report)?);
     println!("corrected depth -> {}", a.out.display());
     Ok(())
 }

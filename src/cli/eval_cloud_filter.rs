@@ -88,7 +88,9 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         v.filter.validate("")?;
     }
     let range = (a.model_range[0], a.model_range[1]);
-    let frames = a.frames.load(&BeamFilter::preset(4)?)?;
+    let frames = a
+        .frames
+        .load(&BeamFilter::preset(4)?, &plpp::gdc::GdcOptions::default())?;
     let m = measure(&frames, &vs, range, a.max_depth)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&m)?);

@@ -38,8 +38,8 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
     if a.cv_by_sequence {
         return cross_validate(a);
     }
-    let opts = a.gdc.options()?;
-    let frames = frames(&a)?;
+    let opts = a.frames.window.apply(a.gdc.options()?);
+    let frames = frames(&a, &opts)?;
     let sequence = sequences(&a, &frames)?;
     let (report, table) = a.gdc.run(|| -> plpp::Result<_> {
         let report = evaluate(&frames, &opts)?;
@@ -75,10 +75,11 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The frames of `--depth-dir` (and `--std-dir`).
-fn frames(a: &Args) -> anyhow::Result<Vec<EvalFrame>> {
+/// The frames of `--depth-dir` (and `--std-dir`, `--sweeps`), with the
+/// sweeps that `opts` uses.
+fn frames(a: &Args, opts: &GdcOptions) -> anyhow::Result<Vec<EvalFrame>> {
     let beams: BeamFilter = a.beams.parse()?;
-    a.frames.load(&beams)
+    a.frames.load(&beams, opts)
 }
 
 /// Each frame's sequence: `<kitti>/frames.csv` when it exists, else the
@@ -90,7 +91,7 @@ fn sequences(a: &Args, frames: &[EvalFrame]) -> anyhow::Result<Vec<String>> {
 }
 
 fn cross_validate(a: Args) -> anyhow::Result<()> {
-    let base = a.gdc.options()?;
+    let base = a.frames.window.apply(a.gdc.options()?);
     let candidates = match &a.candidates {
         None => cv::default_candidates(&base),
         Some(path) => {
@@ -100,7 +101,14 @@ fn cross_validate(a: Args) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("--candidates {}: {e}", path.display()))?
         }
     };
-    let frames = frames(&a)?;
+    // Every candidate's sweeps: read the widest window any of them uses.
+    let mut widest = base.clone();
+    widest.sweeps = candidates
+        .iter()
+        .filter_map(|c| c.options.sweeps)
+        .chain(base.sweeps)
+        .max_by_key(|s| s.window);
+    let frames = frames(&a, &widest)?;
     let sequence = sequences(&a, &frames)?;
     let paper = cv::Candidate {
         name: "paper".into(),

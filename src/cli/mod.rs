@@ -138,19 +138,61 @@ pub(crate) struct FrameFlags {
     /// model of contract 2 gives them).
     #[arg(long)]
     pub std_dir: Option<std::path::PathBuf>,
+    /// KITTI odometry `sequences/` folder: each frame `SSFFFF` takes the
+    /// other sweeps of `SS/velodyne` within the window as landmarks, moved
+    /// with `SS/poses.txt` (`--beams` applies to every sweep).
+    #[arg(long)]
+    pub sweeps: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub window: WindowFlag,
 }
 
 impl FrameFlags {
-    /// Every frame of `--depth-dir`, `beams` its landmarks.
+    /// Every frame of `--depth-dir`, `beams` its landmarks, with its other
+    /// sweeps within the window of `opts` when `--sweeps` is given.
     pub(crate) fn load(
         &self,
         beams: &plpp::lidar::BeamFilter,
+        opts: &plpp::gdc::GdcOptions,
     ) -> anyhow::Result<Vec<plpp::protocol::EvalFrame>> {
+        let sweeps = self
+            .sweeps
+            .as_deref()
+            .map(|sequences| plpp::protocol::SweepSource {
+                sequences,
+                window: WindowFlag::read_window(opts),
+            });
         Ok(plpp::protocol::load_frames(&plpp::protocol::Source {
             kitti: &self.kitti,
             depth_dir: &self.depth_dir,
             std_dir: self.std_dir.as_deref(),
             beams,
+            sweeps,
         })?)
+    }
+}
+
+/// How many other sweeps a frame uses on each side.
+#[derive(clap::Args, Debug, Clone)]
+pub(crate) struct WindowFlag {
+    /// Other sweeps used on each side of the frame (sets the GDC option
+    /// `sweeps.window`; default: that option's default).
+    #[arg(long)]
+    pub window: Option<usize>,
+}
+
+impl WindowFlag {
+    /// `opts` with `--window` applied.
+    pub(crate) fn apply(&self, mut opts: plpp::gdc::GdcOptions) -> plpp::gdc::GdcOptions {
+        if let Some(k) = self.window {
+            let s = opts.sweeps.get_or_insert_with(Default::default);
+            s.window = k;
+        }
+        opts
+    }
+
+    /// How many frames on each side to read for `opts` (0 without sweeps).
+    pub(crate) fn read_window(opts: &plpp::gdc::GdcOptions) -> usize {
+        opts.sweeps.map_or(0, |s| s.window)
     }
 }

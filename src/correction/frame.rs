@@ -3,9 +3,11 @@
 
 use std::time::{Duration, Instant};
 
+use super::envelope;
+use super::maps::FrameMaps;
 use super::rig::{self, RigEstimate, RigSettings};
+use super::sweeps::{self, SweepLandmarks};
 use super::Warning;
-use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::gdc::{self, Diagnostics, GdcOptions};
@@ -31,8 +33,15 @@ pub struct FrameCorrection {
     /// The rig's offset and scale from the frame's landmarks, when enough
     /// of them qualify (reported whether or not it was applied).
     pub rig: Option<RigEstimate>,
+    /// What the other sweeps added, when the frame came with some and the
+    /// options use them.
+    pub sweeps: Option<SweepLandmarks>,
+    /// Pixels whose correction the elevation bound faded
+    /// (`GdcOptions::extrapolation`).
+    pub damped_pixels: usize,
     pub warnings: Vec<Warning>,
-    /// Time spent in GDC.
+    /// Time spent correcting the frame: the rig estimate, the other
+    /// sweeps' landmarks, GDC and the elevation bound.
     pub elapsed: Duration,
 }
 
@@ -43,34 +52,23 @@ impl FrameCorrection {
     }
 }
 
-/// A frame to correct.
-#[derive(Clone, Copy, Debug)]
-pub struct Frame<'a> {
-    pub stereo: &'a DepthMap,
-    pub calib: &'a Calibration,
-    /// The landmark depth, the stereo map's size (0 = no LiDAR); `None`
-    /// when no LiDAR came with the frame.
-    pub landmarks: Option<&'a DepthMap>,
-    /// The network's disparity spread (px), when the model gives one (see
-    /// `GdcOptions::confidence`).
-    pub disparity_std: Option<&'a DepthMap>,
-}
-
-/// Corrects the frame's stereo depth with its landmarks. Without landmarks
-/// GDC does not run; with a map that holds none it does not run either,
-/// with a warning. `stop()` ends GDC early with `DeadlineExceeded`.
+/// Corrects the frame's stereo depth with its landmarks (and, with
+/// `opts.sweeps`, its other sweeps'). Without landmarks GDC does not run;
+/// with a map that holds none it does not run either, with a warning.
+/// `stop()` ends GDC early with `DeadlineExceeded`.
 pub fn correct_frame(
-    frame: Frame<'_>,
+    maps: FrameMaps<'_>,
     opts: &GdcOptions,
     on_error: OnGdcError,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<FrameCorrection> {
-    let Frame {
+    let FrameMaps {
         stereo,
         calib,
         landmarks,
         disparity_std,
-    } = frame;
+        sweeps,
+    } = maps;
     let mut out = FrameCorrection::default();
     let Some(landmarks) = landmarks else {
         return Ok(out);
@@ -80,14 +78,15 @@ pub fn correct_frame(
         return Ok(out);
     }
     let t0 = Instant::now();
-    let mut input = gdc::Input {
-        depth: stereo,
-        calib,
-        lidar: landmarks,
-        disparity_std,
-    };
     // Before the rig estimate, which reads the maps pixel by pixel.
-    input.check_sizes()?;
+    gdc::Input {
+        stereo,
+        calib,
+        landmarks,
+        disparity_std,
+    }
+    .check_sizes()?;
+    crate::sweep::validate_all(sweeps)?;
     out.rig = rig::estimate(
         stereo,
         landmarks,
@@ -99,12 +98,33 @@ pub fn correct_frame(
         (Some(r), true) => Some(r.apply(stereo, calib.fb())),
         _ => None,
     };
-    input.depth = recalibrated.as_ref().unwrap_or(stereo);
+    let stereo = recalibrated.as_ref().unwrap_or(stereo);
+    let merged = match &opts.sweeps {
+        Some(settings) if !sweeps.is_empty() => {
+            let chosen = settings.chosen(sweeps);
+            let (map, added) = sweeps::merge(landmarks, stereo, calib, &chosen, settings);
+            out.sweeps = Some(added);
+            Some(map)
+        }
+        _ => None,
+    };
+    let landmarks = merged.as_ref().unwrap_or(landmarks);
+    let input = gdc::Input {
+        stereo,
+        calib,
+        landmarks,
+        disparity_std,
+    };
     match gdc::correct_input(input, opts, stop) {
-        Ok(c) => {
+        Ok(mut c) => {
             if c.diagnostics.landmarks_used == 0 {
                 out.warnings.push(Warning::NoLandmarkInRange);
             }
+            if let Some(b) = &opts.extrapolation {
+                out.damped_pixels = envelope::bound(stereo, &mut c.depth, landmarks, calib, b);
+            }
+            c.diagnostics.sweep_landmarks = out.sweeps.as_ref().map_or(0, |s| s.added);
+            c.diagnostics.damped_pixels = out.damped_pixels;
             out.diagnostics = Some(c.diagnostics);
             out.corrected = Some(c.depth);
         }
@@ -122,6 +142,7 @@ pub fn correct_frame(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::Calibration;
     use crate::correction::{evaluation_mask, landmarks, Samples};
     use crate::kitti::parse_object_calib;
     use crate::lidar::{BeamFilter, Scan};
@@ -131,13 +152,8 @@ mod tests {
         stereo: &'a DepthMap,
         calib: &'a Calibration,
         landmarks: Option<&'a DepthMap>,
-    ) -> Frame<'a> {
-        Frame {
-            stereo,
-            calib,
-            landmarks,
-            disparity_std: None,
-        }
+    ) -> FrameMaps<'a> {
+        FrameMaps::new(stereo, calib).with_landmarks(landmarks)
     }
 
     /// A synthetic frame: biased stereo depth, its calibration, the
@@ -205,10 +221,7 @@ mod tests {
     fn a_spread_map_of_another_size_is_refused_naming_it() {
         let (stereo, calib, sparse, _) = frame();
         let small = DepthMap::zeros(stereo.width / 2, stereo.height);
-        let f = Frame {
-            disparity_std: Some(&small),
-            ..of(&stereo, &calib, Some(&sparse))
-        };
+        let f = of(&stereo, &calib, Some(&sparse)).with_disparity_std(Some(&small));
         let e = correct_frame(f, &GdcOptions::default(), OnGdcError::KeepStereo, &|| false);
         assert!(
             matches!(&e, Err(Error::Invalid { field, .. }) if field == "disparity_std"),

@@ -4,7 +4,9 @@
 //! ```text
 //! calibration + scan --[landmarks]--> landmark depth (the sparse LiDAR)
 //!                                     reference depth (the full scan)
+//! other sweeps --[sweeps]--> more landmarks, gated against the stereo
 //! stereo + landmarks --[correct_frame]--> corrected depth, diagnostics, warnings
+//!                    --[envelope]--> the correction bounded in elevation
 //! stereo, corrected, landmarks, reference --[evaluation]--> evaluated pixels, statistics
 //! ```
 //!
@@ -15,12 +17,16 @@
 //!
 //! Everything that changes how a frame is corrected enters here, once.
 
+pub mod envelope;
 pub mod evaluation;
 mod frame;
 pub mod landmarks;
+mod maps;
 pub mod rig;
+pub mod sweeps;
 mod warning;
 
 pub use evaluation::{evaluated, evaluation_mask, Samples};
-pub use frame::{correct_frame, Frame, FrameCorrection, OnGdcError};
+pub use frame::{correct_frame, FrameCorrection, OnGdcError};
+pub use maps::FrameMaps;
 pub use warning::Warning;

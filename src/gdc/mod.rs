@@ -119,6 +119,14 @@ pub struct Diagnostics {
     pub landmarks_occluded: usize,
     /// LiDAR pixels outside the kept set, not used.
     pub lidar_outside: usize,
+    /// Landmark pixels from the frame's other sweeps (set by
+    /// `correction::correct_frame`; not serialised when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub sweep_landmarks: usize,
+    /// Pixels whose correction the elevation bound faded (set by
+    /// `correction::correct_frame`; not serialised when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub damped_pixels: usize,
     pub components: usize,
     /// Nodes in components without a landmark (left unchanged).
     pub points_without_landmark: usize,
@@ -152,16 +160,16 @@ pub struct Correction {
     pub diagnostics: Diagnostics,
 }
 
-/// Corrects `depth` with the sparse LiDAR depth map `lidar` (same size,
+/// Corrects `stereo` with the sparse LiDAR depth map `landmarks` (same size,
 /// 0 = no LiDAR), on the current rayon pool: the caller chooses the threads
 /// (`pool.install`), and the result does not depend on how many.
 pub fn correct(
-    depth: &DepthMap,
+    stereo: &DepthMap,
     calib: &Calibration,
-    lidar: &DepthMap,
+    landmarks: &DepthMap,
     opts: &GdcOptions,
 ) -> Result<Correction> {
-    correct_until(depth, calib, lidar, opts, &|| false)
+    correct_until(stereo, calib, landmarks, opts, &|| false)
 }
 
 /// [`correct`] that gives up, with `DeadlineExceeded`, when `stop()` turns
@@ -169,41 +177,43 @@ pub fn correct(
 /// request whose deadline passed or whose caller went away frees its
 /// worker within one iteration.
 pub fn correct_until(
-    depth: &DepthMap,
+    stereo: &DepthMap,
     calib: &Calibration,
-    lidar: &DepthMap,
+    landmarks: &DepthMap,
     opts: &GdcOptions,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Correction> {
     let input = Input {
-        depth,
+        stereo,
         calib,
-        lidar,
+        landmarks,
         disparity_std: None,
     };
     correct_input(input, opts, stop)
 }
 
-/// What one correction works on.
+/// What one correction works on: the frame's maps after the frame-level
+/// steps of `correction::correct_frame` (the rig's recalibration, the
+/// other sweeps' landmarks), under the names of `correction::FrameMaps`.
 #[derive(Clone, Copy, Debug)]
 pub struct Input<'a> {
     /// The stereo depth (m, 0 = none).
-    pub depth: &'a DepthMap,
+    pub stereo: &'a DepthMap,
     pub calib: &'a Calibration,
-    /// The sparse LiDAR depth, the depth map's size (0 = no LiDAR).
-    pub lidar: &'a DepthMap,
-    /// The network's per-pixel disparity spread (px), the depth map's
+    /// The landmark depth, the stereo map's size (0 = no LiDAR).
+    pub landmarks: &'a DepthMap,
+    /// The network's per-pixel disparity spread (px), the stereo map's
     /// size, when the model gives one; used with `GdcOptions::confidence`.
     pub disparity_std: Option<&'a DepthMap>,
 }
 
 impl Input<'_> {
-    /// An error naming the map that is not the depth map's size.
+    /// An error naming the map that is not the stereo map's size.
     pub fn check_sizes(&self) -> Result<()> {
-        self.lidar
-            .expect_size_of(self.depth, "lidar", "sparse LiDAR depth")?;
+        self.landmarks
+            .expect_size_of(self.stereo, "lidar", "sparse LiDAR depth")?;
         if let Some(m) = self.disparity_std {
-            m.expect_size_of(self.depth, "disparity_std", "disparity spread map")?;
+            m.expect_size_of(self.stereo, "disparity_std", "disparity spread map")?;
         }
         Ok(())
     }

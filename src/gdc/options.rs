@@ -5,6 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use super::confidence::Confidence;
 use super::visibility::Visibility;
+use crate::correction::envelope::ElevationBound;
+use crate::correction::sweeps::SweepSettings;
 use crate::error::{Error, Result};
 
 /// Which step-2 problem is solved.
@@ -130,6 +132,15 @@ pub struct GdcOptions {
     /// the estimate is mostly the network's own bias at the landmarks.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub self_calibrate: bool,
+    /// Landmarks from the frame's other sweeps, when a frame comes with
+    /// them (see `correction::sweeps`); `None` uses the frame's own sweep
+    /// only.
+    pub sweeps: Option<SweepSettings>,
+    /// Fades the correction outside the elevation envelope of the
+    /// frame's landmarks (see `correction::envelope`); `None` lets it
+    /// reach wherever the graph does.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub extrapolation: Option<ElevationBound>,
 }
 
 impl Default for GdcOptions {
@@ -162,6 +173,8 @@ impl Default for GdcOptions {
             confidence: None,
             visibility: None,
             self_calibrate: false,
+            sweeps: Some(SweepSettings::default()),
+            extrapolation: None,
         }
     }
 }
@@ -288,6 +301,16 @@ impl GdcOptions {
         if let Some(v) = &self.visibility {
             if let Err(e) = v.check() {
                 return bad("visibility", e);
+            }
+        }
+        if let Some(v) = &self.sweeps {
+            if let Err(e) = v.check() {
+                return bad("sweeps", e);
+            }
+        }
+        if let Some(v) = &self.extrapolation {
+            if let Err(e) = v.check() {
+                return bad("extrapolation", e);
             }
         }
         if self.max_iterations == 0 || self.max_iterations > MAX_ITERATIONS {

@@ -165,6 +165,9 @@ mod tests {
             mask,
             calib: object_calib(),
             disparity_std: None,
+            sweeps: Vec::new(),
+            groups: vec![0; w * h],
+            labelled: false,
         }
     }
 

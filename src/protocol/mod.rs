@@ -8,19 +8,24 @@
 pub mod cloud_filter;
 pub mod cv;
 pub mod sequences;
+pub mod split;
 
 use std::fmt;
 use std::path::Path;
 
 use serde::Serialize;
 
+use crate::correction::sweeps::SweepLandmarks;
 use crate::correction::{self, landmarks, OnGdcError, Samples};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::gdc::{Diagnostics, GdcOptions};
 use crate::kitti::{read_object_calib, read_scan, Dataset};
+use crate::kitti_sequence::Sequence;
 use crate::lidar::BeamFilter;
 use crate::stats::{RangeStats, StatsAccumulator};
+use crate::sweep::Sweep;
+use split::{SplitAccumulator, SplitReport};
 
 /// One frame's figures.
 #[derive(Clone, Debug, Serialize)]
@@ -29,6 +34,9 @@ pub struct FrameResult {
     pub evaluated_pixels: usize,
     /// `None` when GDC did not run (the frame has no landmark).
     pub diagnostics: Option<Diagnostics>,
+    /// What the other sweeps added, when the frame had some.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweeps: Option<SweepLandmarks>,
 }
 
 /// Pooled before/after statistics over all frames.
@@ -36,6 +44,11 @@ pub struct FrameResult {
 pub struct EvalReport {
     pub before: RangeStats,
     pub after: RangeStats,
+    /// The same pixels inside, above and below the beams' band, and on
+    /// moving objects (frames with labels); `None` where a caller pools
+    /// samples without their groups.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub split: Option<SplitReport>,
     pub frames: Vec<FrameResult>,
 }
 
@@ -64,6 +77,36 @@ pub struct EvalFrame {
     pub mask: Vec<bool>,
     /// The network's disparity spread (px), when a folder of them is given.
     pub disparity_std: Option<DepthMap>,
+    /// The frame's other sweeps, when a sequences folder is given.
+    pub sweeps: Vec<Sweep>,
+    /// Per evaluated pixel, its group ([`split::groups`]).
+    pub groups: Vec<u8>,
+    /// Whether the frame had moving-object labels.
+    pub labelled: bool,
+}
+
+/// The sequence and frame number of a frame id `SSFFFF` (the odometry
+/// folder's convention).
+pub fn sequence_frame(id: &str) -> Result<(String, usize)> {
+    let bad = || {
+        Error::invalid(
+            "sweeps",
+            format!("frame id {id:?} is not SSFFFF (sequence, frame)"),
+        )
+    };
+    if id.len() != 6 || !id.is_ascii() {
+        return Err(bad());
+    }
+    let frame = id[2..].parse().map_err(|_| bad())?;
+    Ok((id[..2].to_string(), frame))
+}
+
+/// Where a frame's other sweeps come from: `sequences/SS/` folders and
+/// how many frames on each side to read.
+#[derive(Clone, Copy, Debug)]
+pub struct SweepSource<'a> {
+    pub sequences: &'a Path,
+    pub window: usize,
 }
 
 impl EvalFrame {
@@ -74,6 +117,7 @@ impl EvalFrame {
         depth_path: &Path,
         std_dir: Option<&Path>,
         beams: &BeamFilter,
+        sweeps: Option<SweepSource<'_>>,
     ) -> Result<EvalFrame> {
         let id = depth_path
             .file_stem()
@@ -88,6 +132,37 @@ impl EvalFrame {
         let full = landmarks::project(&scan, &calib, size);
         let sparse = landmarks::landmarks(&scan, Some(beams), &calib, size);
         let mask = correction::evaluation_mask(&stereo, Some(&sparse), &full);
+        let labels_path = dataset.root.join("labels").join(format!("{id}.label"));
+        let moving = if labels_path.exists() {
+            let labels = split::read_labels(&labels_path)?;
+            if labels.len() != scan.points.len() {
+                return Err(Error::invalid(
+                    labels_path.display().to_string(),
+                    format!("{} labels for {} points", labels.len(), scan.points.len()),
+                ));
+            }
+            let index = split::projected_index(&scan, &calib, size);
+            Some(
+                index
+                    .iter()
+                    .map(|&k| k != u32::MAX && split::is_moving(labels[k as usize]))
+                    .collect::<Vec<bool>>(),
+            )
+        } else {
+            None
+        };
+        let groups = split::groups(&mask, &full, &calib, beams, moving.as_deref());
+        let sweeps = match sweeps {
+            Some(src) => {
+                let (seq, frame) = sequence_frame(&id)?;
+                Sequence::open(&src.sequences.join(&seq))?.sweeps_around(
+                    frame,
+                    src.window,
+                    Some(beams),
+                )?
+            }
+            None => Vec::new(),
+        };
         let disparity_std = match std_dir {
             Some(dir) => {
                 let m = DepthMap::read(&dir.join(format!("{id}.npy")))?;
@@ -104,7 +179,19 @@ impl EvalFrame {
             full,
             mask,
             disparity_std,
+            sweeps,
+            groups,
+            labelled: moving.is_some(),
         })
+    }
+
+    /// The frame's maps, as every front end passes them to
+    /// [`correction::correct_frame`].
+    pub fn maps(&self) -> correction::FrameMaps<'_> {
+        correction::FrameMaps::new(&self.stereo, &self.calib)
+            .with_landmarks(Some(&self.sparse))
+            .with_disparity_std(self.disparity_std.as_ref())
+            .with_sweeps(&self.sweeps)
     }
 
     pub fn evaluated_pixels(&self) -> usize {
@@ -113,13 +200,7 @@ impl EvalFrame {
 
     /// The frame corrected with `opts` (any GDC failure fails the frame).
     pub fn correct(&self, opts: &GdcOptions) -> Result<correction::FrameCorrection> {
-        let frame = correction::Frame {
-            stereo: &self.stereo,
-            calib: &self.calib,
-            landmarks: Some(&self.sparse),
-            disparity_std: self.disparity_std.as_ref(),
-        };
-        correction::correct_frame(frame, opts, OnGdcError::Fail, &|| false)
+        correction::correct_frame(self.maps(), opts, OnGdcError::Fail, &|| false)
     }
 
     /// The evaluated pixels' depths before and after `c`, and the
@@ -156,6 +237,8 @@ pub struct Source<'a> {
     /// The network's disparity spread `<id>.npy`, optional.
     pub std_dir: Option<&'a Path>,
     pub beams: &'a BeamFilter,
+    /// The frames' other sweeps, when given.
+    pub sweeps: Option<SweepSource<'a>>,
 }
 
 /// Every frame of `src.depth_dir` with its frame in `src.kitti`.
@@ -163,7 +246,7 @@ pub fn load_frames(src: &Source<'_>) -> Result<Vec<EvalFrame>> {
     let dataset = Dataset::new(src.kitti);
     frame_files(src.depth_dir)?
         .iter()
-        .map(|p| EvalFrame::load(&dataset, p, src.std_dir, src.beams))
+        .map(|p| EvalFrame::load(&dataset, p, src.std_dir, src.beams, src.sweeps))
         .collect()
 }
 
@@ -171,19 +254,24 @@ pub fn load_frames(src: &Source<'_>) -> Result<Vec<EvalFrame>> {
 pub fn evaluate(frames: &[EvalFrame], opts: &GdcOptions) -> Result<EvalReport> {
     let mut before = StatsAccumulator::with_default_edges();
     let mut after = StatsAccumulator::with_default_edges();
+    let mut split = SplitAccumulator::default();
     let mut results = Vec::new();
     for f in frames {
         let c = f.correct(opts)?;
-        f.samples(&c)?.add_to(&mut before, &mut after);
+        let samples = f.samples(&c)?;
+        samples.add_to(&mut before, &mut after);
+        split.add(&samples.rows, &f.groups, f.labelled);
         results.push(FrameResult {
             evaluated_pixels: f.evaluated_pixels(),
             id: f.id.clone(),
             diagnostics: c.diagnostics,
+            sweeps: c.sweeps,
         });
     }
     Ok(EvalReport {
         before: before.finish(),
         after: after.finish(),
+        split: Some(split.finish()),
         frames: results,
     })
 }
@@ -223,6 +311,9 @@ impl fmt::Display for EvalReport {
                 g(b.mae),
                 g(a.mae)
             )?;
+        }
+        if let Some(s) = &self.split {
+            write!(f, "{s}")?;
         }
         let mut t: Vec<f64> = self
             .frames

@@ -49,13 +49,10 @@ pub fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameF
         .as_ref()
         .map(|scan| landmarks::landmarks(scan, None, &e.calib, size));
     let landmark_pixels = sparse.as_ref().map_or(0, DepthMap::count_valid);
-    let frame = correction::Frame {
-        stereo: &e.stereo,
-        calib: &e.calib,
-        landmarks: sparse.as_ref(),
-        disparity_std: e.disparity_std.as_ref(),
-    };
-    let c = correction::correct_frame(frame, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
+    let maps = correction::FrameMaps::new(&e.stereo, &e.calib)
+        .with_landmarks(sparse.as_ref())
+        .with_disparity_std(e.disparity_std.as_ref());
+    let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
     let samples = match &e.full {
         Some(scan) => {
             let full = landmarks::project(scan, &e.calib, size);

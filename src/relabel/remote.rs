@@ -272,6 +272,8 @@ fn request(l: &Loaded) -> pb::EstimateRequest {
             }),
             ..Default::default()
         }),
+        sweeps: Vec::new(),
+        pose: None,
     }
 }
 

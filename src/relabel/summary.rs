@@ -167,6 +167,7 @@ impl Summary {
         let mut t = EvalReport {
             before: self.before.clone(),
             after: self.after.clone(),
+            split: None,
             frames: Vec::new(),
         }
         .to_string();

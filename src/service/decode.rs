@@ -11,6 +11,7 @@ use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::lidar::{BeamFilter, Scan};
 use crate::rgb::RgbImage;
+use crate::sweep::{matrix, Sweep, MAX_SWEEPS};
 
 /// An image as sent.
 #[derive(Clone, Debug)]
@@ -201,6 +202,47 @@ pub enum LidarInput {
     Points(Vec<u8>),
     /// Already projected into the left image.
     SparseDepth(DepthInput),
+}
+
+/// Another sweep as sent: KITTI `.bin` bytes in the sweep's own LiDAR
+/// frame, a row-major 4x4 transform into the request's LiDAR frame, and
+/// the time lag (s, positive in the past).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepInput {
+    pub points: Vec<u8>,
+    pub transform: Vec<f64>,
+    pub time_lag: f64,
+}
+
+/// The sweeps as library values, beams simulated as for the request's own
+/// scan; every error names `sweeps[i]`.
+pub fn decode_sweeps(sweeps: &[SweepInput], options: &Options) -> Result<Vec<Sweep>> {
+    if sweeps.len() > MAX_SWEEPS {
+        return Err(Error::invalid(
+            "sweeps",
+            format!("{} sweeps, at most {MAX_SWEEPS}", sweeps.len()),
+        ));
+    }
+    let beams = options.simulate_beams.map(BeamFilter::preset).transpose()?;
+    sweeps
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let to_frame = matrix(&format!("sweeps[{i}].transform"), &s.transform)?;
+            let scan = decode_scan(&format!("sweeps[{i}].points"), &s.points)?;
+            let scan = match &beams {
+                Some(b) => b.apply(&scan),
+                None => scan,
+            };
+            let sweep = Sweep {
+                points: scan.points,
+                to_frame,
+                lag: s.time_lag,
+            };
+            sweep.validate(i)?;
+            Ok(sweep)
+        })
+        .collect()
 }
 
 /// Decodes a scan field, refusing an empty one.

@@ -12,17 +12,19 @@ use tokio::sync::watch;
 use tracing::debug;
 
 use super::batcher::{BatchSettings, Batcher};
-use super::decode::{decode_disparity_std, decode_ground_truth, decode_lidar};
+use super::decode::{decode_disparity_std, decode_ground_truth, decode_lidar, decode_sweeps};
 use super::job::{Job, StereoSource};
-use super::measure::{correct_and_measure, Maps};
+use super::measure::{correct_and_measure, MeasureInput};
 use super::metrics::Metrics;
 use super::outcome::{ModelRun, Outcome, Timings};
 use super::pool::GdcPool;
 use crate::camera::Calibration;
+use crate::correction::FrameMaps;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::rgb::RgbImage;
 use crate::stereo::{BackendInfo, ModelInfo};
+use crate::sweep::Sweep;
 
 /// The engine's limits.
 #[derive(Clone, Copy, Debug)]
@@ -255,10 +257,12 @@ struct Decoded {
     calib: Calibration,
     source: Source,
     left: Option<Arc<RgbImage>>,
-    lidar: Option<DepthMap>,
+    /// The request's sparse LiDAR in the image.
+    landmarks: Option<DepthMap>,
     ground_truth: Option<DepthMap>,
     /// With a given depth: the caller's disparity spread map.
     disparity_std: Option<DepthMap>,
+    sweeps: Vec<Sweep>,
     warnings: Vec<String>,
 }
 
@@ -307,7 +311,7 @@ fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
         }
     };
     let mut warnings = Vec::new();
-    let lidar = job
+    let landmarks = job
         .lidar
         .as_ref()
         .map(|l| decode_lidar(l, &calib, size, &job.options, &mut warnings))
@@ -322,13 +326,21 @@ fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
         .as_ref()
         .map(|d| decode_disparity_std(d, size, max_pixels))
         .transpose()?;
+    if !job.sweeps.is_empty() && job.lidar.is_none() {
+        return Err(Error::invalid(
+            "sweeps",
+            "other sweeps need the request's own LiDAR (lidar)",
+        ));
+    }
+    let sweeps = decode_sweeps(&job.sweeps, &job.options)?;
     Ok(Decoded {
         calib,
         source,
         left,
-        lidar,
+        landmarks,
         ground_truth,
         disparity_std,
+        sweeps,
         warnings,
     })
 }
@@ -356,9 +368,10 @@ impl Engine {
             calib,
             source,
             left,
-            lidar,
+            landmarks,
             ground_truth,
             disparity_std,
+            sweeps,
             mut warnings,
         } = blocking(move || decode(&j, max_pixels)).await?;
         let t_decode = t_start.elapsed();
@@ -413,14 +426,14 @@ impl Engine {
                 let stop = || {
                     gone.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d)
                 };
-                let maps = Maps {
-                    depth: &dm,
-                    calib: &c,
-                    lidar: lidar.as_ref(),
+                let input = MeasureInput {
+                    frame: FrameMaps::new(&dm, &c)
+                        .with_landmarks(landmarks.as_ref())
+                        .with_disparity_std(std.as_deref())
+                        .with_sweeps(&sweeps),
                     ground_truth: ground_truth.as_ref(),
-                    disparity_std: std.as_deref(),
                 };
-                correct_and_measure(maps, &jj.options, run_gdc, &stop)
+                correct_and_measure(input, &jj.options, run_gdc, &stop)
             })
             .await?;
         self.metrics.stage("gdc", measured.gdc.as_secs_f64());

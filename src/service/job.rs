@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use super::decode::{CalibInput, DepthInput, ImageInput, LidarInput};
+use super::decode::{CalibInput, DepthInput, ImageInput, LidarInput, SweepInput};
 use super::options::Options;
 
 /// Where the depth before correction comes from.
@@ -28,6 +28,8 @@ pub struct Job {
     /// With a given depth: the stereo network's per-pixel disparity spread
     /// (px), the depth map's size, for confidence-aware GDC.
     pub disparity_std: Option<DepthInput>,
+    /// Other sweeps of the LiDAR, with their transforms and lags.
+    pub sweeps: Vec<SweepInput>,
     pub options: Options,
     /// No stage starts after this instant, and a model batch whose every
     /// request has passed it is not run.

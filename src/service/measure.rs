@@ -7,9 +7,8 @@ use std::time::Duration;
 use super::holdout;
 use super::options::Options;
 use super::outcome::Statistics;
-use crate::camera::Calibration;
 use crate::correction::rig::{self, RigEstimate, RigSettings};
-use crate::correction::{self, OnGdcError, Samples, Warning};
+use crate::correction::{self, FrameMaps, OnGdcError, Samples, Warning};
 use crate::depth::DepthMap;
 use crate::error::Result;
 use crate::gdc::Diagnostics;
@@ -40,18 +39,13 @@ fn evaluate(
     Ok((before, corrected.map(|_| after)))
 }
 
-/// A run's maps after decoding and the model, all one size.
+/// A run's maps after decoding and the model: the frame's maps (its
+/// `landmarks` the request's whole sparse LiDAR, before the hold-out
+/// split) and the full scan to evaluate against.
 #[derive(Clone, Copy, Debug)]
-pub struct Maps<'a> {
-    /// The depth before correction.
-    pub depth: &'a DepthMap,
-    pub calib: &'a Calibration,
-    /// The sparse LiDAR in the image.
-    pub lidar: Option<&'a DepthMap>,
-    /// The full scan to evaluate against.
+pub struct MeasureInput<'a> {
+    pub frame: FrameMaps<'a>,
     pub ground_truth: Option<&'a DepthMap>,
-    /// The network's disparity spread (px).
-    pub disparity_std: Option<&'a DepthMap>,
 }
 
 /// GDC (when `run_gdc` and there are landmarks) and the statistics of the
@@ -59,18 +53,22 @@ pub struct Maps<'a> {
 /// leaves the depth uncorrected, with a warning; `stop()` ends GDC early
 /// (deadline passed, caller gone) with `DeadlineExceeded`.
 pub fn correct_and_measure(
-    maps: Maps<'_>,
+    input: MeasureInput<'_>,
     options: &Options,
     run_gdc: bool,
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Measured> {
-    let Maps {
-        depth,
-        calib,
-        lidar,
+    let MeasureInput {
+        frame,
         ground_truth,
+    } = input;
+    let FrameMaps {
+        stereo: depth,
+        calib,
+        landmarks: lidar,
         disparity_std,
-    } = maps;
+        ..
+    } = frame;
     let mut stats = Statistics::default();
     let mut warnings = Vec::new();
     // The landmarks: the LiDAR without its held-out pixels.
@@ -83,13 +81,13 @@ pub fn correct_and_measure(
         }
     }
     let landmarks = split.as_ref().map(|(keep, _)| keep);
-    let frame = correction::Frame {
-        stereo: depth,
-        calib,
-        landmarks: landmarks.filter(|_| run_gdc),
-        disparity_std,
-    };
-    let c = correction::correct_frame(frame, &options.gdc_options, OnGdcError::KeepStereo, stop)?;
+    let to_correct = frame.with_landmarks(landmarks.filter(|_| run_gdc));
+    let c = correction::correct_frame(
+        to_correct,
+        &options.gdc_options,
+        OnGdcError::KeepStereo,
+        stop,
+    )?;
     warnings.extend(c.warnings.iter().cloned());
     let rig = c.rig.or_else(|| {
         let l = landmarks.filter(|_| !run_gdc)?;

@@ -9,6 +9,7 @@
 #[path = "../support/mod.rs"]
 mod support;
 
+mod cli_service_parity;
 mod monitoring_names;
 mod relabel;
 mod service_behaviour;

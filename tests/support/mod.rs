@@ -349,6 +349,8 @@ pub(crate) fn estimate_request(f: &Frame, with_lidar: bool) -> plpp::api::proto:
         }),
         ground_truth_points: Vec::new(),
         options: None,
+        sweeps: Vec::new(),
+        pose: None,
     }
 }
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import TOKEN, TINY_MODEL, run_cli
-from plpp_client import NO_RETRY, Client, Frame, PlppError, RetryPolicy
+from plpp_client import NO_RETRY, Client, Frame, PlppError, RetryPolicy, Sweep
 
 
 @pytest.fixture
@@ -223,3 +223,24 @@ def test_bad_input_names_the_field(client, frame_files):
     assert (e.value.code, e.value.field) == (grpc.StatusCode.INVALID_ARGUMENT, "left")
     with pytest.raises(TypeError):
         client.estimate(f["left"], f["right"], f["calib"], simulate_beam=4)
+
+
+def test_sweeps_reach_the_server_and_a_bad_one_is_named(client, frame_files):
+    f = frame_files
+    scan = np.fromfile(f["lidar"], dtype="<f4").reshape(-1, 4)
+    # The frame's own scan again, moved 1 m forward: a past sweep of a
+    # car that drove 1 m.
+    moved = np.eye(4)
+    moved[0, 3] = -1.0
+    past = Sweep(points=scan, transform=moved, time_lag=0.1)
+    r = client.estimate(f["left"], f["right"], f["calib"], lidar=f["lidar"], simulate_beams=4, sweeps=[past])
+    assert r.corrected_depth is not None
+    mirror = np.eye(4)
+    mirror[2, 2] = -1.0
+    bad = Sweep(points=scan, transform=mirror, time_lag=0.1)
+    with pytest.raises(PlppError) as e:
+        client.estimate(f["left"], f["right"], f["calib"], lidar=f["lidar"], sweeps=[past, bad])
+    assert (e.value.code, e.value.field) == (grpc.StatusCode.INVALID_ARGUMENT, "sweeps[1].transform")
+    with pytest.raises(PlppError) as e:
+        client.estimate(f["left"], f["right"], f["calib"], lidar=f["lidar"], sweeps=[Sweep(scan, np.eye(3), 0.1)])
+    assert e.value.field == "sweeps[0].transform"

@@ -116,9 +116,9 @@ pub(super) fn run(
     stop: &(dyn Fn() -> bool + Sync),
 ) -> Result<Correction> {
     let Input {
-        depth,
+        stereo: depth,
         calib,
-        lidar,
+        landmarks: lidar,
         disparity_std,
     } = input;
     // Occluded landmarks go before anything sees them: they are neither
@@ -181,6 +181,8 @@ pub(super) fn run(
         landmarks_gated_out: selected.landmarks_gated_out,
         landmarks_occluded: visible.as_ref().map_or(0, |(_, n)| *n),
         lidar_outside: selected.lidar_outside,
+        sweep_landmarks: 0,
+        damped_pixels: 0,
         components: graphed.components,
         points_without_landmark: graphed.points_without_landmark,
         iterations: solved.iterations,

@@ -10,7 +10,7 @@ See clients/python/README.md.
 
 from .client import DEFAULT_TIMEOUT_S, Client, RetryEvent
 from .errors import PlppError
-from .inputs import Frame, Options, kitti_ids
+from .inputs import Frame, Options, Sweep, kitti_ids
 from .results import Bin, CorrectResult, EstimateResult, ModelInfo, RangeStats, Statistics, Timings
 from .retry import NO_RETRY, RetryPolicy
 
@@ -29,6 +29,7 @@ __all__ = [
     "RetryEvent",
     "RetryPolicy",
     "Statistics",
+    "Sweep",
     "Timings",
     "kitti_ids",
 ]

@@ -23,10 +23,12 @@ from .inputs import (
     ImageInput,
     LidarInput,
     Options,
+    Sweep,
     calibration,
     depth_map,
     image,
     points,
+    sweep_messages,
 )
 from .results import CorrectResult, EstimateResult, ModelInfo
 from .retry import RetryPolicy
@@ -153,6 +155,7 @@ class Client:
         lidar: Optional[LidarInput] = None,
         *,
         ground_truth: Optional[LidarInput] = None,
+        sweeps: Sequence[Sweep] = (),
         request_id: str = "",
         timeout: Optional[float] = None,
         options: Optional[Options] = None,
@@ -163,9 +166,10 @@ class Client:
         Images: PNG/JPEG bytes, paths, or (H, W, 3) uint8 arrays. calib:
         KITTI text, a path, or a mapping (see inputs.calibration). lidar and
         ground_truth: KITTI .bin bytes, paths, or (N, 4) float32 arrays.
+        sweeps: other sweeps of the LiDAR with their poses (see Sweep).
         Options as keyword arguments (see Options), e.g. simulate_beams=4.
         """
-        frame = Frame(left, right, calib, lidar, ground_truth, request_id)
+        frame = Frame(left, right, calib, lidar, ground_truth, request_id, tuple(sweeps))
         return self.estimate_frame(frame, timeout=timeout, options=options, **option_fields)
 
     def estimate_frame(
@@ -184,6 +188,7 @@ class Client:
         *,
         ground_truth: Optional[LidarInput] = None,
         left: Optional[ImageInput] = None,
+        sweeps: Sequence[Sweep] = (),
         request_id: str = "",
         timeout: Optional[float] = None,
         options: Optional[Options] = None,
@@ -202,6 +207,7 @@ class Client:
             req.ground_truth_points = points("ground_truth_points", ground_truth)
         if left is not None:
             req.left.CopyFrom(image("left", left))
+        req.sweeps.extend(sweep_messages(sweeps))
         r = self._unary("Correct", self._stub.Correct, req, request_id, timeout)
         return CorrectResult._from(r)
 

@@ -102,6 +102,35 @@ def depth_map(field: str, v: DepthInput) -> pb.DepthMap:
 
 
 @dataclass(frozen=True)
+class Sweep:
+    """Another sweep of the frame's LiDAR (nuScenes / OpenPCDet convention):
+    its points in its own LiDAR frame (KITTI .bin bytes, a path or an (N, 4)
+    array), the 4x4 rigid transform from its frame into the frame's LiDAR
+    frame, and its time lag in seconds (frame time minus sweep time:
+    positive in the past, negative in the future)."""
+
+    points: LidarInput
+    transform: Any
+    time_lag: float
+
+    def message(self, index: int) -> pb.Sweep:
+        field = f"sweeps[{index}]"
+        t = np.asarray(self.transform, dtype=np.float64)
+        if t.shape not in ((4, 4), (16,)):
+            raise _invalid(f"{field}.transform", f"expected a 4x4 matrix, got shape {t.shape}")
+        return pb.Sweep(
+            points=points(f"{field}.points", self.points),
+            transform=[float(x) for x in t.ravel()],
+            time_lag=float(self.time_lag),
+        )
+
+
+def sweep_messages(sweeps) -> list:
+    """Sweeps as messages, in order."""
+    return [s.message(i) for i, s in enumerate(sweeps or ())]
+
+
+@dataclass(frozen=True)
 class Options:
     """Request options (proto `Options`); every method also takes them as
     keyword arguments, e.g. `client.estimate(..., simulate_beams=4, cloud=True)`.
@@ -169,6 +198,8 @@ class Frame:
     lidar: Optional[LidarInput] = None
     ground_truth: Optional[LidarInput] = None
     request_id: str = ""
+    # Other sweeps of the LiDAR with their poses (a tuple of Sweep).
+    sweeps: tuple = ()
     # Anything the caller wants back with the result (e.g. the frame id).
     tag: Any = dc_field(default=None, compare=False)
 
@@ -199,6 +230,7 @@ class Frame:
             r.lidar.points = points("lidar", self.lidar)
         if self.ground_truth is not None:
             r.ground_truth_points = points("ground_truth_points", self.ground_truth)
+        r.sweeps.extend(sweep_messages(self.sweeps))
         return r
 
 

@@ -1,0 +1,266 @@
+//! The evaluated pixels split by where their reference point lies: inside
+//! the landmark beams' elevation band, above it or below it, and on
+//! moving objects (SemanticKITTI labels, for scoring only: the method
+//! never reads them). GDC interpolates inside the band and extrapolates
+//! outside it; a pooled table hides the difference.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::camera::Calibration;
+use crate::correction::envelope::elevation;
+use crate::depth::DepthMap;
+use crate::error::{Error, Result};
+use crate::lidar::{BeamFilter, Scan};
+use crate::stats::{RangeStats, StatsAccumulator};
+
+/// Where an evaluated pixel's reference point lies in elevation.
+pub const INSIDE: u8 = 0;
+pub const ABOVE: u8 = 1;
+pub const BELOW: u8 = 2;
+/// Set on a pixel whose reference point is on a moving object.
+pub const MOVING: u8 = 4;
+
+/// SemanticKITTI's moving-object classes (moving car ... moving other
+/// vehicle).
+pub fn is_moving(label: u32) -> bool {
+    (252..=259).contains(&(label & 0xFFFF))
+}
+
+/// Reads a `.label` file: one little-endian uint32 per point.
+pub fn read_labels(path: &Path) -> Result<Vec<u32>> {
+    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    if b.len() % 4 != 0 {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!("{} bytes is not a whole number of uint32 labels", b.len()),
+        ));
+    }
+    Ok(b.chunks_exact(4)
+        .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+/// Per pixel of a `width x height` image, the index of the scan point that
+/// the protocol's projection puts there (nearest wins, as
+/// `lidar::project_to_depth`), `u32::MAX` for none.
+pub fn projected_index(scan: &Scan, calib: &Calibration, (w, h): (usize, usize)) -> Vec<u32> {
+    let mut depth = vec![0.0f32; w * h];
+    let mut index = vec![u32::MAX; w * h];
+    for (k, p) in scan.points.iter().enumerate() {
+        if f64::from(p[0]) <= 0.0 {
+            continue;
+        }
+        let r = calib.velo_to_rect([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
+        if r[2] <= 0.1 {
+            continue;
+        }
+        let Some((u, v)) = calib.rect_to_image(r) else {
+            continue;
+        };
+        let (u, v) = (u.round_ties_even(), v.round_ties_even());
+        if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+            continue;
+        }
+        let i = v as usize * w + u as usize;
+        let z = r[2] as f32;
+        if depth[i] == 0.0 || z < depth[i] {
+            depth[i] = z;
+            index[i] = k as u32;
+        }
+    }
+    index
+}
+
+/// The group of each evaluated pixel (`mask` order): [`INSIDE`],
+/// [`ABOVE`] or [`BELOW`] the band of `beams` by the elevation of the
+/// reference point, with [`MOVING`] set from `moving` (per pixel).
+pub fn groups(
+    mask: &[bool],
+    reference: &DepthMap,
+    calib: &Calibration,
+    beams: &BeamFilter,
+    moving: Option<&[bool]>,
+) -> Vec<u8> {
+    let lo = beams
+        .intervals
+        .iter()
+        .map(|i| i.0)
+        .fold(f64::INFINITY, f64::min);
+    let hi = beams
+        .intervals
+        .iter()
+        .map(|i| i.1)
+        .fold(f64::NEG_INFINITY, f64::max);
+    mask.iter()
+        .enumerate()
+        .filter(|(_, m)| **m)
+        .map(|(i, _)| {
+            let e = elevation(calib, reference.width, i, f64::from(reference.data[i]));
+            let band = if e >= hi {
+                ABOVE
+            } else if e < lo {
+                BELOW
+            } else {
+                INSIDE
+            };
+            band | if moving.is_some_and(|m| m[i]) {
+                MOVING
+            } else {
+                0
+            }
+        })
+        .collect()
+}
+
+/// Before and after statistics of one group.
+#[derive(Clone, Debug, Serialize)]
+pub struct GroupStats {
+    pub before: RangeStats,
+    pub after: RangeStats,
+}
+
+/// Pooled accumulators of the groups.
+pub struct SplitAccumulator {
+    band: [[StatsAccumulator; 2]; 3],
+    moving: [StatsAccumulator; 2],
+    has_labels: bool,
+}
+
+impl Default for SplitAccumulator {
+    fn default() -> Self {
+        let pair = || {
+            [
+                StatsAccumulator::with_default_edges(),
+                StatsAccumulator::with_default_edges(),
+            ]
+        };
+        SplitAccumulator {
+            band: [pair(), pair(), pair()],
+            moving: pair(),
+            has_labels: false,
+        }
+    }
+}
+
+impl SplitAccumulator {
+    /// Adds a frame's samples (`[stereo, corrected, reference]`) with
+    /// their groups; `labelled` when the frame had labels.
+    pub fn add(&mut self, rows: &[[f32; 3]], groups: &[u8], labelled: bool) {
+        self.has_labels |= labelled;
+        for (r, &g) in rows.iter().zip(groups) {
+            let band = &mut self.band[usize::from(g & 3)];
+            band[0].add_pair(r[0], r[2]);
+            band[1].add_pair(r[1], r[2]);
+            if g & MOVING != 0 {
+                self.moving[0].add_pair(r[0], r[2]);
+                self.moving[1].add_pair(r[1], r[2]);
+            }
+        }
+    }
+
+    pub fn finish(&self) -> SplitReport {
+        let g = |p: &[StatsAccumulator; 2]| GroupStats {
+            before: p[0].finish(),
+            after: p[1].finish(),
+        };
+        SplitReport {
+            inside: g(&self.band[0]),
+            above: g(&self.band[1]),
+            below: g(&self.band[2]),
+            moving: self.has_labels.then(|| g(&self.moving)),
+        }
+    }
+}
+
+/// The pooled statistics of each group.
+#[derive(Clone, Debug, Serialize)]
+pub struct SplitReport {
+    pub inside: GroupStats,
+    pub above: GroupStats,
+    pub below: GroupStats,
+    /// `None` when no frame had labels.
+    pub moving: Option<GroupStats>,
+}
+
+impl fmt::Display for SplitReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let groups = [
+            ("inside the band", Some(&self.inside)),
+            ("above the band", Some(&self.above)),
+            ("below the band", Some(&self.below)),
+            ("moving objects", self.moving.as_ref()),
+        ];
+        for (name, g) in groups {
+            let Some(g) = g else { continue };
+            write!(f, "{name:>16}:")?;
+            for (b, a) in g.before.bins.iter().zip(&g.after.bins).take(7) {
+                let cell = match (b.median, a.median) {
+                    (Some(x), Some(y)) if x > 0.0 => {
+                        format!("{:+.1}%({})", 100.0 * (y - x) / x, b.count)
+                    }
+                    _ => "-".into(),
+                };
+                write!(f, " {:>14}", cell)?;
+            }
+            writeln!(f)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::tests::object_calib;
+
+    #[test]
+    fn pixels_split_by_the_reference_points_elevation() {
+        let c = object_calib();
+        let (w, h) = (1242, 375);
+        let mut reference = DepthMap::zeros(w, h);
+        // Three points 30 m ahead at elevations -1, +3 and -6 degrees.
+        let mut scan = Scan {
+            points: vec![],
+            dropped_non_finite: 0,
+        };
+        for deg in [-1.0f64, 3.0, -6.0] {
+            let t = deg.to_radians().tan();
+            scan.points.push([30.0, 0.0, (30.0 * t) as f32, 0.0]);
+        }
+        let index = projected_index(&scan, &c, (w, h));
+        let mut mask = vec![false; w * h];
+        let mut moving = vec![false; w * h];
+        let mut pixels = vec![];
+        for (i, &k) in index.iter().enumerate() {
+            if k != u32::MAX {
+                let r = c.velo_to_rect([
+                    f64::from(scan.points[k as usize][0]),
+                    0.0,
+                    f64::from(scan.points[k as usize][2]),
+                ]);
+                reference.data[i] = r[2] as f32;
+                mask[i] = true;
+                moving[i] = k == 2;
+                pixels.push(k);
+            }
+        }
+        assert_eq!(pixels.len(), 3);
+        let g = groups(
+            &mask,
+            &reference,
+            &c,
+            &BeamFilter::four_beam(),
+            Some(&moving),
+        );
+        let by_point: Vec<u8> = {
+            let mut v: Vec<(u32, u8)> = pixels.iter().copied().zip(g).collect();
+            v.sort();
+            v.into_iter().map(|(_, g)| g).collect()
+        };
+        assert_eq!(by_point, [INSIDE, ABOVE, BELOW | MOVING]);
+        assert!(is_moving(252) && is_moving(259 | (7 << 16)) && !is_moving(10));
+    }
+}
