@@ -22,6 +22,36 @@ use crate::gdc::Visibility;
 use crate::lidar::{project_to_depth, ProjectionOptions, Scan};
 use crate::sweep::Sweep;
 
+/// The test of a sweep point against the frame's own landmarks nearby: a
+/// static scene's correction varies slowly in disparity, so a point whose
+/// correction `fb (1/G - 1/Z)` differs from the nearest own landmark's by
+/// more than `disparity` px is something that moved (a ghost).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Consistency {
+    /// Half-height and half-width of the window searched for an own
+    /// landmark (px).
+    pub half_rows: usize,
+    pub half_cols: usize,
+    /// The largest difference of disparity correction (px).
+    pub disparity: f64,
+}
+
+impl Consistency {
+    fn check(&self) -> std::result::Result<(), String> {
+        if self.half_rows > 64 || self.half_cols > 64 {
+            return Err("consistency window half-sizes must be at most 64 px".into());
+        }
+        if !(self.disparity.is_finite() && self.disparity > 0.0) {
+            return Err(format!(
+                "consistency.disparity {} must be finite and > 0",
+                self.disparity
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Which sweeps are used and the tests their points pass.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -36,6 +66,9 @@ pub struct SweepSettings {
     pub gate_per_second: f64,
     /// The occlusion test against nearer landmarks; `None` skips it.
     pub visibility: Option<Visibility>,
+    /// The test against the frame's own landmarks nearby; `None` skips
+    /// it.
+    pub consistency: Option<Consistency>,
 }
 
 impl Default for SweepSettings {
@@ -51,6 +84,7 @@ impl Default for SweepSettings {
                 half_cols: 3,
                 relative: 0.1,
             }),
+            consistency: None,
         }
     }
 }
@@ -75,6 +109,9 @@ impl SweepSettings {
         }
         if let Some(v) = &self.visibility {
             v.check().map_err(|e| format!("visibility: {e}"))?;
+        }
+        if let Some(c) = &self.consistency {
+            c.check()?;
         }
         Ok(())
     }
@@ -110,6 +147,42 @@ pub struct SweepLandmarks {
     pub gated_out: usize,
     /// Pixels refused as occluded.
     pub occluded: usize,
+    /// Pixels refused as inconsistent with the own landmarks nearby.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub inconsistent: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The disparity correction `fb (1/g - 1/z)` of the nearest own landmark
+/// to pixel `(u, v)` within the window, if any (nearest by the larger of
+/// the row and column distance, then row-major order).
+fn own_correction(
+    own: &DepthMap,
+    stereo: &DepthMap,
+    (u, v): (usize, usize),
+    c: &Consistency,
+    fb: f64,
+) -> Option<f64> {
+    let (w, h) = (own.width, own.height);
+    let rows = v.saturating_sub(c.half_rows)..(v + c.half_rows + 1).min(h);
+    let cols = u.saturating_sub(c.half_cols)..(u + c.half_cols + 1).min(w);
+    let mut best: Option<(usize, f64)> = None;
+    for y in rows {
+        for x in cols.clone() {
+            let (g, z) = (own.data[y * w + x], stereo.data[y * w + x]);
+            if !(DepthMap::valid(g) && DepthMap::valid(z)) {
+                continue;
+            }
+            let ring = y.abs_diff(v).max(x.abs_diff(u));
+            if best.is_none_or(|(r, _)| ring < r) {
+                best = Some((ring, fb * (1.0 / f64::from(g) - 1.0 / f64::from(z))));
+            }
+        }
+    }
+    best.map(|(_, c)| c)
 }
 
 /// The frame's landmarks with the other sweeps' added where they pass
@@ -127,6 +200,7 @@ pub fn merge(
     // Per pixel: the sweep that gave it (0 = own or none), for the
     // occlusion test that only drops other sweeps' points.
     let mut from_sweep = vec![false; w * h];
+    let fb = calib.fb();
     let mut stats = SweepLandmarks {
         sweeps: sweeps.len(),
         ..SweepLandmarks::default()
@@ -149,6 +223,15 @@ pub fn merge(
             if (f64::from(g) - f64::from(z)).abs() >= tol {
                 stats.gated_out += 1;
                 continue;
+            }
+            if let Some(c) = &settings.consistency {
+                let mine = fb * (1.0 / f64::from(g) - 1.0 / f64::from(z));
+                if let Some(near) = own_correction(own, stereo, (i % w, i / w), c, fb) {
+                    if (mine - near).abs() > c.disparity {
+                        stats.inconsistent += 1;
+                        continue;
+                    }
+                }
             }
             merged.data[i] = g;
             from_sweep[i] = true;
@@ -218,6 +301,43 @@ mod tests {
         let chosen = settings.chosen(&both);
         let (m, _) = merge(&own, &stereo, &c, &chosen, &settings);
         assert!((m.data[200 * w + 610] - 20.6).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_point_whose_correction_disagrees_with_the_own_ring_nearby_is_a_ghost() {
+        let c = object_calib();
+        let (w, h) = (1242, 375);
+        let fb = c.fb();
+        // The stereo reads 25 m everywhere; the own ring, 5 rows up, says
+        // the truth is 26 m (a disparity correction of about -0.6 px).
+        let stereo = DepthMap::from_vec(w, h, vec![25.0; w * h]).unwrap();
+        let mut own = DepthMap::zeros(w, h);
+        for u in 500..700 {
+            own.data[195 * w + u] = 26.0;
+        }
+        let consistent = point_at(&c, 600.0, 200.0, 26.2);
+        // A car that moved: 2 m nearer than the own ring implies.
+        let ghost = point_at(&c, 610.0, 200.0, 24.0);
+        let far_away = point_at(&c, 600.0, 300.0, 24.0);
+        let s = sweep(vec![consistent, ghost, far_away], 0.1);
+        let settings = SweepSettings {
+            visibility: None,
+            consistency: Some(Consistency {
+                half_rows: 12,
+                half_cols: 12,
+                disparity: 0.5,
+            }),
+            ..SweepSettings::default()
+        };
+        let chosen = settings.chosen(std::slice::from_ref(&s));
+        let (m, st) = merge(&own, &stereo, &c, &chosen, &settings);
+        assert!(DepthMap::valid(m.data[200 * w + 600]));
+        assert_eq!(m.data[200 * w + 610], 0.0);
+        // With no own landmark in reach there is no evidence against it.
+        assert!(DepthMap::valid(m.data[300 * w + 600]));
+        assert_eq!((st.added, st.inconsistent), (2, 1));
+        let ghost_px = fb * (1.0 / 24.0 - 1.0 / 25.0) - fb * (1.0 / 26.0 - 1.0 / 25.0);
+        assert!(ghost_px > 0.5, "{ghost_px}");
     }
 
     #[test]

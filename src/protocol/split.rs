@@ -126,7 +126,59 @@ pub struct GroupStats {
 pub struct SplitAccumulator {
     band: [[StatsAccumulator; 2]; 3],
     moving: [StatsAccumulator; 2],
+    /// The moving-object pixels themselves, for [`MovingPooled`].
+    moving_rows: Vec<[f32; 3]>,
     has_labels: bool,
+}
+
+/// Moving-object bins with fewer pixels than this are left out of
+/// [`MovingPooled`]: their medians are noise.
+pub const MOVING_MIN_BIN_PIXELS: usize = 500;
+
+/// The moving-object pixels of the range bins that have at least
+/// [`MOVING_MIN_BIN_PIXELS`] of them, pooled into one median.
+#[derive(Clone, Debug, Serialize)]
+pub struct MovingPooled {
+    pub pixels: usize,
+    pub median_before: Option<f64>,
+    pub median_after: Option<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+impl MovingPooled {
+    fn of(rows: &[[f32; 3]], bins: &RangeStats) -> MovingPooled {
+        let kept: Vec<&[f32; 3]> = rows
+            .iter()
+            .filter(|r| {
+                let g = f64::from(r[2]);
+                bins.bins
+                    .iter()
+                    .any(|b| b.lo <= g && g < b.hi && b.count >= MOVING_MIN_BIN_PIXELS)
+            })
+            .collect();
+        let err = |k: usize| -> Vec<f64> {
+            kept.iter()
+                .map(|r| (f64::from(r[k]) - f64::from(r[2])).abs())
+                .collect()
+        };
+        MovingPooled {
+            pixels: kept.len(),
+            median_before: median(err(0)),
+            median_after: median(err(1)),
+        }
+    }
 }
 
 impl Default for SplitAccumulator {
@@ -140,6 +192,7 @@ impl Default for SplitAccumulator {
         SplitAccumulator {
             band: [pair(), pair(), pair()],
             moving: pair(),
+            moving_rows: Vec::new(),
             has_labels: false,
         }
     }
@@ -157,6 +210,7 @@ impl SplitAccumulator {
             if g & MOVING != 0 {
                 self.moving[0].add_pair(r[0], r[2]);
                 self.moving[1].add_pair(r[1], r[2]);
+                self.moving_rows.push(*r);
             }
         }
     }
@@ -171,6 +225,9 @@ impl SplitAccumulator {
             above: g(&self.band[1]),
             below: g(&self.band[2]),
             moving: self.has_labels.then(|| g(&self.moving)),
+            moving_pooled: self.has_labels.then(|| {
+                MovingPooled::of(&self.moving_rows, &self.moving[0].finish())
+            }),
         }
     }
 }
@@ -183,6 +240,7 @@ pub struct SplitReport {
     pub below: GroupStats,
     /// `None` when no frame had labels.
     pub moving: Option<GroupStats>,
+    pub moving_pooled: Option<MovingPooled>,
 }
 
 impl fmt::Display for SplitReport {
@@ -206,6 +264,16 @@ impl fmt::Display for SplitReport {
                 write!(f, " {:>14}", cell)?;
             }
             writeln!(f)?;
+        }
+        if let Some(m) = &self.moving_pooled {
+            let g = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.3}"));
+            writeln!(
+                f,
+                "  moving objects, bins of >= {MOVING_MIN_BIN_PIXELS} px pooled: {} px, median {} -> {} m",
+                m.pixels,
+                g(m.median_before),
+                g(m.median_after)
+            )?;
         }
         Ok(())
     }

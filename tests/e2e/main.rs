@@ -20,3 +20,4 @@ mod service_grpc_raw;
 mod service_limits;
 mod service_rest;
 mod service_security;
+mod service_sweeps;
