@@ -327,3 +327,43 @@ impl Worker {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::Ordering;
+
+    use super::*;
+    use crate::stereo::backend::tests::{Minimal, STD};
+
+    /// The service's path to a backend (warm-up through `infer`, batches
+    /// through `infer_outputs`) hands a new backend's spread maps on.
+    #[tokio::test]
+    async fn a_minimal_backend_serves_its_spread_through_the_batcher() {
+        let model = Minimal::new();
+        let runs = model.runs.clone();
+        let settings = BatchSettings {
+            max_batch_size: 2,
+            max_queue_delay: Duration::ZERO,
+            capacity: 4,
+        };
+        let metrics = Arc::new(Metrics::new());
+        let (batcher, thread) = Batcher::start(Box::new(model), settings, true, metrics).unwrap();
+        assert_eq!(batcher.info().name, "minimal");
+        let image = Arc::new(RgbImage {
+            width: 8,
+            height: 4,
+            data: vec![0; 8 * 4 * 3],
+        });
+        let out = batcher
+            .submit(image.clone(), image, 400.0, None)
+            .await
+            .unwrap();
+        let std = out.disparity_std.expect("the spread map");
+        assert_eq!((std.width, std.height), (8, 4));
+        assert!(std.data.iter().all(|&v| v == STD));
+        drop(batcher);
+        thread.join().unwrap();
+        // The warm-up and the request.
+        assert_eq!(runs.load(Ordering::Acquire), 2);
+    }
+}

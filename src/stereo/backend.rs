@@ -1,14 +1,19 @@
 //! The stereo backend: whatever turns a batch of rectified pairs into depth
 //! maps. The service's model thread owns exactly one `Box<dyn
 //! StereoBackend>` and calls it from that thread only, so a backend needs
-//! `Send` but not `Sync`, and `infer` may take `&mut self`.
+//! `Send` but not `Sync`, and inference may take `&mut self`.
 //!
-//! Contract of `infer`: one depth map per pair, in order, each of its
-//! pair's size, in metres (0 = no depth); the pairs of one batch may differ
-//! in size (the backend pads them as its model requires). An error fails the
-//! whole batch; the backend must stay usable for the next one.
-//! `infer_outputs` returns the same depth maps with, from a contract-2
-//! model, the confidence maps beside them ([`StereoOutput`]).
+//! Contract of a batch: one output per pair, in order, each map of its
+//! pair's size, depth in metres (0 = no depth); the pairs of one batch may
+//! differ in size (the backend pads them as its model requires). An error
+//! fails the whole batch; the backend must stay usable for the next one.
+//!
+//! A backend writes two methods, [`StereoBackend::description`] and
+//! [`StereoBackend::infer_outputs`]; every other entry point (`info`,
+//! `backend`, `infer`, `infer_until`) is a provided wrapper over those two.
+//! The wrappers call only the required methods, never each other in a
+//! cycle, so no combination of them can recurse, and every entry point
+//! sees the same outputs, confidence maps included.
 
 use super::contract::ModelInfo;
 use super::pad::StereoPair;
@@ -80,39 +85,63 @@ impl StereoOutput {
     }
 }
 
-/// A stereo depth backend (see the module doc for the contract).
-pub trait StereoBackend: Send {
+/// What a loaded backend is: the model contract it checked at load and
+/// what runs it. A backend builds it once, at load, and never changes it
+/// (the service copies it once, when its model thread starts).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BackendDescription {
     /// The model contract: input size, padding, depth range, provenance.
-    fn info(&self) -> &ModelInfo;
+    pub model: ModelInfo,
     /// Which runtime, device and precision run it.
-    fn backend(&self) -> &BackendInfo;
-    /// Runs one batch.
-    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>>;
-    /// [`Self::infer`] that may give up, with `DeadlineExceeded`, once
-    /// `stop()` turns true (polled from another thread while the model
-    /// runs): nobody waits for the batch any more. A backend that cannot
-    /// stop a run runs it to the end.
+    pub backend: BackendInfo,
+}
+
+/// A stereo depth backend (see the module doc for the contract).
+///
+/// Implementors write [`Self::description`] and [`Self::infer_outputs`]
+/// only. The provided methods are wrappers for callers and must not be
+/// overridden: the trait cannot forbid it, but an override could answer
+/// differently from `infer_outputs` and break the promise that every entry
+/// point gives the same maps.
+pub trait StereoBackend: Send {
+    /// Required: what this backend runs (see [`BackendDescription`]).
+    fn description(&self) -> &BackendDescription;
+
+    /// Required: runs one batch with every output the model has. The
+    /// confidence maps are `Some` exactly when `info().has_confidence()`
+    /// (`depth_mode` when `info().has_mode()`). May give up, with
+    /// `DeadlineExceeded` ([`stopped_run`]), once `stop()` turns true
+    /// (polled, every [`STOP_POLL`] or so, while the model runs): nobody
+    /// waits for the batch any more. A backend that cannot stop a run runs
+    /// it to the end.
+    fn infer_outputs(
+        &mut self,
+        pairs: &[StereoPair<'_>],
+        stop: &(dyn Fn() -> bool + Sync),
+    ) -> Result<Vec<StereoOutput>>;
+
+    /// Provided: the model contract ([`BackendDescription::model`]).
+    fn info(&self) -> &ModelInfo {
+        &self.description().model
+    }
+
+    /// Provided: what runs the model ([`BackendDescription::backend`]).
+    fn backend(&self) -> &BackendInfo {
+        &self.description().backend
+    }
+
+    /// Provided: the depth maps of [`Self::infer_outputs`], never stopped.
+    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
+        self.infer_until(pairs, &|| false)
+    }
+
+    /// Provided: the depth maps of [`Self::infer_outputs`] with its `stop`.
     fn infer_until(
         &mut self,
         pairs: &[StereoPair<'_>],
         stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<DepthMap>> {
-        let _ = stop;
-        self.infer(pairs)
-    }
-    /// [`Self::infer_until`] with every output the model has: the
-    /// confidence maps are `Some` exactly when `info().has_confidence()`
-    /// and the backend reads them (the default reads depth only).
-    fn infer_outputs(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>> {
-        Ok(self
-            .infer_until(pairs, stop)?
-            .into_iter()
-            .map(StereoOutput::depth_only)
-            .collect())
+        Ok(StereoOutput::depths(self.infer_outputs(pairs, stop)?))
     }
 }
 
@@ -124,4 +153,155 @@ pub fn stopped_run() -> crate::error::Error {
     crate::error::Error::DeadlineExceeded(
         "model run stopped: every request of the batch expired or went away".into(),
     )
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::error::Error;
+    use crate::rgb::RgbImage;
+    use crate::stereo::contract::PadConvention;
+
+    /// Depth, spread and mode-centred depth the minimal backend fills its
+    /// maps with.
+    pub(crate) const DEPTH: f32 = 20.0;
+    pub(crate) const STD: f32 = 0.75;
+    pub(crate) const MODE: f32 = 21.0;
+
+    /// A new backend as its author would write it: the two required
+    /// methods and nothing else, with a contract-2 model (spread and mode).
+    pub(crate) struct Minimal {
+        description: BackendDescription,
+        /// Runs of `infer_outputs` so far.
+        pub(crate) runs: Arc<AtomicUsize>,
+    }
+
+    impl Minimal {
+        pub(crate) fn new() -> Self {
+            Minimal {
+                description: BackendDescription {
+                    model: ModelInfo {
+                        contract: 2,
+                        mode_window: Some(3),
+                        name: "minimal".into(),
+                        version: "1".into(),
+                        kind: "psmnet".into(),
+                        input_height: 16,
+                        input_width: 32,
+                        size_multiple: 16,
+                        dynamic_shape: true,
+                        padding: PadConvention { value: [0, 0, 0] },
+                        depth_min: 1.0,
+                        depth_max: 80.0,
+                        weights: "none: constant maps".into(),
+                        license: "MIT".into(),
+                    },
+                    backend: BackendInfo {
+                        backend: "minimal".into(),
+                        device: "cpu".into(),
+                        precision: "fp32".into(),
+                        model_file: "minimal.onnx".into(),
+                    },
+                },
+                runs: Arc::default(),
+            }
+        }
+    }
+
+    impl StereoBackend for Minimal {
+        fn description(&self) -> &BackendDescription {
+            &self.description
+        }
+
+        fn infer_outputs(
+            &mut self,
+            pairs: &[StereoPair<'_>],
+            stop: &(dyn Fn() -> bool + Sync),
+        ) -> Result<Vec<StereoOutput>> {
+            self.runs.fetch_add(1, Ordering::AcqRel);
+            if stop() {
+                return Err(stopped_run());
+            }
+            let map = |p: &StereoPair<'_>, v: f32| {
+                DepthMap::from_vec(
+                    p.left.width,
+                    p.left.height,
+                    vec![v; p.left.width * p.left.height],
+                )
+            };
+            pairs
+                .iter()
+                .map(|p| {
+                    Ok(StereoOutput {
+                        depth: map(p, DEPTH)?,
+                        depth_mode: Some(map(p, MODE)?),
+                        disparity_std: Some(map(p, STD)?),
+                    })
+                })
+                .collect()
+        }
+    }
+
+    fn image(width: usize, height: usize) -> RgbImage {
+        RgbImage {
+            width,
+            height,
+            data: vec![0; width * height * 3],
+        }
+    }
+
+    /// Every entry point of `model` against the outputs it must agree with.
+    fn check_entry_points(model: &mut dyn StereoBackend, runs: &AtomicUsize) {
+        let (a, b) = (image(8, 4), image(6, 3));
+        let pairs = [
+            StereoPair {
+                left: &a,
+                right: &a,
+                fb: 400.0,
+            },
+            StereoPair {
+                left: &b,
+                right: &b,
+                fb: 400.0,
+            },
+        ];
+        assert_eq!(model.info().name, "minimal");
+        assert!(model.info().has_confidence() && model.info().has_mode());
+        assert_eq!(model.backend().model_file, "minimal.onnx");
+        let before = runs.load(Ordering::Acquire);
+        let outputs = model.infer_outputs(&pairs, &|| false).unwrap();
+        assert_eq!(outputs.len(), 2);
+        for (out, p) in outputs.iter().zip(&pairs) {
+            let size = (p.left.width, p.left.height);
+            let std = out.disparity_std.as_ref().expect("the spread map");
+            let mode = out.depth_mode.as_ref().expect("the mode-centred depth");
+            assert_eq!((std.width, std.height), size);
+            assert!(std.data.iter().all(|&v| v == STD));
+            assert!(mode.data.iter().all(|&v| v == MODE));
+            assert!(out.depth.data.iter().all(|&v| v == DEPTH));
+        }
+        let depths = StereoOutput::depths(outputs);
+        assert_eq!(model.infer(&pairs).unwrap(), depths);
+        assert_eq!(model.infer_until(&pairs, &|| false).unwrap(), depths);
+        // The stop reaches the backend through the wrapper.
+        let stopped = model.infer_until(&pairs, &|| true).unwrap_err();
+        assert!(matches!(stopped, Error::DeadlineExceeded(_)), "{stopped}");
+        // One run of the required method per call: no wrapper runs twice
+        // or calls another wrapper back.
+        assert_eq!(runs.load(Ordering::Acquire) - before, 4);
+    }
+
+    #[test]
+    fn a_backend_with_only_the_required_methods_answers_every_entry_point() {
+        let mut model = Minimal::new();
+        let runs = model.runs.clone();
+        check_entry_points(&mut model, &runs);
+        let minimal = Minimal::new();
+        let runs = minimal.runs.clone();
+        let mut boxed: Box<dyn StereoBackend> = Box::new(minimal);
+        check_entry_points(boxed.as_mut(), &runs);
+    }
 }

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::backend::{BackendInfo, StereoBackend};
+use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
 use super::contract::{ModelInfo, PadConvention};
 use super::pad::StereoPair;
 use crate::depth::DepthMap;
@@ -46,8 +46,7 @@ pub struct FakeSettings {
 
 /// The fake backend.
 pub struct FakeBackend {
-    info: ModelInfo,
-    backend: BackendInfo,
+    description: BackendDescription,
     settings: FakeSettings,
 }
 
@@ -55,8 +54,8 @@ impl FakeBackend {
     /// A fake with a dynamic input shape (any size up to the multiple of 16
     /// above it).
     pub fn new(settings: FakeSettings) -> Self {
-        FakeBackend {
-            info: ModelInfo {
+        let description = BackendDescription {
+            model: ModelInfo {
                 contract: 1,
                 mode_window: None,
                 name: "fake-disparity".into(),
@@ -78,31 +77,26 @@ impl FakeBackend {
                 precision: "fp32".into(),
                 model_file: String::new(),
             },
+        };
+        FakeBackend {
+            description,
             settings,
         }
     }
 }
 
 impl StereoBackend for FakeBackend {
-    fn info(&self) -> &ModelInfo {
-        &self.info
+    fn description(&self) -> &BackendDescription {
+        &self.description
     }
 
-    fn backend(&self) -> &BackendInfo {
-        &self.backend
-    }
-
-    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
-        self.infer_until(pairs, &|| false)
-    }
-
-    /// The delay is spent in steps that check `stop`, like a real backend
-    /// that can terminate its run.
-    fn infer_until(
+    /// Depth only (a contract-1 model). The delay is spent in steps that
+    /// check `stop`, like a real backend that can terminate its run.
+    fn infer_outputs(
         &mut self,
         pairs: &[StereoPair<'_>],
         stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<DepthMap>> {
+    ) -> Result<Vec<StereoOutput>> {
         self.settings.batches.fetch_add(1, Ordering::AcqRel);
         let until = std::time::Instant::now() + self.settings.delay;
         loop {
@@ -128,8 +122,9 @@ impl StereoBackend for FakeBackend {
             .iter()
             .map(|p| (p.left.width, p.left.height))
             .collect();
-        self.info.padded_size(&sizes)?;
-        let (min, max) = (self.info.depth_min, self.info.depth_max);
+        let info = &self.description.model;
+        info.padded_size(&sizes)?;
+        let (min, max) = (info.depth_min, info.depth_max);
         pairs
             .iter()
             .map(|p| {
@@ -137,7 +132,7 @@ impl StereoBackend for FakeBackend {
                 let data = (0..h)
                     .flat_map(|v| (0..w).map(move |u| depth_at(u, v, w, h, p.fb, min, max)))
                     .collect();
-                DepthMap::from_vec(w, h, data)
+                DepthMap::from_vec(w, h, data).map(StereoOutput::depth_only)
             })
             .collect()
     }

@@ -25,7 +25,7 @@ pub mod variant;
 
 use std::path::PathBuf;
 
-pub use backend::{BackendInfo, StereoBackend, StereoOutput};
+pub use backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
 pub use contract::{ModelInfo, PadConvention};
 pub use onnxruntime::OrtBackend;
 pub use openvino_backend::{OpenVinoBackend, Precision};

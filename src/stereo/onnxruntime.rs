@@ -8,20 +8,18 @@ use ort::session::Session;
 use ort::value::Tensor;
 use tracing::{debug, info};
 
-use super::backend::{BackendInfo, StereoBackend, StereoOutput};
+use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
 use super::contract::ModelInfo;
 use super::pad::{crop_batch, pad_batch, StereoPair};
 use super::runtime::{environment, ExecutionProvider, SessionConfig};
-use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
-/// A loaded, contract-checked stereo model. `infer` takes `&mut self`: one
-/// session runs one batch at a time, which is what the service's single
+/// A loaded, contract-checked stereo model. Inference takes `&mut self`:
+/// one session runs one batch at a time, which is what the service's single
 /// model thread does anyway.
 pub struct OrtBackend {
     session: Session,
-    info: ModelInfo,
-    backend: BackendInfo,
+    description: BackendDescription,
     path: PathBuf,
 }
 
@@ -97,12 +95,14 @@ impl OrtBackend {
         };
         Ok(OrtBackend {
             session,
-            info,
-            backend: BackendInfo {
-                backend: "ort".into(),
-                device: device.into(),
-                precision: "fp32".into(),
-                model_file: super::variant::file_name(path),
+            description: BackendDescription {
+                model: info,
+                backend: BackendInfo {
+                    backend: "ort".into(),
+                    device: device.into(),
+                    precision: "fp32".into(),
+                    model_file: super::variant::file_name(path),
+                },
             },
             path: path.to_path_buf(),
         })
@@ -114,37 +114,22 @@ impl OrtBackend {
 }
 
 impl StereoBackend for OrtBackend {
-    fn info(&self) -> &ModelInfo {
-        &self.info
-    }
-
-    fn backend(&self) -> &BackendInfo {
-        &self.backend
+    fn description(&self) -> &BackendDescription {
+        &self.description
     }
 
     /// Runs one batch: pads every pair to the batch's common size, runs the
-    /// model once, crops each depth map back to its pair's size.
-    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
-        self.infer_until(pairs, &|| false)
-    }
-
-    fn infer_until(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<DepthMap>> {
-        Ok(StereoOutput::depths(self.infer_outputs(pairs, stop)?))
-    }
-
-    /// Runs with ONNX Runtime's run options; a watcher thread sets their
-    /// terminate flag once `stop()` turns true, and the run returns early.
+    /// model once, crops each map back to its pair's size. The run uses
+    /// ONNX Runtime's run options; a watcher thread sets their terminate
+    /// flag once `stop()` turns true, and the run returns early.
     fn infer_outputs(
         &mut self,
         pairs: &[StereoPair<'_>],
         stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
-        let batch = pad_batch(pairs, &self.info)?;
+        let info = &self.description.model;
+        let batch = pad_batch(pairs, info)?;
         let shape = [batch.n, 3, batch.height, batch.width];
         let err = |what: &str, e: ort::Error| model_err(&self.path, what, e);
         let left = Tensor::from_array((shape, batch.left)).map_err(|e| err("left tensor", e))?;
@@ -178,7 +163,7 @@ impl StereoBackend for OrtBackend {
         }
         let outputs = outputs.map_err(|e| model_err(path, "run", e))?;
         let t_run = t0.elapsed() - t_pad;
-        let maps = self.info.output_names().into_iter().map(|name| {
+        let maps = info.output_names().into_iter().map(|name| {
             let value = outputs
                 .get(name)
                 .ok_or_else(|| Error::Model(format!("model returned no '{name}'")))?;

@@ -14,11 +14,9 @@ use std::time::Instant;
 use openvino::{Core, DeviceType, ElementType, PartialShape, RwPropertyKey, Shape, Tensor};
 use tracing::{debug, info};
 
-use super::backend::{BackendInfo, StereoBackend, StereoOutput};
-use super::contract::ModelInfo;
+use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
 use super::pad::{crop_batch, pad_batch, StereoPair};
 use super::variant::ModelFile;
-use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
 /// The OpenVINO release scripts/setup-openvino.sh fetches, and its ABI
@@ -127,8 +125,7 @@ struct Compiled {
 pub struct OpenVinoBackend {
     core: Core,
     path: PathBuf,
-    info: ModelInfo,
-    backend: BackendInfo,
+    description: BackendDescription,
     compiled: Vec<Compiled>,
     /// Executor streams: with more than one, the pairs of a batch run as
     /// concurrent batch-1 requests instead of one batch-N request.
@@ -180,20 +177,24 @@ impl OpenVinoBackend {
         let mut backend = OpenVinoBackend {
             core,
             path: path.to_path_buf(),
-            backend: BackendInfo {
-                backend: "openvino".into(),
-                device: "cpu".into(),
-                precision: config.precision.label().into(),
-                model_file: file.file_name(),
+            description: BackendDescription {
+                model: info,
+                backend: BackendInfo {
+                    backend: "openvino".into(),
+                    device: "cpu".into(),
+                    precision: config.precision.label().into(),
+                    model_file: file.file_name(),
+                },
             },
             compiled: Vec::new(),
             streams: config.streams.max(1),
-            info,
         };
         let t0 = Instant::now();
-        let shape = [1, backend.info.input_height, backend.info.input_width];
+        let info = &backend.description.model;
+        let shape = [1, info.input_height, info.input_width];
         backend.compiled_for(shape)?;
-        info!(model = %backend.info.name, version = %backend.info.version, path = %path.display(),
+        let info = &backend.description.model;
+        info!(model = %info.name, version = %info.version, path = %path.display(),
               precision = config.precision.label(), threads = config.threads, streams = config.streams,
               compile_s = t0.elapsed().as_secs_f64(), "stereo model loaded (OpenVINO)");
         Ok(backend)
@@ -225,10 +226,11 @@ impl OpenVinoBackend {
             .core
             .compile_model(&model, DeviceType::CPU)
             .map_err(|e| err("compile", e))?;
-        for name in self.info.output_names() {
+        let info = &self.description.model;
+        for name in info.output_names() {
             compiled.get_output_by_name(name).map_err(|e| {
                 err(
-                    &format!("output '{name}' (plpp.contract {})", self.info.contract),
+                    &format!("output '{name}' (plpp.contract {})", info.contract),
                     e,
                 )
             })?;
@@ -272,16 +274,8 @@ fn tensor(path: &Path, ty: ElementType, dims: &[usize], bytes: &[u8]) -> Result<
 }
 
 impl StereoBackend for OpenVinoBackend {
-    fn info(&self) -> &ModelInfo {
-        &self.info
-    }
-
-    fn backend(&self) -> &BackendInfo {
-        &self.backend
-    }
-
-    fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
-        Ok(StereoOutput::depths(self.infer_outputs(pairs, &|| false)?))
+    fn description(&self) -> &BackendDescription {
+        &self.description
     }
 
     /// Runs to the end (`stop` is not polled: an OpenVINO run is not
@@ -292,7 +286,7 @@ impl StereoBackend for OpenVinoBackend {
         _stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
-        let batch = pad_batch(pairs, &self.info)?;
+        let batch = pad_batch(pairs, &self.description.model)?;
         // Several streams: one batch-1 request a pair, run at once.
         let per_pair = self.streams > 1 && batch.n > 1;
         let n = if per_pair { 1 } else { batch.n };
@@ -304,7 +298,7 @@ impl StereoBackend for OpenVinoBackend {
         let image = [n, 3, batch.height, batch.width];
         let requests = &mut self.compiled[i].requests;
         let t_run = Instant::now();
-        let names = self.info.output_names();
+        let names = self.description.model.output_names();
         let mut data: Vec<Vec<f32>> = names
             .iter()
             .map(|_| Vec::with_capacity(batch.n * batch.height * batch.width))
