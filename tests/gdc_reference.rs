@@ -9,7 +9,8 @@ mod support;
 
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
-use plpp::protocol::cv::{cross_validate, Candidate};
+use plpp::protocol::candidates::Candidate;
+use plpp::protocol::cv::cross_validate;
 use plpp::protocol::{evaluate, frame_files, load_frames, EvalFrame, EvalReport, Source};
 
 fn run(test: &str, opts: &GdcOptions) -> Option<EvalReport> {
@@ -117,7 +118,7 @@ fn cross_validated_by_sequence_the_defaults_generalise() {
         .collect();
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(kitti.join("odometry/frames.csv")).unwrap();
-    let sequence = plpp::protocol::cv::sequences_of(&ids, Some(&csv)).unwrap();
+    let sequence = plpp::protocol::frames_csv::sequences_of(&ids, Some(&csv)).unwrap();
     // The default and its neighbours in the built-in grid (a few, for
     // time): hard landmarks, the narrower band, the looser gate.
     let base = GdcOptions::default();

@@ -2,8 +2,9 @@ use std::path::PathBuf;
 
 use plpp::gdc::GdcOptions;
 use plpp::lidar::BeamFilter;
+use plpp::protocol::candidates::{self, Candidate};
 use plpp::protocol::sequences::{predictions, SequenceTable};
-use plpp::protocol::{cv, evaluate, EvalFrame};
+use plpp::protocol::{cv, evaluate, frames_csv, EvalFrame};
 
 use super::GdcFlags;
 
@@ -86,23 +87,23 @@ fn frames(a: &Args) -> anyhow::Result<Vec<EvalFrame>> {
 fn sequences(a: &Args, frames: &[EvalFrame]) -> anyhow::Result<Vec<String>> {
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(a.frames.kitti.join("frames.csv")).ok();
-    Ok(cv::sequences_of(&ids, csv.as_deref())?)
+    Ok(frames_csv::sequences_of(&ids, csv.as_deref())?)
 }
 
 fn cross_validate(a: Args) -> anyhow::Result<()> {
     let base = a.gdc.options()?;
     let candidates = match &a.candidates {
-        None => cv::default_candidates(&base),
+        None => candidates::default_candidates(&base),
         Some(path) => {
             let text = std::fs::read_to_string(path)
                 .map_err(|e| anyhow::anyhow!("--candidates {}: {e}", path.display()))?;
-            cv::parse_candidates(&base, &text)
+            candidates::parse_candidates(&base, &text)
                 .map_err(|e| anyhow::anyhow!("--candidates {}: {e}", path.display()))?
         }
     };
     let frames = frames(&a)?;
     let sequence = sequences(&a, &frames)?;
-    let paper = cv::Candidate {
+    let paper = Candidate {
         name: "paper".into(),
         options: GdcOptions::paper(),
     };

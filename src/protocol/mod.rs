@@ -2,11 +2,14 @@
 //! dataset (`plpp eval-gdc`): stereo depth maps from a folder, 4-beam
 //! landmarks from each frame's scan, each frame corrected and evaluated
 //! by [`crate::correction`], errors pooled over frames per range bin,
-//! before and after correction; [`cv`] chooses GDC settings by
-//! cross-validation over sequences.
+//! before and after correction; [`cv`] chooses GDC settings among
+//! [`candidates`] by cross-validation over sequences, each frame's
+//! sequence from [`frames_csv`].
 
+pub mod candidates;
 pub mod cloud_filter;
 pub mod cv;
+pub mod frames_csv;
 pub mod sequences;
 
 use std::fmt;
