@@ -190,10 +190,9 @@ impl OpenVinoBackend {
             streams: config.streams.max(1),
         };
         let t0 = Instant::now();
-        let info = &backend.description.model;
-        let shape = [1, info.input_height, info.input_width];
+        let shape = [1, backend.info().input_height, backend.info().input_width];
         backend.compiled_for(shape)?;
-        let info = &backend.description.model;
+        let info = backend.info();
         info!(model = %info.name, version = %info.version, path = %path.display(),
               precision = config.precision.label(), threads = config.threads, streams = config.streams,
               compile_s = t0.elapsed().as_secs_f64(), "stereo model loaded (OpenVINO)");
