@@ -11,9 +11,9 @@
 //! A backend writes two methods, [`StereoBackend::description`] and
 //! [`StereoBackend::infer_outputs`]; every other entry point (`info`,
 //! `backend`, `infer`, `infer_until`) is a provided wrapper over those two.
-//! The wrappers call only the required methods, never each other in a
-//! cycle, so no combination of them can recurse, and every entry point
-//! sees the same outputs, confidence maps included.
+//! Each wrapper calls a required method directly and no other wrapper, so
+//! none can recurse, and every entry point sees the same outputs as
+//! `infer_outputs`, confidence maps included.
 
 use super::contract::ModelInfo;
 use super::pad::StereoPair;
@@ -132,7 +132,7 @@ pub trait StereoBackend: Send {
 
     /// Provided: the depth maps of [`Self::infer_outputs`], never stopped.
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
-        self.infer_until(pairs, &|| false)
+        Ok(StereoOutput::depths(self.infer_outputs(pairs, &|| false)?))
     }
 
     /// Provided: the depth maps of [`Self::infer_outputs`] with its `stop`.
