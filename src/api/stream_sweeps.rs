@@ -2,19 +2,26 @@
 //! keeps the last few frames' LiDAR points with their poses, and gives each
 //! later frame those as sweeps, moved into its LiDAR frame by
 //! `inv(pose_now) pose_then` with lag `t_now - t_then`. Causal (only
-//! the past) and bounded: at most [`STREAM_SWEEPS`] scans are held per
-//! stream, and a frame that carries sweeps of its own keeps them.
+//! the past) and bounded: at most [`STREAM_SWEEPS`] scans and
+//! [`STREAM_SWEEP_BYTES`] are held per stream (a scan is held after the
+//! request's beam simulation), and a frame that carries sweeps of its own
+//! keeps them.
 
 use std::collections::VecDeque;
 
 use super::proto as pb;
 use crate::camera::{invert_affine, mul4, Mat4};
 use crate::error::{Error, Result};
+use crate::kitti::{decode_scan, encode_scan};
+use crate::lidar::BeamFilter;
 use crate::sweep::{check_rigid, matrix};
 
 /// Scans a stream keeps: the default window of past sweeps
 /// (`correction::sweeps::SweepSettings`).
-pub(crate) const STREAM_SWEEPS: usize = 4;
+pub(crate) const STREAM_SWEEPS: usize = 9;
+
+/// The most bytes of scans a stream keeps; the oldest go first.
+pub(crate) const STREAM_SWEEP_BYTES: usize = 16 << 20;
 
 struct Past {
     to_world: Mat4,
@@ -74,14 +81,25 @@ impl StreamSweeps {
                 })
                 .collect();
         }
-        if self.history.len() == STREAM_SWEEPS {
-            self.history.pop_front();
-        }
+        let beams = r.options.as_ref().map_or(0, |o| o.simulate_beams);
+        let kept = match beams {
+            0 => points.clone(),
+            n => {
+                let filter = BeamFilter::preset(n)?;
+                let scan = decode_scan("lidar", points)?;
+                encode_scan(&filter.apply(&scan).points)
+            }
+        };
         self.history.push_back(Past {
             to_world,
             time: pose.time,
-            points: points.clone(),
+            points: kept,
         });
+        while self.history.len() > STREAM_SWEEPS
+            || self.history.iter().map(|p| p.points.len()).sum::<usize>() > STREAM_SWEEP_BYTES
+        {
+            self.history.pop_front();
+        }
         Ok(())
     }
 }

@@ -30,6 +30,8 @@ pub struct ElevationBound {
 }
 
 impl Default for ElevationBound {
+    /// Chosen by leave-one-sequence-out cross-validation with the other
+    /// sweeps' settings (docs/accuracy.md#multi-sweep).
     fn default() -> Self {
         ElevationBound {
             margin: 0.5,

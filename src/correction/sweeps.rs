@@ -72,19 +72,29 @@ pub struct SweepSettings {
 }
 
 impl Default for SweepSettings {
+    /// Chosen by leave-one-sequence-out cross-validation over the public
+    /// frames (`plpp eval-gdc --sweeps ... --cv-by-sequence --candidates
+    /// docs/candidates/sweeps.json`, docs/accuracy.md#multi-sweep) among
+    /// settings with the consistency test: without it, ghosts of moving
+    /// objects make their pixels worse than with the frame's own sweep
+    /// alone.
     fn default() -> Self {
         SweepSettings {
-            window: 4,
+            window: 9,
             future: true,
             gate: 0.5,
-            gate_quadratic: 0.002,
+            gate_quadratic: 0.003,
             gate_per_second: 0.0,
             visibility: Some(Visibility {
                 half_rows: 2,
                 half_cols: 3,
                 relative: 0.1,
             }),
-            consistency: None,
+            consistency: Some(Consistency {
+                half_rows: 12,
+                half_cols: 12,
+                disparity: 0.7,
+            }),
         }
     }
 }

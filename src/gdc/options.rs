@@ -139,7 +139,6 @@ pub struct GdcOptions {
     /// Fades the correction outside the elevation envelope of the
     /// frame's landmarks (see `correction::envelope`); `None` lets it
     /// reach wherever the graph does.
-    #[serde(skip_serializing_if = "Option::is_none")]
     pub extrapolation: Option<ElevationBound>,
 }
 
@@ -150,7 +149,9 @@ impl Default for GdcOptions {
     /// folds selected and the best over all sequences. A wider band than
     /// the paper's (corrections reach the 64-beam rows around the four
     /// beams), 0.1 m voxels, a depth-dependent gate, and soft landmarks
-    /// near the car, where stereo is the better measurement.
+    /// near the car, where stereo is the better measurement. Other
+    /// sweeps, when a frame has them, and the elevation bound were chosen
+    /// the same way (docs/accuracy.md#multi-sweep).
     fn default() -> Self {
         GdcOptions {
             mode: Mode::Diffuse,
@@ -174,7 +175,7 @@ impl Default for GdcOptions {
             visibility: None,
             self_calibrate: false,
             sweeps: Some(SweepSettings::default()),
-            extrapolation: None,
+            extrapolation: Some(ElevationBound::default()),
         }
     }
 }
@@ -201,6 +202,9 @@ impl GdcOptions {
             voxel: None,
             gate: 2.0,
             gate_quadratic: 0.0,
+            // The published code knows one sweep and no elevation bound.
+            sweeps: None,
+            extrapolation: None,
             ..Self::default()
         }
     }

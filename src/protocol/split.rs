@@ -225,9 +225,9 @@ impl SplitAccumulator {
             above: g(&self.band[1]),
             below: g(&self.band[2]),
             moving: self.has_labels.then(|| g(&self.moving)),
-            moving_pooled: self.has_labels.then(|| {
-                MovingPooled::of(&self.moving_rows, &self.moving[0].finish())
-            }),
+            moving_pooled: self
+                .has_labels
+                .then(|| MovingPooled::of(&self.moving_rows, &self.moving[0].finish())),
         }
     }
 }
