@@ -108,6 +108,10 @@ pub fn correct_frame(
         }
         _ => None,
     };
+    let bound = opts.extrapolation.or_else(|| {
+        merged.as_ref()?;
+        opts.sweeps.and_then(|s| s.extrapolation)
+    });
     let landmarks = merged.as_ref().unwrap_or(landmarks);
     let input = gdc::Input {
         stereo,
@@ -120,7 +124,7 @@ pub fn correct_frame(
             if c.diagnostics.landmarks_used == 0 {
                 out.warnings.push(Warning::NoLandmarkInRange);
             }
-            if let Some(b) = &opts.extrapolation {
+            if let Some(b) = &bound {
                 out.damped_pixels = envelope::bound(stereo, &mut c.depth, landmarks, calib, b);
             }
             c.diagnostics.sweep_landmarks = out.sweeps.as_ref().map_or(0, |s| s.added);

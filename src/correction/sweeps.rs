@@ -16,6 +16,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::envelope::ElevationBound;
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::gdc::Visibility;
@@ -69,6 +70,10 @@ pub struct SweepSettings {
     /// The test against the frame's own landmarks nearby; `None` skips
     /// it.
     pub consistency: Option<Consistency>,
+    /// The elevation bound of a frame corrected with other sweeps, unless
+    /// `GdcOptions::extrapolation` sets one for every frame (see
+    /// [`super::envelope`]); chosen with the sweeps' other settings.
+    pub extrapolation: Option<ElevationBound>,
 }
 
 impl Default for SweepSettings {
@@ -95,6 +100,7 @@ impl Default for SweepSettings {
                 half_cols: 12,
                 disparity: 0.7,
             }),
+            extrapolation: Some(ElevationBound::default()),
         }
     }
 }
@@ -122,6 +128,9 @@ impl SweepSettings {
         }
         if let Some(c) = &self.consistency {
             c.check()?;
+        }
+        if let Some(b) = &self.extrapolation {
+            b.check().map_err(|e| format!("extrapolation: {e}"))?;
         }
         Ok(())
     }

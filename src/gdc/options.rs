@@ -137,8 +137,12 @@ pub struct GdcOptions {
     /// only.
     pub sweeps: Option<SweepSettings>,
     /// Fades the correction outside the elevation envelope of the
-    /// frame's landmarks (see `correction::envelope`); `None` lets it
-    /// reach wherever the graph does.
+    /// frame's landmarks (see `correction::envelope`), on every frame;
+    /// `None` leaves it to `sweeps.extrapolation` on frames corrected with
+    /// other sweeps, and lets a single sweep's correction reach wherever
+    /// the graph does (on the public frames a bound costs a single sweep
+    /// at 10-20 m and gains it nothing: docs/accuracy.md#multi-sweep).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub extrapolation: Option<ElevationBound>,
 }
 
@@ -175,7 +179,7 @@ impl Default for GdcOptions {
             visibility: None,
             self_calibrate: false,
             sweeps: Some(SweepSettings::default()),
-            extrapolation: Some(ElevationBound::default()),
+            extrapolation: None,
         }
     }
 }
