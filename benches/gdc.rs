@@ -1,6 +1,9 @@
 //! GDC speed on the reference frames: median over frames of the median of
 //! three runs per frame, time per stage, a scaling curve, the exact k-NN
-//! alone against kiddo, and peak memory.
+//! alone against kiddo, and peak memory. It times `gdc::correct` alone,
+//! not the frame's whole correction (`correction::correct_frame`: the rig
+//! estimate, other sweeps, the elevation bound), which `benches/sweeps.rs`
+//! times.
 //! Run: `cargo bench --bench gdc` (frames from `PLPP_KITTI` or
 //! `../shared/kitti/odometry`, depth maps from `PLPP_REFERENCE` or
 //! `../shared/reference/psmnet_depth`).

@@ -1,5 +1,6 @@
 //! Runs one GDC setting over the reference frames many times, for a
-//! profiler: `cargo run --release --example gdc_profile -- voxel|band|whole [reps] [threads] [tolerance]`.
+//! profiler (`gdc::correct` alone, not the frame-level steps of
+//! `correction::correct_frame`): `cargo run --release --example gdc_profile -- voxel|band|whole [reps] [threads] [tolerance]`.
 
 use std::path::PathBuf;
 

@@ -5,7 +5,8 @@
 # estimate depth with the built-in default model (PSMNet, KITTI 2015
 # weights) on the fastest backend this CPU has (--backend auto), correct it
 # with 4 LiDAR beams simulated from the 64-beam scan (GDC), print the
-# per-range error tables against the other 60 beams, and write a picture.
+# per-range error tables against the other 60 beams (with the frame's own
+# sweep, then with its neighbouring sweeps too), and write a picture.
 # Usage: scripts/demo.sh [OUTPUT_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -22,9 +23,13 @@ $plpp estimate --left "$k/image_2/$id.png" --right "$k/image_3/$id.png" \
     --calib "$k/calib/$id.txt" --out "$out/depth/$id.npy"
 echo "== median absolute depth error (m) against the 64-beam scan, before and after GDC"
 echo "   (4 simulated beams as landmarks; evaluated on the scan's other pixels)"
-$plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --json > "$out/report.json"
 $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth"
+echo "== the same with the frame's neighbouring sweeps as landmarks too"
+echo "   (frames 0-9 of the sequence, 4 beams each, moved in with the car's poses)"
+$plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences" --json > "$out/report.json"
+$plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences"
 $plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams 4 \
+    --sequence "$k/sequences/05" --frame 4 \
     --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
 $plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
     --corrected "$out/corrected.npy" --report "$out/report.json" \

@@ -22,7 +22,7 @@ export ORT_DYLIB_PATH
 # --bin plpp` would build the dependencies again without the
 # dev-dependencies' features (minutes on CI's two cores).
 cargo test --locked --no-run --quiet
-export PLPP_BIN=$PWD/target/debug/plpp
+export PLPP_BIN=${CARGO_TARGET_DIR:-$PWD/target}/debug/plpp
 
 # What the installed client was built from: the proto and the package's files.
 stamp=$( { sha256sum proto/plpp.proto

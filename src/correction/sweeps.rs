@@ -388,7 +388,10 @@ mod tests {
         own.data[200 * w + 600] = 10.0;
         own.data[200 * w + 700] = 30.0;
         let s = sweep(vec![point_at(&c, 602.0, 200.0, 30.0)], 0.1);
-        let settings = SweepSettings::default();
+        let settings = SweepSettings {
+            consistency: None,
+            ..SweepSettings::default()
+        };
         let chosen = settings.chosen(std::slice::from_ref(&s));
         let (m, st) = merge(&own, &stereo, &c, &chosen, &settings);
         assert_eq!(m.data[200 * w + 602], 0.0);

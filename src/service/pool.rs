@@ -132,8 +132,10 @@ impl GdcPool {
     }
 
     /// Runs `f` on a pool worker and waits for it without blocking the
-    /// runtime. If the caller goes away, `f` still finishes (it cannot be
-    /// interrupted) but its result is dropped.
+    /// runtime. The pool does not interrupt `f`: if the caller goes away,
+    /// `f` runs until it returns and its result is dropped, so a long `f`
+    /// should poll a stop flag itself (the engine's GDC does, set when the
+    /// waiting future is dropped or the deadline passes).
     pub async fn run<T, F>(&self, f: F) -> Result<T>
     where
         T: Send + 'static,

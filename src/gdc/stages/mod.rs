@@ -1,5 +1,7 @@
-//! GDC's correction as four named stages, run in order on the caller's
-//! rayon pool:
+//! GDC's correction as named stages, run in order on the caller's rayon
+//! pool. Before them, with the setting, occluded landmarks are dropped
+//! ([`super::visibility`]); with a spread map and the setting, each node's
+//! disparity noise comes from [`super::confidence`] before the solve.
 //!
 //! 1. **select** ([`super::select`]): the kept pixels, the graph's nodes
 //!    (voxel representatives) and the landmarks among them;
