@@ -182,6 +182,13 @@ async fn a_stream_with_poses_uses_its_earlier_scans() {
             plpp::kitti::encode_scan(&BeamFilter::new(vec![*band]).unwrap().apply(&scan).points);
         let mut r = support::estimate_request(&f, true);
         r.request_id = format!("r{i}");
+        // The fake backend's depth is not the scene's: without the gates
+        // every earlier point where the frame has none is a landmark, so
+        // the counts say which scans the stream attached.
+        r.options = Some(pb::Options {
+            gdc_json: r#"{"sweeps":{"gate":100,"consistency":null,"visibility":null}}"#.into(),
+            ..Default::default()
+        });
         r.pose = Some(pb::Pose {
             lidar_to_world: IDENTITY.to_vec(),
             time: 0.1 * i as f64,
@@ -213,7 +220,6 @@ async fn a_stream_with_poses_uses_its_earlier_scans() {
     }
     assert_eq!(added.len(), 3);
     assert_eq!(added[0], 0, "the first frame has no history");
-    // The fake backend's depth is not the scene's, so the stereo gate
-    // keeps only some of the earlier scans' points.
-    assert!(added[1] > 0 && added[2] >= added[1], "{added:?}");
+    // Frame 1 gets frame 0's ring, frame 2 both earlier rings.
+    assert!(added[1] > 100 && added[2] > added[1], "{added:?}");
 }
