@@ -20,7 +20,7 @@ use super::error::status_label;
 use super::response_budget::{Charge, ResponseBudget};
 use super::State;
 use crate::error::{Error, Result};
-use crate::service::engine::blocking;
+use crate::service::engine::{blocking, Admitted};
 use crate::service::{Job, Outcome};
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
@@ -98,15 +98,16 @@ impl Call {
         }
     }
 
-    /// Parses, runs the job within `deadline`, encodes its payload with
-    /// `encode` on the blocking pool, and builds the response with
-    /// `respond`. Returns the request id with the result, so the front end
-    /// can echo the id on errors too.
+    /// Parses (the parsed request comes with what admission gave it: its
+    /// place and its bytes in the request budget), runs the job within
+    /// `deadline`, encodes its payload with `encode` on the blocking pool,
+    /// and builds the response with `respond`. Returns the request id with
+    /// the result, so the front end can echo the id on errors too.
     pub async fn run<P, T>(
         self,
         state: &State,
         deadline: Result<Option<Instant>>,
-        parse: impl Future<Output = Result<Parsed>>,
+        parse: impl Future<Output = Result<(Parsed, Admitted)>>,
         encode: impl FnOnce(&Outcome) -> Result<P> + Send + 'static,
         respond: impl FnOnce(&str, Outcome, P) -> T,
     ) -> (String, Result<T>)
@@ -121,17 +122,17 @@ impl Call {
                 .map(|p| (Some(d.map_or(cap, |d| d.min(cap))), p)),
             Err(e) => Err(e),
         };
-        let body_id = parsed.as_ref().map_or("", |(_, p)| p.body_id.as_str());
+        let body_id = parsed.as_ref().map_or("", |(_, (p, _))| p.body_id.as_str());
         let id = request_id(&self.header_id, body_id);
         let method = self.method;
         let span = info_span!("request", id = %id, method);
         let engine = state.engine.clone();
         let metrics = state.metrics.clone();
         let work = async move {
-            let (deadline, Parsed { mut job, .. }) = parsed?;
+            let (deadline, (Parsed { mut job, .. }, admitted)) = parsed?;
             job.deadline = deadline;
             let run = async {
-                let mut outcome = engine.run(job).await?;
+                let mut outcome = engine.run_admitted(job, admitted).await?;
                 let t_enc = Instant::now();
                 let (outcome_back, payload) = blocking(move || {
                     let p = encode(&outcome)?;

@@ -6,6 +6,7 @@ use std::time::Instant;
 use futures_util::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
+use super::admission;
 use super::call::{charge_response, Call, Parsed};
 use super::error::grpc_status;
 use super::grpc_convert::{
@@ -17,7 +18,7 @@ use super::response_budget::Charge;
 use super::{grpc_deadline, State};
 use crate::error::{Error, Result};
 use crate::service::encode::{self, Encoded};
-use crate::service::engine::Readiness;
+use crate::service::engine::{Admitted, Readiness};
 use crate::service::Outcome;
 
 /// When a call's headers arrived (stamped before the body is read).
@@ -62,14 +63,18 @@ pub struct PlppService {
 
 impl PlppService {
     /// One call through the shared wrapper: `job` converts the message,
-    /// `respond` builds the response from the outcome and its payloads.
-    /// The response comes with its share of the response budget.
+    /// `respond` builds the response from the outcome and its payloads;
+    /// `admitted` is what the admission layer gave the call (its place,
+    /// its message's bytes in the request budget). The response comes with
+    /// its share of the response budget.
+    #[allow(clippy::too_many_arguments)]
     async fn run<R, T>(
         &self,
         method: &'static str,
         header_id: String,
         deadline: Option<Instant>,
         message: R,
+        admitted: Admitted,
         job: fn(R) -> Result<Parsed>,
         respond: fn(&str, Outcome, Encoded) -> T,
     ) -> (String, Result<(T, Charge)>) {
@@ -79,7 +84,7 @@ impl PlppService {
             .run(
                 &self.state,
                 self.state.budget.admit().map(|()| deadline),
-                async move { job(message) },
+                async move { job(message).map(|p| (p, admitted)) },
                 move |outcome| {
                     let e = encode::outputs(outcome)?;
                     // Statistics and diagnostics add little beside the payloads.
@@ -101,11 +106,16 @@ impl PlppService {
     ) -> std::result::Result<Response<T>, Status> {
         let deadline = deadline(&request);
         let header_id = metadata_id(&request);
+        let lease = admission::grpc_lease(&request);
+        // The message is decoded: what its body charged moves to the job.
+        let raw = admission::grpc_slot(&request).map(|s| s.take());
+        let admitted = admission::admitted(lease.as_ref(), raw);
         self.run(
             method,
             header_id,
             deadline,
             request.into_inner(),
+            admitted,
             job,
             respond,
         )
@@ -143,6 +153,7 @@ impl pb::plpp_server::Plpp for PlppService {
     ) -> std::result::Result<Response<ResponseStream>, Status> {
         let deadline = deadline(&request);
         let header_id = metadata_id(&request);
+        let slot = admission::grpc_slot(&request);
         let window = self.state.settings.stream_window;
         let svc = self.clone();
         let inbound = request.into_inner();
@@ -162,6 +173,9 @@ impl pb::plpp_server::Plpp for PlppService {
             .map(move |msg| {
                 let svc = svc.clone();
                 let header_id = header_id.clone();
+                // The bytes read with this message move to its job; each
+                // message takes its own place in the engine.
+                let raw = slot.as_ref().map(|s| s.take());
                 async move {
                     match msg {
                         Ok(r) => {
@@ -171,6 +185,7 @@ impl pb::plpp_server::Plpp for PlppService {
                                     header_id,
                                     deadline,
                                     r,
+                                    admission::admitted(None, raw),
                                     estimate_job,
                                     estimate_response,
                                 )
@@ -286,6 +301,11 @@ pub fn serve(
                 req.extensions_mut().insert(Arrived(Instant::now()));
                 req
             },
+        ))
+        // Admission from the headers, before tonic reads the body.
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            admission::grpc_layer,
         ));
     let gate = super::auth::Gate::of(&state);
     let router = match gate {

@@ -4,6 +4,7 @@
 //! every request through one wrapper ([`call`]) and map errors in one place
 //! each ([`error::grpc_status`], [`error::ApiError`]).
 
+pub mod admission;
 pub mod artefact;
 pub mod auth;
 pub mod call;
@@ -18,6 +19,7 @@ pub mod listener;
 pub mod model_info;
 pub mod openapi;
 pub mod proto;
+pub mod request_budget;
 pub mod response_budget;
 pub mod rest;
 pub mod rest_body;
@@ -49,6 +51,9 @@ pub struct ApiSettings {
     /// Response bytes held in memory across both listeners at most
     /// ([`response_budget`]).
     pub response_budget: usize,
+    /// Request body bytes held in memory across both listeners at most
+    /// ([`request_budget`]).
+    pub request_budget: usize,
 }
 
 /// What both front ends share.
@@ -64,6 +69,8 @@ pub struct State {
     pub auth: Option<Arc<auth::Auth>>,
     /// Response bytes held, both listeners together.
     pub budget: Arc<response_budget::ResponseBudget>,
+    /// Request bytes held, both listeners together.
+    pub requests: Arc<request_budget::RequestBudget>,
 }
 
 impl State {
@@ -71,6 +78,8 @@ impl State {
     pub fn new(engine: Arc<Engine>, metrics: Arc<Metrics>, settings: ApiSettings) -> Self {
         let budget =
             response_budget::ResponseBudget::new(settings.response_budget, metrics.clone());
+        let requests =
+            request_budget::RequestBudget::new(settings.request_budget, metrics.clone());
         State {
             engine,
             metrics,
@@ -78,6 +87,7 @@ impl State {
             tls: None,
             auth: None,
             budget,
+            requests,
         }
     }
 

@@ -11,6 +11,7 @@
 
 use std::time::{Duration, Instant};
 
+use axum::body::Body;
 use axum::extract::{DefaultBodyLimit, Query, Request};
 use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
@@ -18,10 +19,12 @@ use axum::routing::{get, post};
 use axum::{Json, Router};
 use serde::Deserialize;
 
+use super::admission;
 use super::artefact::ArtefactKind;
 use super::call::{charge_response, Call};
 use super::error::ApiError;
 use super::model_info::ModelDescription;
+use super::request_budget::{self, Counted, Drain};
 use super::rest_body::{parse, Endpoint};
 use super::rest_json::ResponseJson;
 use super::State;
@@ -107,33 +110,62 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         .unwrap_or_default();
     // A bad `output` or deadline header fails the call in the wrapper, so
     // it is logged and counted like any other bad input; so does a full
-    // stage or a spent response budget, refused here, before the body is
-    // read.
+    // stage or a spent budget, refused here, before the body is read. An
+    // admitted request holds its place in the stage it enters first.
     let (kind, deadline) = match ArtefactKind::from_query(query.output.as_deref()) {
         Ok(kind) => (kind, deadline(&headers, call.started)),
         Err(e) => (None, Err(e)),
     };
-    let deadline = deadline.and_then(|d| {
-        state.budget.admit()?;
-        match endpoint {
-            Endpoint::Estimate => state.engine.check_admission(Admission::Model)?,
-            Endpoint::Correct => state.engine.check_admission(Admission::Correction)?,
+    let stage = match endpoint {
+        Endpoint::Estimate => Admission::Model,
+        Endpoint::Correct => Admission::Correction,
+    };
+    let admitted = deadline.and_then(|d| Ok((d, admission::admit(&state, Some(stage))?)));
+    let (deadline, body) = match admitted {
+        Err(e) => {
+            // Refused: the body is dropped as it arrives, so that the
+            // client reads the refusal instead of a reset connection (see
+            // `discard`).
+            let (parts, body) = req.into_parts();
+            super::discard::in_background(&parts.headers, body, limit, state.settings.body_timeout);
+            let body = futures_util::future::Either::Left(std::future::ready(Err(
+                Error::Internal("refused before the body was read".into()),
+            )));
+            (Err(e), body)
         }
-        Ok(d)
-    });
-    // Refused: the body is dropped as it arrives, so that the client reads
-    // the refusal instead of a reset connection (see `discard`).
-    let body = if deadline.is_err() {
-        let (parts, body) = req.into_parts();
-        super::discard::in_background(&parts.headers, body, limit, state.settings.body_timeout);
-        futures_util::future::Either::Left(std::future::ready(Err(Error::Internal(
-            "refused before the body was read".into(),
-        ))))
-    } else {
-        futures_util::future::Either::Right(read_within(
-            state.settings.body_timeout,
-            parse(req, endpoint),
-        ))
+        Ok((d, ticket)) => {
+            let lease = ticket.map(|t| admission::Lease::new(t, admission::PLACE_LEASE));
+            let slot = state.requests.slot();
+            let drain = Drain {
+                max_bytes: limit,
+                timeout: state.settings.body_timeout,
+            };
+            let req = req.map(|b| {
+                Body::new(Counted::new(
+                    b,
+                    slot.clone(),
+                    request_budget::plain_refusal,
+                    Some(drain),
+                ))
+            });
+            let requests = state.requests.clone();
+            let timeout = state.settings.body_timeout;
+            let body = async move {
+                let parsed = read_within(timeout, parse(req, endpoint)).await;
+                // A frame refused by the request budget fails the parse
+                // with whatever the parser makes of a broken body: the
+                // refusal is the reason.
+                let parsed = match parsed {
+                    Err(_) if slot.refused() => Err(requests.refusal()),
+                    p => p,
+                }?;
+                Ok((
+                    parsed,
+                    admission::admitted(lease.as_ref(), Some(slot.take())),
+                ))
+            };
+            (Ok(d), futures_util::future::Either::Right(body))
+        }
     };
     let budget = state.budget.clone();
     let (id, result) = call

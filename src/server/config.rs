@@ -113,6 +113,14 @@ pub struct Config {
     /// refused (503 / RESOURCE_EXHAUSTED) before any work.
     #[arg(long, env = "PLPP_RESPONSE_BUDGET_MB", default_value_t = 512, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub response_budget_mb: usize,
+    /// Request bodies held in memory from their first byte until their
+    /// inputs are decoded, both listeners together (MiB); a body that does
+    /// not fit is refused (503 / RESOURCE_EXHAUSTED) and nothing of it is
+    /// kept, and while it is spent new requests are refused before their
+    /// bodies are read. The default fits the 4 GiB Kubernetes limit with
+    /// the default model and response budget (docs/service.md, Memory).
+    #[arg(long, env = "PLPP_REQUEST_BUDGET_MB", default_value_t = 512, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    pub request_budget_mb: usize,
     /// HTTP/2 (gRPC and REST): a silent connection is pinged after this
     /// many seconds and closed if the ping is not answered within as many.
     #[arg(long, env = "PLPP_KEEPALIVE_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
@@ -228,6 +236,7 @@ impl Config {
                 write_timeout: Duration::from_secs(self.write_timeout_s),
             },
             response_budget: self.response_budget_mb.saturating_mul(1 << 20),
+            request_budget: self.request_budget_mb.saturating_mul(1 << 20),
         }
     }
 }

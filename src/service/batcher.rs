@@ -9,9 +9,13 @@
 //! Before a batch runs, a request whose caller has gone (its reply channel
 //! closed: cancelled call) is removed, and one whose deadline has passed is
 //! answered `DeadlineExceeded` without running. `capacity` bounds how many
-//! requests wait: each queued job carries one permit of a semaphore of that
-//! size, released when the model thread takes the job into a batch; with
-//! no permit left `submit` refuses at once.
+//! requests hold a place in the model stage: a place ([`ModelPlace`], one
+//! permit of a semaphore of that size) is taken with [`Batcher::reserve`]
+//! before the request's body is read or decoded, rides with the queued job
+//! and is released when the model thread takes the job into a batch; with
+//! no place left `reserve` refuses at once. So the requests between
+//! admission and the model (reading, decoding, queued) are at most
+//! `capacity`, and so are the decoded pairs they hold.
 
 use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
@@ -54,7 +58,25 @@ struct QueuedPair {
     reply: oneshot::Sender<Result<ModelOutput>>,
     span: tracing::Span,
     /// The job's place in the queue; released when a batch takes it.
+    permit: Option<ModelPlace>,
+}
+
+/// A request's place in the model stage, from its admission until the
+/// model thread takes it into a batch (or the place is dropped: refused,
+/// cancelled, failed to decode); `plpp_queue_depth` follows it.
+pub struct ModelPlace {
     permit: Option<OwnedSemaphorePermit>,
+    permits: Arc<Semaphore>,
+    capacity: usize,
+    metrics: Arc<Metrics>,
+}
+
+impl Drop for ModelPlace {
+    fn drop(&mut self) {
+        drop(self.permit.take());
+        self.metrics
+            .queue_depth(self.capacity - self.permits.available_permits());
+    }
 }
 
 /// The submitting side; cheap to clone. The model thread ends (after
@@ -101,7 +123,6 @@ impl Batcher {
         let worker = Worker {
             model,
             settings,
-            permits: batcher.permits.clone(),
             metrics: batcher.metrics.clone(),
         };
         // Publish the gauges at zero, so that a scrape before the first
@@ -141,14 +162,20 @@ impl Batcher {
         self.settings.capacity - self.permits.available_permits()
     }
 
-    /// Refuses early, before a request is decoded, when the queue is full
-    /// (`submit` checks again: this is only to save the decoding work).
-    pub fn check_capacity(&self) -> Result<()> {
-        if self.permits.available_permits() == 0 {
+    /// Takes a place in the model stage, or refuses at once (`Overloaded`,
+    /// counted as `queue_full`) when `capacity` requests hold one.
+    pub fn reserve(&self) -> Result<ModelPlace> {
+        let Ok(permit) = self.permits.clone().try_acquire_owned() else {
             self.metrics.dropped("queue_full");
             return Err(self.overloaded());
-        }
-        Ok(())
+        };
+        self.metrics.queue_depth(self.pending());
+        Ok(ModelPlace {
+            permit: Some(permit),
+            permits: self.permits.clone(),
+            capacity: self.settings.capacity,
+            metrics: self.metrics.clone(),
+        })
     }
 
     fn overloaded(&self) -> Error {
@@ -158,10 +185,10 @@ impl Batcher {
         ))
     }
 
-    /// Queues one pair and waits for its depth. Refuses at once with
-    /// `Overloaded` when `capacity` requests are already waiting.
+    /// Queues one pair in the place taken for it and waits for its depth.
     pub async fn submit(
         &self,
+        place: ModelPlace,
         left: Arc<RgbImage>,
         right: Arc<RgbImage>,
         fb: f32,
@@ -171,11 +198,6 @@ impl Batcher {
         // one bad image would fail the whole batch.
         crate::rgb::check_pair(&left, &right)?;
         self.info.padded_size(&[(left.width, left.height)])?;
-        let Ok(permit) = self.permits.clone().try_acquire_owned() else {
-            self.metrics.dropped("queue_full");
-            return Err(self.overloaded());
-        };
-        self.metrics.queue_depth(self.pending());
         let (reply, rx) = oneshot::channel();
         let job = QueuedPair {
             left,
@@ -185,7 +207,7 @@ impl Batcher {
             enqueued: Instant::now(),
             reply,
             span: tracing::Span::current(),
-            permit: Some(permit),
+            permit: Some(place),
         };
         if let Err(e) = self.tx.try_send(job) {
             return Err(match e {
@@ -204,7 +226,6 @@ impl Batcher {
 struct Worker {
     model: Box<dyn StereoBackend>,
     settings: BatchSettings,
-    permits: Arc<Semaphore>,
     metrics: Arc<Metrics>,
 }
 
@@ -244,8 +265,6 @@ impl Worker {
             for job in &mut batch {
                 drop(job.permit.take());
             }
-            self.metrics
-                .queue_depth(self.settings.capacity - self.permits.available_permits());
             self.run_batch(batch);
         }
         debug!("model thread: queue closed, exiting");

@@ -11,13 +11,13 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use tracing::debug;
 
-use super::batcher::{BatchSettings, Batcher};
+use super::batcher::{BatchSettings, Batcher, ModelPlace};
 use super::decode::{decode_disparity_std, decode_ground_truth, decode_lidar};
 use super::job::{Job, StereoSource};
 use super::measure::{correct_and_measure, Maps};
 use super::metrics::Metrics;
 use super::outcome::{ModelRun, Outcome, Timings};
-use super::pool::GdcPool;
+use super::pool::{GdcPlace, GdcPool};
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
@@ -72,13 +72,33 @@ impl Readiness {
     }
 }
 
-/// Which stage a request enters first, for [`Engine::check_admission`].
+/// Which stage a request enters first, for [`Engine::admit`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Admission {
     /// A stereo pair: the model queue.
     Model,
     /// A given depth map: the GDC stage.
     Correction,
+}
+
+/// A request's place in the stage it enters first, taken at admission
+/// (before its body is read): while it is held, no later request can take
+/// that place, so a request admitted is never refused for a full stage
+/// after its body has been read and decoded.
+pub enum Ticket {
+    Model(ModelPlace),
+    Correction(GdcPlace),
+}
+
+/// What a request brings to [`Engine::run_admitted`] beside its job.
+#[derive(Default)]
+pub struct Admitted {
+    /// Its place, when taken at admission; without one the engine takes
+    /// it before decoding (refusing at once when the stage is full).
+    pub ticket: Option<Ticket>,
+    /// What holds the request's raw bytes in the request budget: dropped
+    /// once the job's inputs are decoded and their raw bytes freed.
+    pub raw: Option<Box<dyn std::any::Any + Send>>,
 }
 
 /// What the engine runs and with which limits (`GetModelInfo`).
@@ -162,13 +182,13 @@ impl Engine {
         self.batcher.readiness().wait_for(|r| *r).await.is_ok()
     }
 
-    /// Refuses early, before a request's body is read or decoded, when the
-    /// stage it would enter first is full (the stages check again when the
-    /// request reaches them: this only saves the work).
-    pub fn check_admission(&self, stage: Admission) -> Result<()> {
+    /// Takes a place in the stage a request enters first, before its
+    /// body is read, or refuses at once (`Overloaded`) when that stage is
+    /// full.
+    pub fn admit(&self, stage: Admission) -> Result<Ticket> {
         match stage {
-            Admission::Model => self.batcher.check_capacity(),
-            Admission::Correction => self.gdc.check_capacity(),
+            Admission::Model => self.batcher.reserve().map(Ticket::Model),
+            Admission::Correction => self.gdc.admit().map(Ticket::Correction),
         }
     }
 
@@ -337,21 +357,39 @@ impl Engine {
     /// Runs one job to its outcome. A given depth is always corrected (when
     /// LiDAR is given); a model run is corrected when `options.gdc`.
     pub async fn run(&self, job: Job) -> Result<Outcome> {
+        self.run_admitted(job, Admitted::default()).await
+    }
+
+    /// [`Engine::run`] for a request admitted with [`Engine::admit`].
+    pub async fn run_admitted(&self, job: Job, admitted: Admitted) -> Result<Outcome> {
         let t_start = Instant::now();
         job.options.validate()?;
         let deadline = job.deadline;
         check_deadline(deadline, "decoding")?;
         let from_model = matches!(job.stereo, StereoSource::Model { .. });
-        // A given map needs only GDC: its place is taken before decoding.
-        let mut place = None;
-        if from_model {
-            self.batcher.check_capacity()?;
-        } else {
-            place = Some(self.gdc.admit()?);
-        }
-        let job = Arc::new(job);
-        let j = job.clone();
+        // The place in the first stage is held from before decoding, so
+        // that the decoded inputs waiting for a stage are bounded by its
+        // capacity (a given map needs only GDC).
+        let Admitted { ticket, raw } = admitted;
+        let first = match (ticket, from_model) {
+            (Some(Ticket::Model(p)), true) => Ticket::Model(p),
+            (Some(Ticket::Correction(p)), false) => Ticket::Correction(p),
+            (_, true) => Ticket::Model(self.batcher.reserve()?),
+            (_, false) => Ticket::Correction(self.gdc.admit()?),
+        };
+        let (mut model_place, place) = match first {
+            Ticket::Model(p) => (Some(p), None),
+            Ticket::Correction(p) => (None, Some(p)),
+        };
         let max_pixels = self.settings.max_pixels;
+        // The raw inputs (and their share of the request budget) are
+        // released as soon as they are decoded; only the options go on.
+        let (decoded, options) = blocking(move || {
+            let decoded = decode(&job, max_pixels)?;
+            drop(raw);
+            Ok((decoded, Arc::new(job.options)))
+        })
+        .await?;
         let Decoded {
             calib,
             source,
@@ -360,7 +398,7 @@ impl Engine {
             ground_truth,
             disparity_std,
             mut warnings,
-        } = blocking(move || decode(&j, max_pixels)).await?;
+        } = decoded;
         let t_decode = t_start.elapsed();
         self.metrics.stage("decode", t_decode.as_secs_f64());
 
@@ -372,7 +410,10 @@ impl Engine {
             Source::Pair(l, r) => {
                 check_deadline(deadline, "queueing")?;
                 let fb = calib.fb() as f32;
-                let out = self.batcher.submit(l, r, fb, deadline).await?;
+                let Some(queue_place) = model_place.take() else {
+                    return Err(Error::Internal("a model run without its queue place".into()));
+                };
+                let out = self.batcher.submit(queue_place, l, r, fb, deadline).await?;
                 self.metrics.stage("queue", out.queue.as_secs_f64());
                 debug!(
                     batch = out.batch_size,
@@ -399,10 +440,10 @@ impl Engine {
             None => self.gdc.admit()?,
         };
         let depth = Arc::new(depth);
-        let run_gdc = job.options.gdc || model.is_none();
+        let run_gdc = options.gdc || model.is_none();
         let disparity_std = disparity_std.map(Arc::new);
         let std = disparity_std.clone();
-        let (c, dm, jj) = (calib.clone(), depth.clone(), job.clone());
+        let (c, dm, opts) = (calib.clone(), depth.clone(), options.clone());
         // GDC stops at its next check once the deadline passes or this
         // future is dropped (the caller went away, or a wrapper's timeout).
         let gone = Arc::new(AtomicBool::new(false));
@@ -420,7 +461,7 @@ impl Engine {
                     ground_truth: ground_truth.as_ref(),
                     disparity_std: std.as_deref(),
                 };
-                correct_and_measure(maps, &jj.options, run_gdc, &stop)
+                correct_and_measure(maps, &opts, run_gdc, &stop)
             })
             .await?;
         self.metrics.stage("gdc", measured.gdc.as_secs_f64());
@@ -449,7 +490,7 @@ impl Engine {
             rig: measured.rig,
             warnings,
             timings,
-            outputs: job.options.outputs.clone(),
+            outputs: options.outputs.clone(),
         })
     }
 }

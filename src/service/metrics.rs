@@ -145,6 +145,7 @@ impl Metrics {
             "gdc_full",
             "abandoned_run",
             "response_budget",
+            "request_budget",
         ] {
             self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
                 .increment(0);
@@ -202,11 +203,19 @@ impl Metrics {
             .set(bytes as f64);
     }
 
+    /// `plpp_request_bytes_held`: request bodies read and not yet decoded,
+    /// both listeners (the request budget's use).
+    pub fn request_bytes_held(&self, bytes: usize) {
+        self.gauge("plpp_request_bytes_held", &[]).set(bytes as f64);
+    }
+
     /// `plpp_dropped_total{reason}`: queued work never run (`deadline`,
     /// `cancelled`), a model run stopped midway because nobody waited for
     /// it any more (`abandoned_run`, one per batch), or work refused
     /// (`queue_full` for the model queue, `gdc_full` for the GDC stage,
-    /// `response_budget` while the response budget is spent).
+    /// `response_budget` while the response budget is spent,
+    /// `request_budget` when a request body does not fit in the request
+    /// budget).
     pub fn dropped(&self, reason: &'static str) {
         self.counter("plpp_dropped_total", &[("reason", reason.to_string())])
             .increment(1);
