@@ -201,10 +201,15 @@ impl Stingy {
     /// the server's SETTINGS (acknowledged: the server's windows count
     /// from there).
     pub(crate) async fn open(addr: SocketAddr, settings_out: &[(u16, u32)]) -> Option<Self> {
-        let mut s = tokio::time::timeout(Duration::from_secs(2), TcpStream::connect(addr))
+        let s = tokio::time::timeout(Duration::from_secs(2), TcpStream::connect(addr))
             .await
             .ok()?
             .ok()?;
+        Self::from_stream(s, settings_out).await
+    }
+
+    /// [`Stingy::open`] on a connection already made.
+    pub(crate) async fn from_stream(mut s: TcpStream, settings_out: &[(u16, u32)]) -> Option<Self> {
         let mut hello = PREFACE.to_vec();
         hello.extend(settings(settings_out));
         s.write_all(&hello).await.ok()?;

@@ -25,6 +25,7 @@ pub(crate) mod server;
 pub(crate) mod slow_read;
 pub(crate) mod slowloris;
 pub(crate) mod stream_unread;
+pub(crate) mod upload;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -73,10 +74,22 @@ pub(crate) enum Class {
     SlowBody,
     /// Waves of calls cancelled while they wait.
     CancelWaiting,
+    /// Full-frame uploads, all at once, never read: REST over HTTP/1.
+    BigBurst,
+    /// The same over HTTP/2 (REST, prior knowledge).
+    BigBurstH2,
+    /// The same over gRPC.
+    BigBurstGrpc,
+    /// A full frame's headers, then its body at 1 KB/s: REST over HTTP/1.
+    SlowUpload,
+    /// The same over HTTP/2 (REST, prior knowledge).
+    SlowUploadH2,
+    /// The same over gRPC.
+    SlowUploadGrpc,
 }
 
 impl Class {
-    pub(crate) const ALL: [Class; 15] = [
+    pub(crate) const ALL: [Class; 21] = [
         Class::IdleH2Grpc,
         Class::IdleH2Rest,
         Class::SilentTcp,
@@ -92,6 +105,12 @@ impl Class {
         Class::SlowHeaders,
         Class::SlowBody,
         Class::CancelWaiting,
+        Class::BigBurst,
+        Class::BigBurstH2,
+        Class::BigBurstGrpc,
+        Class::SlowUpload,
+        Class::SlowUploadH2,
+        Class::SlowUploadGrpc,
     ];
 
     /// The port it attacks (the honest clients' main port).
@@ -101,9 +120,27 @@ impl Class {
             | Class::SilentTcp
             | Class::SlowRead
             | Class::SlowHeaders
-            | Class::SlowBody => Port::Http,
+            | Class::SlowBody
+            | Class::BigBurst
+            | Class::BigBurstH2
+            | Class::SlowUpload
+            | Class::SlowUploadH2 => Port::Http,
             _ => Port::Grpc,
         }
+    }
+
+    /// The upload classes: their honest Estimate requests must each be
+    /// served or refused with RESOURCE_EXHAUSTED, never time out.
+    pub(crate) fn uploads(self) -> bool {
+        matches!(
+            self,
+            Class::BigBurst
+                | Class::BigBurstH2
+                | Class::BigBurstGrpc
+                | Class::SlowUpload
+                | Class::SlowUploadH2
+                | Class::SlowUploadGrpc
+        )
     }
 
     pub(crate) fn name(self) -> String {
@@ -166,6 +203,8 @@ pub(crate) struct Scale {
     pub bomb_bytes: usize,
     /// Messages the unread EstimateStream tries to send.
     pub stream_messages: usize,
+    /// Connections of the upload classes (big-burst, slow-upload).
+    pub uploads: usize,
     /// A connection the server closes is opened again.
     pub reopen: bool,
     /// An honest call gives up after this (s).
@@ -185,6 +224,7 @@ impl Scale {
             slow_read_s: 60.0,
             bomb_bytes: 1 << 30,
             stream_messages: 400,
+            uploads: 1024,
             reopen: true,
             honest_limit_s: 10.0,
             probe_every_s: 0.2,
@@ -200,6 +240,7 @@ impl Scale {
             slow_read_s: 6.0,
             bomb_bytes: 64 << 20,
             stream_messages: 40,
+            uploads: 48,
             reopen: true,
             honest_limit_s: 3.0,
             probe_every_s: 0.2,
@@ -218,6 +259,9 @@ pub(crate) struct Ctx {
     pub largest: Arc<pb::EstimateRequest>,
     /// The same frame with the default outputs.
     pub normal: Arc<pb::EstimateRequest>,
+    /// The bundled KITTI frame with its scan, asking for every map and
+    /// the cloud (the upload classes).
+    pub full: Arc<pb::EstimateRequest>,
     /// The gzip bomb as a gRPC message, made before the attack starts
     /// (class `compressed` only).
     pub bomb: Option<bytes::Bytes>,
@@ -229,6 +273,7 @@ pub(crate) struct Ctx {
 pub(crate) struct Payloads {
     pub largest: Arc<pb::EstimateRequest>,
     pub normal: Arc<pb::EstimateRequest>,
+    pub full: Arc<pb::EstimateRequest>,
 }
 
 impl Payloads {
@@ -236,6 +281,7 @@ impl Payloads {
         Payloads {
             largest: Arc::new(payload::estimate(1241, 376, true)),
             normal: Arc::new(payload::estimate(1241, 376, false)),
+            full: Arc::new(payload::full_frame()),
         }
     }
 }
@@ -264,6 +310,12 @@ async fn attack(class: Class, ctx: &Ctx) -> Outcome {
         Class::SlowHeaders => slowloris::slow_headers(ctx).await,
         Class::SlowBody => slowloris::slow_body(ctx).await,
         Class::CancelWaiting => cancel::run(ctx).await,
+        Class::BigBurst => upload::big_burst(ctx, upload::Wire::Http1).await,
+        Class::BigBurstH2 => upload::big_burst(ctx, upload::Wire::H2).await,
+        Class::BigBurstGrpc => upload::big_burst(ctx, upload::Wire::Grpc).await,
+        Class::SlowUpload => upload::slow_upload(ctx, upload::Wire::Http1).await,
+        Class::SlowUploadH2 => upload::slow_upload(ctx, upload::Wire::H2).await,
+        Class::SlowUploadGrpc => upload::slow_upload(ctx, upload::Wire::Grpc).await,
     }
 }
 
@@ -287,6 +339,7 @@ async fn server_counts(http: std::net::SocketAddr) -> Notes {
             "plpp_streams_reset_total",
             "plpp_dropped_total",
             "plpp_response_bytes_held",
+            "plpp_request_bytes_held",
         ];
         if let Some((k, v)) = l.rsplit_once(' ') {
             if watched.iter().any(|w| k.starts_with(w)) && v != "0" {
@@ -384,6 +437,25 @@ impl Report {
         if !self.server_alive {
             f.push("the server died".into());
         }
+        if self.class.uploads() {
+            let q = &self.honest.requests;
+            let other: Vec<String> = q
+                .codes
+                .iter()
+                .filter(|(code, _)| {
+                    !(code.as_str() == "OK"
+                        || code.starts_with("RESOURCE_EXHAUSTED")
+                        || code.as_str() == "ResourceExhausted")
+                })
+                .map(|(code, n)| format!("{code} {n}"))
+                .collect();
+            if !other.is_empty() {
+                f.push(format!(
+                    "honest Estimate requests neither served nor refused with RESOURCE_EXHAUSTED: {}",
+                    other.join(", ")
+                ));
+            }
+        }
         if let Some(u) = &self.unexpected {
             f.push(u.clone());
         }
@@ -413,6 +485,7 @@ pub(crate) async fn run_class(
         until,
         largest: payloads.largest.clone(),
         normal: payloads.normal.clone(),
+        full: payloads.full.clone(),
         bomb,
         pid: server.pid,
     };
@@ -523,6 +596,9 @@ struct Args {
     bomb_mb: Option<usize>,
     #[arg(long)]
     stream_messages: Option<usize>,
+    /// Connections of the upload classes.
+    #[arg(long)]
+    uploads: Option<usize>,
     /// Attack connections the server closes stay closed.
     #[arg(long)]
     no_reopen: bool,
@@ -611,6 +687,7 @@ pub(crate) fn main(argv: impl Iterator<Item = String>) -> i32 {
     scale.slow_read_s = a.slow_read_s.unwrap_or(scale.slow_read_s);
     scale.bomb_bytes = a.bomb_mb.map_or(scale.bomb_bytes, |m| m << 20);
     scale.stream_messages = a.stream_messages.unwrap_or(scale.stream_messages);
+    scale.uploads = a.uploads.unwrap_or(scale.uploads);
     scale.reopen = !a.no_reopen;
     let bounds = Bounds {
         health_max_s: a.health_max_s,

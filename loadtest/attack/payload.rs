@@ -35,6 +35,43 @@ pub(crate) fn estimate(width: usize, height: usize, largest: bool) -> pb::Estima
     }
 }
 
+/// The bundled KITTI frame 050004 (`tests/data/kitti`: two PNGs, its
+/// calibration and its 64-beam scan) asking for float32 depth, corrected
+/// depth and the whole cloud: a full frame's upload, and the largest
+/// response.
+pub(crate) fn full_frame() -> pb::EstimateRequest {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/kitti");
+    let read = |file: &str| {
+        std::fs::read(format!("{dir}/{file}")).expect("the bundled frame 050004 (tests/data/kitti)")
+    };
+    let image = |png: Vec<u8>| pb::Image {
+        kind: Some(pb::image::Kind::Encoded(png)),
+    };
+    pb::EstimateRequest {
+        left: Some(image(read("image_2/050004.png"))),
+        right: Some(image(read("image_3/050004.png"))),
+        calib: Some(pb::Calibration {
+            kind: Some(pb::calibration::Kind::KittiText(
+                String::from_utf8_lossy(&read("calib/050004.txt")).into_owned(),
+            )),
+        }),
+        lidar: Some(pb::Lidar {
+            kind: Some(pb::lidar::Kind::Points(read("velodyne/050004.bin"))),
+        }),
+        options: Some(pb::Options {
+            outputs: Some(pb::OutputOptions {
+                depth: Some(true),
+                corrected_depth: Some(true),
+                points: true,
+                depth_format: pb::DepthFormat::Float32.into(),
+                ..Default::default()
+            }),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
 fn encoded(img: &Option<pb::Image>) -> &[u8] {
     match img.as_ref().and_then(|i| i.kind.as_ref()) {
         Some(pb::image::Kind::Encoded(b)) => b,
@@ -49,19 +86,26 @@ fn calib_text(req: &pb::EstimateRequest) -> &str {
     }
 }
 
-const BOUNDARY: &str = "plppattackboundary";
+fn lidar_points(req: &pb::EstimateRequest) -> Option<&[u8]> {
+    match req.lidar.as_ref().and_then(|l| l.kind.as_ref()) {
+        Some(pb::lidar::Kind::Points(b)) => Some(b),
+        _ => None,
+    }
+}
+
+pub(crate) const BOUNDARY: &str = "plppattackboundary";
 
 /// The multipart body of `req` for `POST /v1/estimate`.
-fn multipart(req: &pb::EstimateRequest) -> Vec<u8> {
-    let largest = req
-        .options
-        .as_ref()
-        .and_then(|o| o.outputs.as_ref())
-        .is_some_and(|o| o.points);
-    let options = if largest {
-        r#"{"outputs":{"depth":true,"depth_format":"float32","points":true}}"#
-    } else {
-        "{}"
+pub(crate) fn multipart(req: &pb::EstimateRequest) -> Vec<u8> {
+    let outputs = req.options.as_ref().and_then(|o| o.outputs.as_ref());
+    let options = match outputs {
+        Some(o) if o.points && o.corrected_depth == Some(true) => {
+            r#"{"outputs":{"depth":true,"corrected_depth":true,"depth_format":"float32","points":true}}"#
+        }
+        Some(o) if o.points => {
+            r#"{"outputs":{"depth":true,"depth_format":"float32","points":true}}"#
+        }
+        _ => "{}",
     };
     let mut body = Vec::new();
     let mut part = |name: &str, file: Option<&str>, bytes: &[u8]| {
@@ -79,19 +123,27 @@ fn multipart(req: &pb::EstimateRequest) -> Vec<u8> {
     part("left", Some("l.png"), encoded(&req.left));
     part("right", Some("r.png"), encoded(&req.right));
     part("calib", Some("c.txt"), calib_text(req).as_bytes());
+    if let Some(scan) = lidar_points(req) {
+        part("lidar", Some("scan.bin"), scan);
+    }
     part("options", None, options.as_bytes());
     body.extend_from_slice(format!("--{BOUNDARY}--\r\n").as_bytes());
     body
 }
 
+/// The raw HTTP/1.1 request head of a `POST /v1/estimate` (keep-alive)
+/// whose multipart body is `body_len` bytes.
+pub(crate) fn rest_head(body_len: usize) -> Vec<u8> {
+    format!(
+        "POST /v1/estimate HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary={BOUNDARY}\r\nContent-Length: {body_len}\r\n\r\n"
+    )
+    .into_bytes()
+}
+
 /// `req` as one raw HTTP/1.1 `POST /v1/estimate` (keep-alive).
 pub(crate) fn rest_raw(req: &pb::EstimateRequest) -> Vec<u8> {
     let body = multipart(req);
-    let mut out = format!(
-        "POST /v1/estimate HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary={BOUNDARY}\r\nContent-Length: {}\r\n\r\n",
-        body.len()
-    )
-    .into_bytes();
+    let mut out = rest_head(body.len());
     out.extend(body);
     out
 }

@@ -33,8 +33,8 @@ use crate::error::{Error, Result};
 use crate::service::engine::{Admission, Admitted, Ticket};
 
 /// How long an admitted request keeps its place while its body uploads:
-/// a full frame (~3.4 MB) takes milliseconds on a data-centre network and
-/// well under a second at 100 Mbit/s.
+/// ample for a full frame on the networks a stereo service sits on, short
+/// enough that uploads which take longer leave the place to others.
 pub const PLACE_LEASE: Duration = Duration::from_secs(2);
 
 /// A place leased to one request; the lease's timer takes it back.
@@ -114,7 +114,14 @@ pub async fn grpc_layer(AxumState(state): AxumState<State>, req: Request, next: 
             if let Some(t) = ticket {
                 parts.extensions.insert(Lease::new(t, PLACE_LEASE));
             }
-            let body = Body::new(Counted::new(body, slot, grpc_refusal, None));
+            let counted = Counted::new(body, slot, grpc_refusal, None);
+            // A stream's body lasts as long as the stream; a unary
+            // message must arrive within the body timeout.
+            let counted = match stage {
+                Some(_) => counted.within(state.settings.body_timeout),
+                None => counted,
+            };
+            let body = Body::new(counted);
             next.run(Request::from_parts(parts, body)).await
         }
         Err(e) => {

@@ -16,6 +16,7 @@
 //! (`discard`). While the budget is spent, new requests are refused
 //! before their bodies are read.
 
+use std::future::Future;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -194,6 +195,8 @@ pub struct Counted<B> {
     slot: Arc<Slot>,
     refuse: fn(Error) -> BoxError,
     drain: Option<Drain>,
+    /// The body must have ended by then (see [`Counted::within`]).
+    deadline: Option<(Pin<Box<tokio::time::Sleep>>, Duration)>,
 }
 
 impl<B> Counted<B> {
@@ -208,7 +211,16 @@ impl<B> Counted<B> {
             slot,
             refuse,
             drain,
+            deadline: None,
         }
+    }
+
+    /// Ends the body with a `ReadTimeout` (`--body-timeout-s`) when it has
+    /// not ended `timeout` from now: gRPC has no other bound on how long a
+    /// message may take to arrive (REST bounds its whole parse instead).
+    pub fn within(mut self, timeout: Duration) -> Self {
+        self.deadline = Some((Box::pin(tokio::time::sleep(timeout)), timeout));
+        self
     }
 }
 
@@ -234,7 +246,18 @@ where
             return Poll::Ready(None);
         };
         let frame = match Pin::new(inner).poll_frame(cx) {
-            Poll::Pending => return Poll::Pending,
+            Poll::Pending => {
+                if let Some((sleep, timeout)) = this.deadline.as_mut() {
+                    if sleep.as_mut().poll(cx).is_ready() {
+                        let secs = timeout.as_secs();
+                        this.inner = None;
+                        return Poll::Ready(Some(Err((this.refuse)(Error::ReadTimeout(format!(
+                            "the request body did not arrive within {secs} s (--body-timeout-s)"
+                        ))))));
+                    }
+                }
+                return Poll::Pending;
+            }
             Poll::Ready(None) => return Poll::Ready(None),
             Poll::Ready(Some(Err(e))) => return Poll::Ready(Some(Err(e.into()))),
             Poll::Ready(Some(Ok(f))) => f,
