@@ -209,6 +209,13 @@ impl Engine {
     pub fn hold_gdc_place(&self) -> Result<super::pool::GdcPlace> {
         self.gdc.admit()
     }
+
+    /// Takes one place in the model stage and holds it until the place is
+    /// dropped: tests fill the model queue with it.
+    #[cfg(feature = "testing")]
+    pub fn hold_model_place(&self) -> Result<ModelPlace> {
+        self.batcher.reserve()
+    }
 }
 
 /// Publishes the readiness of `engine` whenever it may have changed: the

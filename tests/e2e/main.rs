@@ -12,6 +12,7 @@ mod support;
 mod monitoring_names;
 mod relabel;
 mod service_behaviour;
+mod service_budget;
 mod service_connections;
 mod service_faults;
 mod service_grpc;
