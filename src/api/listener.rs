@@ -39,6 +39,11 @@ use crate::service::metrics::Metrics;
 /// reads the GOAWAY to close it itself; a client that does not is cut off.
 pub const CLOSE_GRACE: Duration = Duration::from_secs(1);
 
+/// The largest read buffer of an HTTP/1 connection, which also bounds an
+/// HTTP/1 request head (a larger one is refused with 431); bodies still
+/// arrive in reads of this size.
+pub const HTTP1_READ_BUFFER: usize = 64 * 1024;
+
 /// The bounds of one listener.
 #[derive(Clone, Copy, Debug)]
 pub struct ConnectionLimits {
@@ -119,7 +124,12 @@ pub async fn serve(
     builder
         .http1()
         .timer(TokioTimer::new())
-        .header_read_timeout(limits.header_timeout);
+        .header_read_timeout(limits.header_timeout)
+        // Each connection's read buffer stays allocated while the
+        // connection is open: at hyper's default (~400 KiB) the open
+        // connections of a burst of uploads would pin it many times over,
+        // outside the request budget (docs/service.md, Memory).
+        .max_buf_size(HTTP1_READ_BUFFER);
     builder
         .http2()
         .timer(TokioTimer::new())

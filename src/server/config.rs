@@ -119,7 +119,7 @@ pub struct Config {
     /// kept, and while it is spent new requests are refused before their
     /// bodies are read. The default fits the 4 GiB Kubernetes limit with
     /// the default model and response budget (docs/service.md, Memory).
-    #[arg(long, env = "PLPP_REQUEST_BUDGET_MB", default_value_t = 512, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
+    #[arg(long, env = "PLPP_REQUEST_BUDGET_MB", default_value_t = 256, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub request_budget_mb: usize,
     /// HTTP/2 (gRPC and REST): a silent connection is pinged after this
     /// many seconds and closed if the ping is not answered within as many.

@@ -56,6 +56,10 @@ configMapGenerator:
       # Responses waiting for slow clients, at most (with the bounded queues,
       # what keeps 1,024 slow readers within the 4Gi limit).
       - PLPP_RESPONSE_BUDGET_MB=512
+      # Request bodies read and not yet decoded, at most: with the response
+      # budget, the bounded queues and the model, what keeps a burst of
+      # large uploads within the 4Gi limit (docs/service.md, "Memory").
+      - PLPP_REQUEST_BUDGET_MB=256
       # Off: behind the Services and any mesh or ingress, many clients can
       # share one source address. Set it where clients connect directly.
       - PLPP_MAX_CONNECTIONS_PER_PEER=0
