@@ -46,6 +46,8 @@ async fn every_attack_class_in_short() {
         // The gzip bomb of the short scale (64 MiB) is 4x this.
         ("PLPP_MAX_MESSAGE_MB", "16".into()),
         ("PLPP_RESPONSE_BUDGET_MB", "32".into()),
+        // The upload classes' 48 full frames (~3.4 MB each) do not fit.
+        ("PLPP_REQUEST_BUDGET_MB", "64".into()),
         ("PLPP_WRITE_TIMEOUT_S", "2".into()),
         // jemalloc returns freed pages at once instead of after ~10 s, so
         // that the RSS is what the server holds, not what it recently

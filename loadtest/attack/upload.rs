@@ -161,8 +161,7 @@ pub(crate) async fn big_burst(ctx: &Ctx, wire: Wire) -> Outcome {
 const SLOW_BYTES_PER_S: usize = 1024;
 
 /// Sends the upload's head, then its body at [`SLOW_BYTES_PER_S`], on
-/// `s`; returns when the server has closed the connection (HTTP/2: or
-/// answered or reset the stream).
+/// `s`; returns when the server has closed the connection.
 async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>) {
     counts.opened.fetch_add(1, Ordering::Relaxed);
     let pieces = up.body.chunks(SLOW_BYTES_PER_S);
@@ -198,9 +197,11 @@ async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>
                 return;
             }
             let n = pieces.len();
-            for (i, piece) in pieces.enumerate() {
+            'upload: for (i, piece) in pieces.enumerate() {
                 // Read what the server sends meanwhile: its answer or a
-                // reset ends this upload (the connection is opened again).
+                // reset ends this upload, and the connection is held, as
+                // an HTTP/1 server holds one while it drains the body of
+                // a refused upload, until the server closes it.
                 let tick = tokio::time::sleep(Duration::from_secs(1));
                 tokio::pin!(tick);
                 loop {
@@ -208,7 +209,7 @@ async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>
                         () = &mut tick => break,
                         f = c.pump(Duration::from_secs(3600)) => match f {
                             None => return,
-                            Some(f) if f.stream == 1 && (f.kind == h2raw::HEADERS || f.kind == h2raw::RST_STREAM) => return,
+                            Some(f) if f.stream == 1 && (f.kind == h2raw::HEADERS || f.kind == h2raw::RST_STREAM) => break 'upload,
                             Some(_) => {}
                         },
                     }
@@ -219,8 +220,10 @@ async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>
                 counts
                     .body_bytes_sent
                     .fetch_add(piece.len(), Ordering::Relaxed);
+                if i + 1 == n {
+                    counts.sent_in_full.fetch_add(1, Ordering::Relaxed);
+                }
             }
-            counts.sent_in_full.fetch_add(1, Ordering::Relaxed);
             while c.pump(Duration::from_secs(3600)).await.is_some() {}
         }
     }
@@ -228,7 +231,7 @@ async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>
 
 /// `slow-upload`: `scale.uploads` connections send a full frame's headers,
 /// then its body at 1 KB/s, until the attack ends; a connection the server
-/// closes (or whose upload it answers) is opened again when persistent.
+/// closes is opened again when persistent.
 pub(crate) async fn slow_upload(ctx: &Ctx, wire: Wire) -> Outcome {
     let addr = if wire == Wire::Grpc {
         ctx.grpc
@@ -249,7 +252,7 @@ pub(crate) async fn slow_upload(ctx: &Ctx, wire: Wire) -> Outcome {
     let mut notes = Notes::new();
     counts.notes(&mut notes);
     notes.insert(
-        "closed or answered by the server".into(),
+        "closed by the server".into(),
         held.closed_by_server.load(Ordering::Relaxed).into(),
     );
     notes.insert("upload bytes".into(), (up.head.len() + up.body.len()).into());

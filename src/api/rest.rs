@@ -123,11 +123,18 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
     let admitted = deadline.and_then(|d| Ok((d, admission::admit(&state, Some(stage))?)));
     let (deadline, body) = match admitted {
         Err(e) => {
-            // Refused: the body is dropped as it arrives, so that the
-            // client reads the refusal instead of a reset connection (see
-            // `discard`).
+            // Refused: over HTTP/1 the body is dropped as it arrives, so
+            // that the client reads the refusal instead of a reset
+            // connection (see `discard`); HTTP/2 ends the stream itself.
             let (parts, body) = req.into_parts();
-            super::discard::in_background(&parts.headers, body, limit, state.settings.body_timeout);
+            if parts.version < axum::http::Version::HTTP_2 {
+                super::discard::in_background(
+                    &parts.headers,
+                    body,
+                    limit,
+                    state.settings.body_timeout,
+                );
+            }
             let body = futures_util::future::Either::Left(std::future::ready(Err(
                 Error::Internal("refused before the body was read".into()),
             )));
@@ -136,16 +143,16 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
         Ok((d, ticket)) => {
             let lease = ticket.map(|t| admission::Lease::new(t, admission::PLACE_LEASE));
             let slot = state.requests.slot();
-            let drain = Drain {
+            let drain = (req.version() < axum::http::Version::HTTP_2).then_some(Drain {
                 max_bytes: limit,
                 timeout: state.settings.body_timeout,
-            };
+            });
             let req = req.map(|b| {
                 Body::new(Counted::new(
                     b,
                     slot.clone(),
                     request_budget::plain_refusal,
-                    Some(drain),
+                    drain,
                 ))
             });
             let requests = state.requests.clone();
