@@ -108,9 +108,11 @@ spec:
           # measured before admission control existed. Since then the model
           # queue (PLPP_QUEUE_CAPACITY, 32) and the GDC queue
           # (PLPP_GDC_QUEUE_CAPACITY, 16) are bounded and a full queue is
-          # refused (429 / RESOURCE_EXHAUSTED) before the body is decoded, so
-          # memory is bounded by those queues, the batch size and the message
-          # size limit (64 MiB). The request (2Gi) and limit (4Gi) are a
+          # refused (429 / RESOURCE_EXHAUSTED) before the body is read; request
+          # bodies (PLPP_REQUEST_BUDGET_MB) and unread responses
+          # (PLPP_RESPONSE_BUDGET_MB) have budgets of their own, so memory is
+          # bounded by those queues, the two budgets and the batch size
+          # (docs/service.md, "Memory", has the plan). The request (2Gi) and limit (4Gi) are a
           # starting point that keeps the old peak under the limit: re-size
           # them from the RSS you measure (container_memory_working_set_bytes)
           # under your own load and queue settings.
