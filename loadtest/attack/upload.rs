@@ -153,7 +153,10 @@ pub(crate) async fn big_burst(ctx: &Ctx, wire: Wire) -> Outcome {
     }
     let mut notes = Notes::new();
     counts.notes(&mut notes);
-    notes.insert("upload bytes".into(), (up.head.len() + up.body.len()).into());
+    notes.insert(
+        "upload bytes".into(),
+        (up.head.len() + up.body.len()).into(),
+    );
     Outcome::observed(notes)
 }
 
@@ -255,6 +258,9 @@ pub(crate) async fn slow_upload(ctx: &Ctx, wire: Wire) -> Outcome {
         "closed by the server".into(),
         held.closed_by_server.load(Ordering::Relaxed).into(),
     );
-    notes.insert("upload bytes".into(), (up.head.len() + up.body.len()).into());
+    notes.insert(
+        "upload bytes".into(),
+        (up.head.len() + up.body.len()).into(),
+    );
     Outcome::observed(notes)
 }

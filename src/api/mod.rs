@@ -78,8 +78,7 @@ impl State {
     pub fn new(engine: Arc<Engine>, metrics: Arc<Metrics>, settings: ApiSettings) -> Self {
         let budget =
             response_budget::ResponseBudget::new(settings.response_budget, metrics.clone());
-        let requests =
-            request_budget::RequestBudget::new(settings.request_budget, metrics.clone());
+        let requests = request_budget::RequestBudget::new(settings.request_budget, metrics.clone());
         State {
             engine,
             metrics,

@@ -418,7 +418,9 @@ impl Engine {
                 check_deadline(deadline, "queueing")?;
                 let fb = calib.fb() as f32;
                 let Some(queue_place) = model_place.take() else {
-                    return Err(Error::Internal("a model run without its queue place".into()));
+                    return Err(Error::Internal(
+                        "a model run without its queue place".into(),
+                    ));
                 };
                 let out = self.batcher.submit(queue_place, l, r, fb, deadline).await?;
                 self.metrics.stage("queue", out.queue.as_secs_f64());

@@ -34,7 +34,10 @@ async fn a_body_over_the_request_budget_is_refused_whole_over_both_protocols() {
     })
     .await;
     let m = support::metrics(s.http_addr).await;
-    assert!(m.contains(&format!("{DROPPED} 0")), "published at zero: {m}");
+    assert!(
+        m.contains(&format!("{DROPPED} 0")),
+        "published at zero: {m}"
+    );
     assert!(m.contains(&format!("{HELD} 0")), "{m}");
     // REST: a 4 MiB scan against a 1 MiB budget. The refusal comes while
     // the client still uploads, and the rest of the body is read and
@@ -43,12 +46,21 @@ async fn a_body_over_the_request_budget_is_refused_whole_over_both_protocols() {
     let http = reqwest::Client::new();
     let url = format!("http://{}/v1/estimate", s.http_addr);
     let scan = reqwest::multipart::Part::bytes(vec![0u8; 4 << 20]).file_name("scan.bin");
-    let r = support::post_form(&http, &url, support::form(&f, false, None).part("lidar", scan)).await;
+    let r = support::post_form(
+        &http,
+        &url,
+        support::form(&f, false, None).part("lidar", scan),
+    )
+    .await;
     assert_eq!(r.status(), 503);
     assert_eq!(r.headers()["retry-after"], "1");
     let body: serde_json::Value = r.json().await.unwrap();
     support::assert_error(&body, "RESOURCE_EXHAUSTED", "--request-budget-mb");
-    assert_eq!(wait_exact(s.http_addr, HELD, 0.0).await, 0.0, "nothing held");
+    assert_eq!(
+        wait_exact(s.http_addr, HELD, 0.0).await,
+        0.0,
+        "nothing held"
+    );
     // gRPC: a 3 MiB message.
     let mut big = support::estimate_request(&f, false);
     big.ground_truth_points = vec![0u8; 3 << 20];
@@ -114,7 +126,10 @@ async fn a_grpc_call_to_a_full_queue_is_refused_before_its_body() {
         "{m}"
     );
     assert_eq!(
-        support::metric(&m, r#"plpp_requests_total{method="Estimate",status="RESOURCE_EXHAUSTED"}"#),
+        support::metric(
+            &m,
+            r#"plpp_requests_total{method="Estimate",status="RESOURCE_EXHAUSTED"}"#
+        ),
         1.0,
         "counted as the service counts its calls: {m}"
     );
