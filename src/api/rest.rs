@@ -221,6 +221,7 @@ async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static st
               (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
               (status = 401, body = super::openapi::ErrorEnvelope, description = "authentication on, no valid bearer token"),
               (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
+              (status = 503, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds")), description = "the response or request budget is spent (--response-budget-mb, --request-budget-mb)"),
               (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn estimate(
     axum::extract::State(state): axum::extract::State<State>,
@@ -239,6 +240,7 @@ async fn estimate(
               (status = 400, body = super::openapi::ErrorEnvelope), (status = 408, body = super::openapi::ErrorEnvelope),
               (status = 401, body = super::openapi::ErrorEnvelope, description = "authentication on, no valid bearer token"),
               (status = 429, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds"))),
+              (status = 503, body = super::openapi::ErrorEnvelope, headers(("Retry-After" = u32, description = "seconds")), description = "the response or request budget is spent (--response-budget-mb, --request-budget-mb)"),
               (status = 504, body = super::openapi::ErrorEnvelope), (status = 500, body = super::openapi::ErrorEnvelope)))]
 async fn correct(
     axum::extract::State(state): axum::extract::State<State>,

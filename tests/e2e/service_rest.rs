@@ -306,7 +306,7 @@ async fn health_ready_metrics_and_openapi() {
                 && content.get("multipart/form-data").is_some(),
             "{p}: {content}"
         );
-        for code in ["200", "400", "401", "408", "429", "500", "504"] {
+        for code in ["200", "400", "401", "408", "429", "500", "503", "504"] {
             assert!(post["responses"].get(code).is_some(), "{p}: no {code}");
         }
     }
