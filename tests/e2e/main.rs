@@ -13,6 +13,7 @@ mod cli_service_parity;
 mod monitoring_names;
 mod relabel;
 mod service_behaviour;
+mod service_budget;
 mod service_connections;
 mod service_faults;
 mod service_grpc;
