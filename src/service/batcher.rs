@@ -373,8 +373,9 @@ mod tests {
             height: 4,
             data: vec![0; 8 * 4 * 3],
         });
+        let place = batcher.reserve().unwrap();
         let out = batcher
-            .submit(image.clone(), image, 400.0, None)
+            .submit(place, image.clone(), image, 400.0, None)
             .await
             .unwrap();
         let std = out.disparity_std.expect("the spread map");
