@@ -94,7 +94,7 @@ fn main() {
     for (name, window, future) in [
         ("default window", default_window, true),
         ("default window, causal", default_window, false),
-        ("window 9", widest, true),
+        ("window 4", 4, true),
     ] {
         let opts = GdcOptions {
             sweeps: Some(SweepSettings {

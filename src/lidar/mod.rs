@@ -8,7 +8,7 @@ pub mod project;
 
 pub use angular::sparsify_64_lines;
 pub use beams::BeamFilter;
-pub use project::{project_to_depth, ProjectionOptions};
+pub use project::{project_to_depth, project_with_index, ProjectionOptions};
 
 /// A scan in the LiDAR frame: x forward, y left, z up; x, y, z, reflectance.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -32,8 +32,35 @@ pub fn project_to_depth(
     height: usize,
     opts: ProjectionOptions,
 ) -> DepthMap {
+    project_into(scan, calib, width, height, opts, None)
+}
+
+/// [`project_to_depth`], and per pixel the index in `scan` of the point
+/// that won it (`u32::MAX` for none).
+pub fn project_with_index(
+    scan: &Scan,
+    calib: &Calibration,
+    width: usize,
+    height: usize,
+    opts: ProjectionOptions,
+) -> (DepthMap, Vec<u32>) {
+    let mut index = vec![u32::MAX; width * height];
+    let depth = project_into(scan, calib, width, height, opts, Some(&mut index));
+    (depth, index)
+}
+
+/// The projection, writing the winning point's index to `index` when
+/// given (`width * height` long).
+fn project_into(
+    scan: &Scan,
+    calib: &Calibration,
+    width: usize,
+    height: usize,
+    opts: ProjectionOptions,
+    mut index: Option<&mut [u32]>,
+) -> DepthMap {
     let mut depth = DepthMap::zeros(width, height);
-    for p in &scan.points {
+    for (k, p) in scan.points.iter().enumerate() {
         if (p[0] as f64) <= opts.min_lidar_x {
             continue;
         }
@@ -53,6 +80,9 @@ pub fn project_to_depth(
         let cur = depth.data[i];
         if cur == 0.0 || z < cur {
             depth.data[i] = z;
+            if let Some(index) = index.as_deref_mut() {
+                index[i] = u32::try_from(k).unwrap_or(u32::MAX);
+            }
         }
     }
     depth
@@ -81,5 +111,10 @@ mod tests {
         let d = project_to_depth(&scan, &c, 1242, 375, ProjectionOptions::default());
         assert_eq!(d.count_valid(), 1);
         assert!((d.get(600, 200) - 10.0).abs() < 1e-4);
+        // The indexed projection: the same map, and the near point (1) won.
+        let (di, index) = project_with_index(&scan, &c, 1242, 375, ProjectionOptions::default());
+        assert_eq!(di, d);
+        assert_eq!(index[200 * 1242 + 600], 1);
+        assert_eq!(index.iter().filter(|&&k| k != u32::MAX).count(), 1);
     }
 }

@@ -13,7 +13,7 @@ use crate::camera::Calibration;
 use crate::correction::envelope::elevation;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
-use crate::lidar::{BeamFilter, Scan};
+use crate::lidar::{project_with_index, BeamFilter, ProjectionOptions, Scan};
 use crate::stats::{RangeStats, StatsAccumulator};
 
 /// Where an evaluated pixel's reference point lies in elevation.
@@ -44,34 +44,9 @@ pub fn read_labels(path: &Path) -> Result<Vec<u32>> {
 }
 
 /// Per pixel of a `width x height` image, the index of the scan point that
-/// the protocol's projection puts there (nearest wins, as
-/// `lidar::project_to_depth`), `u32::MAX` for none.
+/// the protocol's projection puts there (`u32::MAX` for none).
 pub fn projected_index(scan: &Scan, calib: &Calibration, (w, h): (usize, usize)) -> Vec<u32> {
-    let mut depth = vec![0.0f32; w * h];
-    let mut index = vec![u32::MAX; w * h];
-    for (k, p) in scan.points.iter().enumerate() {
-        if f64::from(p[0]) <= 0.0 {
-            continue;
-        }
-        let r = calib.velo_to_rect([f64::from(p[0]), f64::from(p[1]), f64::from(p[2])]);
-        if r[2] <= 0.1 {
-            continue;
-        }
-        let Some((u, v)) = calib.rect_to_image(r) else {
-            continue;
-        };
-        let (u, v) = (u.round_ties_even(), v.round_ties_even());
-        if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
-            continue;
-        }
-        let i = v as usize * w + u as usize;
-        let z = r[2] as f32;
-        if depth[i] == 0.0 || z < depth[i] {
-            depth[i] = z;
-            index[i] = k as u32;
-        }
-    }
-    index
+    project_with_index(scan, calib, w, h, ProjectionOptions::default()).1
 }
 
 /// The group of each evaluated pixel (`mask` order): [`INSIDE`],
