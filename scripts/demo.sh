@@ -33,6 +33,7 @@ $plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams
     --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
 $plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
     --corrected "$out/corrected.npy" --report "$out/report.json" \
-    --lidar "$k/velodyne/$id.bin" --calib "$k/calib/$id.txt" --beams 4 --out "$out/demo.png"
+    --lidar "$k/velodyne/$id.bin" --calib "$k/calib/$id.txt" --beams 4 \
+    --sequence "$k/sequences/05" --frame 4 --out "$out/demo.png"
 echo "outputs in $out (demo.png: left image, depth before and after GDC with their scales in metres,"
 echo "  the signed error at the scan's pixels, per-range error bars, bird's-eye views with the 4 beams)"

@@ -1,8 +1,10 @@
 use std::path::PathBuf;
 
 use plpp::correction::landmarks::{landmarks, project};
+use plpp::correction::sweeps::{merge, SweepSettings};
 use plpp::depth::DepthMap;
 use plpp::kitti::{read_object_calib, read_scan};
+use plpp::kitti_sequence::Sequence;
 use plpp::lidar::BeamFilter;
 use plpp::picture::{Lidar, Scene};
 use plpp::rgb::RgbImage;
@@ -34,6 +36,15 @@ pub(crate) struct Args {
     /// --beams` does: `4`, `2` or intervals; `all` for the whole scan.
     #[arg(long, default_value = "4")]
     pub beams: String,
+    /// KITTI odometry sequence folder of the frame: its neighbouring
+    /// sweeps' landmarks, as `plpp correct --sequence` uses them (default
+    /// GDC sweep settings, gated against --depth), drawn in their own
+    /// colour. Needs --frame and --lidar.
+    #[arg(long, requires_all = ["frame", "lidar"])]
+    pub sequence: Option<PathBuf>,
+    /// The frame's number in --sequence.
+    #[arg(long, requires = "sequence")]
+    pub frame: Option<usize>,
     /// Output PNG.
     #[arg(long)]
     pub out: PathBuf,
@@ -77,7 +88,18 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
             };
             let marks = landmarks(&scan, beams.as_ref(), &calib, size);
             let reference = project(&scan, &calib, size);
-            Some((calib, reference, marks, name))
+            let swept = match (&a.sequence, a.frame) {
+                (Some(dir), Some(frame)) => Some(sweep_landmarks(
+                    dir,
+                    frame,
+                    beams.as_ref(),
+                    &marks,
+                    &before,
+                    &calib,
+                )?),
+                _ => None,
+            };
+            Some((calib, reference, marks, name, swept))
         }
         _ => None,
     };
@@ -89,11 +111,12 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         stats_after: &stats_after,
         lidar: lidar
             .as_ref()
-            .map(|(calib, reference, landmarks, name)| Lidar {
+            .map(|(calib, reference, landmarks, name, swept)| Lidar {
                 calib,
                 reference,
                 landmarks,
                 name,
+                sweep_landmarks: swept.as_ref(),
             }),
     };
     let img = plpp::picture::render(&scene)?;
@@ -101,4 +124,26 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))?;
     println!("picture -> {}", a.out.display());
     Ok(())
+}
+
+/// The landmarks the frame's other sweeps add to `own`: the merge of
+/// `correction::sweeps` with the default settings, less the own ones.
+fn sweep_landmarks(
+    dir: &std::path::Path,
+    frame: usize,
+    beams: Option<&BeamFilter>,
+    own: &DepthMap,
+    stereo: &DepthMap,
+    calib: &plpp::camera::Calibration,
+) -> anyhow::Result<DepthMap> {
+    let settings = SweepSettings::default();
+    let sweeps = Sequence::open(dir)?.sweeps_around(frame, settings.window, beams)?;
+    let chosen = settings.chosen(&sweeps);
+    let (mut merged, _) = merge(own, stereo, calib, &chosen, &settings);
+    for (m, o) in merged.data.iter_mut().zip(&own.data) {
+        if DepthMap::valid(*o) {
+            *m = 0.0;
+        }
+    }
+    Ok(merged)
 }

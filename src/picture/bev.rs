@@ -19,6 +19,8 @@ pub(super) const HALF_WIDTH: f32 = 16.0;
 /// the road's dense fan does not hide the cars and walls GDC moves.
 pub(super) const HEIGHTS: (f32, f32) = (-1.43, 3.0);
 pub(super) const LANDMARK: [u8; 3] = [215, 25, 30];
+/// The other sweeps' landmarks.
+pub(super) const SWEEP_LANDMARK: [u8; 3] = [30, 110, 200];
 /// Left margin (lateral labels) and bottom margin (range labels).
 const LEFT: usize = 48;
 const BOTTOM: usize = 26;
@@ -51,12 +53,14 @@ impl View {
     }
 }
 
-/// A panel `width` wide: the cloud of `depth` and the cloud of `landmarks`
-/// (a sparse depth map of the same image), grid lines every 10 m.
+/// A panel `width` wide: the cloud of `depth` and the clouds of
+/// `landmarks` and `sweep_landmarks` (sparse depth maps of the same
+/// image), grid lines every 10 m.
 pub(super) fn view(
     width: usize,
     depth: &DepthMap,
     landmarks: &DepthMap,
+    sweep_landmarks: Option<&DepthMap>,
     calib: &Calibration,
 ) -> Canvas {
     let v = View::new(width);
@@ -107,17 +111,25 @@ pub(super) fn view(
             INK,
         );
     }
-    let lm = depth_to_cloud(landmarks, calib, Frame::Lidar, RANGE);
-    for p in &lm.xyz {
-        if let Some((c, r)) = v.pixel(*p) {
-            canvas::fill(
-                &mut img,
-                c.saturating_sub(1),
-                r.saturating_sub(1),
-                3,
-                3,
-                LANDMARK,
-            );
+    // The other sweeps' first, so that the frame's own lie on top.
+    let marks = [
+        (sweep_landmarks, SWEEP_LANDMARK),
+        (Some(landmarks), LANDMARK),
+    ];
+    for (map, colour) in marks {
+        let Some(map) = map else { continue };
+        let lm = depth_to_cloud(map, calib, Frame::Lidar, RANGE);
+        for p in &lm.xyz {
+            if let Some((c, r)) = v.pixel(*p) {
+                canvas::fill(
+                    &mut img,
+                    c.saturating_sub(1),
+                    r.saturating_sub(1),
+                    3,
+                    3,
+                    colour,
+                );
+            }
         }
     }
     // The sensor, at the origin.

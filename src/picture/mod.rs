@@ -32,6 +32,9 @@ pub struct Lidar<'a> {
     pub landmarks: &'a DepthMap,
     /// What the landmarks are, for the titles (e.g. "4 LiDAR beams").
     pub name: &'a str,
+    /// The landmarks the frame's other sweeps added (sparse depth in the
+    /// image), drawn in a colour of their own; `None` for a single sweep.
+    pub sweep_landmarks: Option<&'a DepthMap>,
 }
 
 /// What the picture shows; every map the left image's size.
@@ -78,14 +81,20 @@ fn panel(width: usize, title: &str, body: Canvas, key: Option<Canvas>) -> Canvas
 
 /// The legend of the bird's-eye views: one line, or a line an entry when
 /// the two do not fit side by side.
-fn bev_legend(width: usize, name: &str) -> Canvas {
-    let entries = [
+fn bev_legend(width: usize, name: &str, sweeps: bool) -> Canvas {
+    let mut entries = vec![
         (
             [90, 90, 90],
             "bird's-eye views: points above the road (darker: denser)".to_string(),
         ),
         (bev::LANDMARK, format!("the {name} GDC corrects with")),
     ];
+    if sweeps {
+        entries.push((
+            bev::SWEEP_LANDMARK,
+            "the other sweeps' landmarks (moved in with the poses)".to_string(),
+        ));
+    }
     let room = |label: &String| 22 + font::width(label, canvas::LABEL) + 30;
     let one_line = 4 + entries.iter().map(|(_, l)| room(l)).sum::<usize>() <= width;
     let lines = if one_line { 1 } else { entries.len() };
@@ -116,6 +125,9 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
     if let Some(l) = &s.lidar {
         check_size("lidar", l.reference, size)?;
         check_size("landmarks", l.landmarks, size)?;
+        if let Some(m) = l.sweep_landmarks {
+            check_size("sweep_landmarks", m, size)?;
+        }
     }
     let left = Canvas::from_raw(size.0 as u32, size.1 as u32, s.left.data.clone())
         .ok_or_else(|| Error::invalid("image", "data does not fill width x height x 3"))?;
@@ -170,7 +182,10 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
         ),
     ));
     if let Some(l) = &s.lidar {
-        parts.push(("bev legend", bev_legend(width, l.name)));
+        parts.push((
+            "bev legend",
+            bev_legend(width, l.name, l.sweep_landmarks.is_some()),
+        ));
         for (name, when, d) in [
             ("bev before", "before", s.before),
             ("bev after", "after", s.after),
@@ -178,7 +193,7 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
             let title = format!(
                 "bird's-eye view {when} GDC, LiDAR frame (m): forward to the right, left up"
             );
-            let body = bev::view(width, d, l.landmarks, l.calib);
+            let body = bev::view(width, d, l.landmarks, l.sweep_landmarks, l.calib);
             parts.push((
                 name,
                 canvas::stack(width, 0, &[canvas::title_strip(width, &title), body]),

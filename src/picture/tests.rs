@@ -49,6 +49,7 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         reference: &reference,
         landmarks: &landmarks,
         name: "4 LiDAR beams",
+        sweep_landmarks: None,
     };
     let scene = Scene {
         left: &left,
@@ -136,6 +137,23 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         legend.get_pixel(6, canvas::STRIP as u32 + 10).0,
         bev::LANDMARK
     );
+
+    // With other sweeps: their landmarks in their own colour, under a
+    // third legend entry; none of it without them.
+    assert_eq!(count(part("bev after"), 0, bev::SWEEP_LANDMARK), 0);
+    let swept = map(|_, v| if v % 20 == 10 { 35.0 } else { 0.0 });
+    let with_sweeps = Scene {
+        lidar: Some(Lidar {
+            sweep_landmarks: Some(&swept),
+            ..lidar
+        }),
+        ..scene
+    };
+    let all_sweeps = parts(&with_sweeps).unwrap();
+    let part_s = |name: &str| &all_sweeps.iter().find(|p| p.0 == name).unwrap().1;
+    assert!(count(part_s("bev after"), 0, bev::SWEEP_LANDMARK) > 20);
+    assert!(count(part_s("bev after"), 0, bev::LANDMARK) > 20);
+    assert_eq!(count(part_s("bev legend"), 0, bev::SWEEP_LANDMARK), swatch);
 
     // Without the LiDAR: no error panels, no bird's-eye view.
     let bare = Scene {
