@@ -90,13 +90,7 @@ impl Calibration {
                 r0[i][j] = r0_rect[3 * i + j];
             }
         }
-        let mut tr = identity();
-        for i in 0..3 {
-            for j in 0..4 {
-                tr[i][j] = tr_velo_to_cam[4 * i + j];
-            }
-        }
-        let velo_to_rect = mul4(&r0, &tr);
+        let velo_to_rect = mul4(&r0, &affine_3x4(tr_velo_to_cam));
         let rect_to_velo = invert_affine(&velo_to_rect).ok_or_else(|| {
             Error::invalid(
                 format!("{source}: Tr_velo_to_cam"),
@@ -121,21 +115,7 @@ impl Calibration {
 
     /// Builds a calibration from structured values (the API form).
     pub fn from_structured(s: &StructuredCalibration) -> Result<Self> {
-        if s.velo_to_rect.len() != 16 {
-            return Err(Error::invalid(
-                "calibration.velo_to_rect",
-                format!(
-                    "expected 16 numbers (4x4 row-major), got {}",
-                    s.velo_to_rect.len()
-                ),
-            ));
-        }
-        let mut m = identity();
-        for i in 0..4 {
-            for j in 0..4 {
-                m[i][j] = s.velo_to_rect[4 * i + j];
-            }
-        }
+        let m = row_major_4x4("calibration.velo_to_rect", &s.velo_to_rect)?;
         if m[3] != [0.0, 0.0, 0.0, 1.0] {
             return Err(Error::invalid(
                 "calibration.velo_to_rect",
@@ -307,13 +287,46 @@ pub fn apply(m: &Mat4, p: [f64; 3]) -> [f64; 3] {
     out
 }
 
+/// The determinant of the linear (top-left 3x3) part of `m`.
+pub fn det3(m: &Mat4) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+/// A 3x4 row-major matrix (KITTI's `Tr`, poses) as the top of a 4x4
+/// affine transform.
+pub fn affine_3x4(m: &[f64; 12]) -> Mat4 {
+    let mut out = identity();
+    for i in 0..3 {
+        for j in 0..4 {
+            out[i][j] = m[4 * i + j];
+        }
+    }
+    out
+}
+
+/// Sixteen row-major numbers as a 4x4 matrix; another count is refused
+/// naming `field`.
+pub fn row_major_4x4(field: &str, values: &[f64]) -> Result<Mat4> {
+    if values.len() != 16 {
+        return Err(Error::invalid(
+            field,
+            format!("expected 16 numbers (4x4 row-major), got {}", values.len()),
+        ));
+    }
+    let mut m = [[0.0; 4]; 4];
+    for (k, v) in values.iter().enumerate() {
+        m[k / 4][k % 4] = *v;
+    }
+    Ok(m)
+}
+
 /// Inverse of an affine transform (last row 0 0 0 1) by the 3x3 adjugate;
 /// `None` if the linear part is singular.
 pub fn invert_affine(m: &Mat4) -> Option<Mat4> {
     let a = |i: usize, j: usize| m[i][j];
-    let det = a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1))
-        - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0))
-        + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0));
+    let det = det3(m);
     if !det.is_finite() || det.abs() < 1e-12 {
         return None;
     }

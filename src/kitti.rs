@@ -59,6 +59,12 @@ impl<'a> KeyValues<'a> {
     }
 }
 
+/// The `N` numbers of one `key: numbers` line of a KITTI calibration text
+/// (errors name `source` and the key).
+pub(crate) fn key_numbers<const N: usize>(source: &str, text: &str, key: &str) -> Result<[f64; N]> {
+    KeyValues::parse(source, text).numbers::<N>(key)
+}
+
 /// Parses a KITTI object-benchmark calibration (`P2`, `P3`, `R0_rect`,
 /// `Tr_velo_to_cam`; `P0`, `P1`, `Tr_imu_to_velo` optional). `source`
 /// names the file.

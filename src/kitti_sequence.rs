@@ -7,9 +7,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::camera::{invert_affine, mul4, Mat4};
+use crate::camera::{affine_3x4, invert_affine, mul4, Mat4};
 use crate::error::{Error, Result};
-use crate::kitti::read_scan;
+use crate::kitti::{key_numbers, read_scan};
 use crate::lidar::BeamFilter;
 use crate::sweep::Sweep;
 
@@ -23,19 +23,15 @@ pub struct Sequence {
     pub tr: Mat4,
 }
 
-/// Twelve numbers as the top of a row-major 4x4 affine transform.
+/// A pose line's twelve numbers as a 4x4 affine transform.
 fn affine(source: &str, values: &[f64]) -> Result<Mat4> {
-    if values.len() != 12 {
-        return Err(Error::invalid(
+    let m: &[f64; 12] = values.try_into().map_err(|_| {
+        Error::invalid(
             source,
             format!("{} numbers, expected 12 (a 3x4 matrix)", values.len()),
-        ));
-    }
-    let mut m = crate::camera::identity();
-    for (i, v) in values.iter().enumerate() {
-        m[i / 4][i % 4] = *v;
-    }
-    Ok(m)
+        )
+    })?;
+    Ok(affine_3x4(m))
 }
 
 fn numbers(source: &str, text: &str) -> Result<Vec<f64>> {
@@ -76,11 +72,7 @@ impl Sequence {
             ));
         }
         let calib = read_text(&root.join("calib.txt"))?;
-        let tr_line = calib
-            .lines()
-            .find_map(|l| l.strip_prefix("Tr:"))
-            .ok_or_else(|| Error::invalid(src("calib.txt"), "no Tr line"))?;
-        let tr = affine(&src("calib.txt"), &numbers(&src("calib.txt"), tr_line)?)?;
+        let tr = affine_3x4(&key_numbers::<12>(&src("calib.txt"), &calib, "Tr")?);
         Ok(Sequence {
             root: root.to_path_buf(),
             poses,

@@ -7,7 +7,7 @@
 //! The transform is f64 and relative to the frame: global coordinates in
 //! f32 would lose centimetres.
 
-use crate::camera::{apply, Mat4};
+use crate::camera::{apply, det3, Mat4};
 use crate::error::{Error, Result};
 
 /// The most sweeps one frame may carry.
@@ -99,25 +99,6 @@ pub fn check_rigid(field: &str, m: &Mat4) -> Result<()> {
     Ok(())
 }
 
-/// A row-major 4x4 matrix from 16 numbers, naming `field` when there are
-/// not 16.
-pub fn matrix(field: &str, values: &[f64]) -> Result<Mat4> {
-    if values.len() != 16 {
-        return Err(Error::invalid(
-            field,
-            format!(
-                "{} numbers, expected 16 (a row-major 4x4 matrix)",
-                values.len()
-            ),
-        ));
-    }
-    let mut m = [[0.0; 4]; 4];
-    for (k, v) in values.iter().enumerate() {
-        m[k / 4][k % 4] = *v;
-    }
-    Ok(m)
-}
-
 /// Validates every sweep and their count.
 pub fn validate_all(sweeps: &[Sweep]) -> Result<()> {
     if sweeps.len() > MAX_SWEEPS {
@@ -143,12 +124,6 @@ fn rigidity_error(m: &Mat4) -> f64 {
         }
     }
     worst
-}
-
-fn det3(m: &Mat4) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
 #[cfg(test)]

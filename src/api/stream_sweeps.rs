@@ -10,11 +10,11 @@
 use std::collections::VecDeque;
 
 use super::proto as pb;
-use crate::camera::{invert_affine, mul4, Mat4};
+use crate::camera::{invert_affine, mul4, row_major_4x4, Mat4};
 use crate::error::{Error, Result};
 use crate::kitti::{decode_scan, encode_scan};
 use crate::lidar::BeamFilter;
-use crate::sweep::{check_rigid, matrix};
+use crate::sweep::check_rigid;
 
 /// Scans a stream keeps: the default window of past sweeps
 /// (`correction::sweeps::SweepSettings`).
@@ -43,7 +43,7 @@ impl StreamSweeps {
         let Some(pose) = &r.pose else {
             return Ok(());
         };
-        let to_world = matrix("pose.lidar_to_world", &pose.lidar_to_world)?;
+        let to_world = row_major_4x4("pose.lidar_to_world", &pose.lidar_to_world)?;
         check_rigid("pose.lidar_to_world", &to_world)?;
         if !pose.time.is_finite() {
             return Err(Error::invalid("pose.time", "must be finite"));

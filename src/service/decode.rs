@@ -5,13 +5,13 @@
 use serde::{Deserialize, Serialize};
 
 use super::options::Options;
-use crate::camera::{Calibration, StructuredCalibration};
+use crate::camera::{row_major_4x4, Calibration, StructuredCalibration};
 use crate::correction::landmarks;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::lidar::{BeamFilter, Scan};
 use crate::rgb::RgbImage;
-use crate::sweep::{matrix, Sweep, MAX_SWEEPS};
+use crate::sweep::{Sweep, MAX_SWEEPS};
 
 /// An image as sent.
 #[derive(Clone, Debug)]
@@ -228,7 +228,7 @@ pub fn decode_sweeps(sweeps: &[SweepInput], options: &Options) -> Result<Vec<Swe
         .iter()
         .enumerate()
         .map(|(i, s)| {
-            let to_frame = matrix(&format!("sweeps[{i}].transform"), &s.transform)?;
+            let to_frame = row_major_4x4(&format!("sweeps[{i}].transform"), &s.transform)?;
             let scan = decode_scan(&format!("sweeps[{i}].points"), &s.points)?;
             let scan = match &beams {
                 Some(b) => b.apply(&scan),
