@@ -85,7 +85,6 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         "diagnostics": out.diagnostics,
         "rig": out.rig,
         "sweeps": out.sweeps,
-        "damped_pixels": out.damped_pixels,
         "warnings": out.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
     });
     eprintln!("{}", serde_json::to_string_pretty(&report)?);

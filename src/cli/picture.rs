@@ -138,8 +138,7 @@ fn sweep_landmarks(
 ) -> anyhow::Result<DepthMap> {
     let settings = SweepSettings::default();
     let sweeps = Sequence::open(dir)?.sweeps_around(frame, settings.window, beams)?;
-    let chosen = settings.chosen(&sweeps);
-    let (mut merged, _) = merge(own, stereo, calib, &chosen, &settings);
+    let (mut merged, _) = merge(own, stereo, calib, &sweeps, &settings);
     for (m, o) in merged.data.iter_mut().zip(&own.data) {
         if DepthMap::valid(*o) {
             *m = 0.0;

@@ -36,9 +36,6 @@ pub struct FrameCorrection {
     /// What the other sweeps added, when the frame came with some and the
     /// options use them.
     pub sweeps: Option<SweepLandmarks>,
-    /// Pixels whose correction the elevation bound faded
-    /// (`GdcOptions::extrapolation`).
-    pub damped_pixels: usize,
     pub warnings: Vec<Warning>,
     /// Time spent correcting the frame: the rig estimate, the other
     /// sweeps' landmarks, GDC and the elevation bound.
@@ -101,8 +98,7 @@ pub fn correct_frame(
     let stereo = recalibrated.as_ref().unwrap_or(stereo);
     let merged = match &opts.sweeps {
         Some(settings) if !sweeps.is_empty() => {
-            let chosen = settings.chosen(sweeps);
-            let (map, added) = sweeps::merge(landmarks, stereo, calib, &chosen, settings);
+            let (map, added) = sweeps::merge(landmarks, stereo, calib, sweeps, settings);
             out.sweeps = Some(added);
             Some(map)
         }
@@ -125,10 +121,10 @@ pub fn correct_frame(
                 out.warnings.push(Warning::NoLandmarkInRange);
             }
             if let Some(b) = &bound {
-                out.damped_pixels = envelope::bound(stereo, &mut c.depth, landmarks, calib, b);
+                c.diagnostics.damped_pixels =
+                    envelope::bound(stereo, &mut c.depth, landmarks, calib, b);
             }
             c.diagnostics.sweep_landmarks = out.sweeps.as_ref().map_or(0, |s| s.added);
-            c.diagnostics.damped_pixels = out.damped_pixels;
             out.diagnostics = Some(c.diagnostics);
             out.corrected = Some(c.depth);
         }

@@ -1,13 +1,15 @@
 //! Landmarks from the frame's neighbouring sweeps. Each sweep is moved
 //! into the frame's LiDAR coordinates and projected into the image; a
 //! point becomes a landmark where the frame's own sweep has none, and only
-//! if it passes two tests:
+//! if it passes three tests:
 //!
 //! - a gate against the current stereo depth, `|G - Z| < (gate +
 //!   gate_quadratic G²) (1 + gate_per_second |lag|)`: stereo error grows
 //!   with depth squared, pose drift and motion with the lag. It rejects
 //!   most ghosts of moving objects (a point where nothing is now) and
 //!   points hidden behind what the camera sees now;
+//! - a consistency test (optional) against the nearest own landmark: its
+//!   disparity correction must be close to this point's ([`Consistency`]);
 //! - an occlusion test (optional) against the frame's nearer landmarks,
 //!   own or other, within a small image window.
 //!
@@ -167,12 +169,8 @@ pub struct SweepLandmarks {
     /// Pixels refused as occluded.
     pub occluded: usize,
     /// Pixels refused as inconsistent with the own landmarks nearby.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "crate::gdc::is_zero")]
     pub inconsistent: usize,
-}
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
 }
 
 /// The disparity correction `fb (1/g - 1/z)` of the nearest own landmark
@@ -204,27 +202,29 @@ fn own_correction(
     best.map(|(_, c)| c)
 }
 
-/// The frame's landmarks with the other sweeps' added where they pass
-/// (see the module documentation), and what was added. `own` is the
-/// frame's own landmark map, `stereo` the depth the gate compares with.
+/// The frame's landmarks with those of the sweeps `settings` chooses
+/// among `sweeps` ([`SweepSettings::chosen`]) added where they pass (see
+/// the module documentation), and what was added. `own` is the frame's own
+/// landmark map, `stereo` the depth the gate compares with.
 pub fn merge(
     own: &DepthMap,
     stereo: &DepthMap,
     calib: &Calibration,
-    sweeps: &[&Sweep],
+    sweeps: &[Sweep],
     settings: &SweepSettings,
 ) -> (DepthMap, SweepLandmarks) {
+    let sweeps = settings.chosen(sweeps);
     let (w, h) = (own.width, own.height);
     let mut merged = own.clone();
-    // Per pixel: the sweep that gave it (0 = own or none), for the
-    // occlusion test that only drops other sweeps' points.
+    // Per pixel: whether another sweep gave it, for the occlusion test
+    // that only drops other sweeps' points.
     let mut from_sweep = vec![false; w * h];
     let fb = calib.fb();
     let mut stats = SweepLandmarks {
         sweeps: sweeps.len(),
         ..SweepLandmarks::default()
     };
-    for sweep in sweeps {
+    for sweep in &sweeps {
         let scan = Scan {
             points: sweep.moved(),
             dropped_non_finite: 0,
@@ -309,16 +309,14 @@ mod tests {
             visibility: None,
             ..SweepSettings::default()
         };
-        let chosen = settings.chosen(std::slice::from_ref(&a));
-        let (m, s) = merge(&own, &stereo, &c, &chosen, &settings);
+        let (m, s) = merge(&own, &stereo, &c, std::slice::from_ref(&a), &settings);
         assert_eq!(m.data[200 * w + 600], 20.5);
         assert!((m.data[200 * w + 610] - 20.3).abs() < 1e-3);
         assert_eq!(m.data[200 * w + 620], 0.0);
         assert_eq!((s.added, s.gated_out, s.sweeps), (1, 1, 1));
         // With both, b (lag 0.1) is nearer in time than a and wins 610.
         let both = [a, b];
-        let chosen = settings.chosen(&both);
-        let (m, _) = merge(&own, &stereo, &c, &chosen, &settings);
+        let (m, _) = merge(&own, &stereo, &c, &both, &settings);
         assert!((m.data[200 * w + 610] - 20.6).abs() < 1e-3);
     }
 
@@ -348,8 +346,7 @@ mod tests {
             }),
             ..SweepSettings::default()
         };
-        let chosen = settings.chosen(std::slice::from_ref(&s));
-        let (m, st) = merge(&own, &stereo, &c, &chosen, &settings);
+        let (m, st) = merge(&own, &stereo, &c, std::slice::from_ref(&s), &settings);
         assert!(DepthMap::valid(m.data[200 * w + 600]));
         assert_eq!(m.data[200 * w + 610], 0.0);
         // With no own landmark in reach there is no evidence against it.
@@ -392,8 +389,7 @@ mod tests {
             consistency: None,
             ..SweepSettings::default()
         };
-        let chosen = settings.chosen(std::slice::from_ref(&s));
-        let (m, st) = merge(&own, &stereo, &c, &chosen, &settings);
+        let (m, st) = merge(&own, &stereo, &c, std::slice::from_ref(&s), &settings);
         assert_eq!(m.data[200 * w + 602], 0.0);
         assert_eq!((st.added, st.occluded), (0, 1));
         assert_eq!(m.data[200 * w + 600], 10.0);

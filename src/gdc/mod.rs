@@ -149,7 +149,8 @@ pub struct Diagnostics {
     pub ms_total: f64,
 }
 
-fn is_zero(n: &usize) -> bool {
+/// For `skip_serializing_if`: counts that are 0 unless a setting is on.
+pub(crate) fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 
