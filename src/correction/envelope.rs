@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
+use crate::lidar::elevation_of;
 
 /// How far outside the landmarks' elevation envelope a correction
 /// reaches (degrees).
@@ -72,8 +73,7 @@ impl ElevationBound {
 /// `width`-wide map at depth `z`.
 pub fn elevation(calib: &Calibration, width: usize, i: usize, z: f64) -> f64 {
     let (u, v) = ((i % width) as f64, (i / width) as f64);
-    let p = calib.rect_to_velo(calib.image_to_rect(u, v, z));
-    p[2].atan2(p[0].hypot(p[1])).to_degrees()
+    elevation_of(calib.rect_to_velo(calib.image_to_rect(u, v, z)))
 }
 
 /// The landmarks' elevation range `[lo, hi]` (degrees), `trim` of them

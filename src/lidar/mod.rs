@@ -22,6 +22,11 @@ pub struct Scan {
 /// `atan2(z, sqrt(x^2 + y^2))`.
 #[inline]
 pub fn elevation_deg(p: &[f32; 4]) -> f64 {
-    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    elevation_of([p[0] as f64, p[1] as f64, p[2] as f64])
+}
+
+/// [`elevation_deg`] of a point in f64.
+#[inline]
+pub fn elevation_of([x, y, z]: [f64; 3]) -> f64 {
     z.atan2((x * x + y * y).sqrt()).to_degrees()
 }

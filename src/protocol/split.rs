@@ -14,7 +14,7 @@ use crate::correction::envelope::elevation;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::lidar::{project_with_index, BeamFilter, ProjectionOptions, Scan};
-use crate::stats::{RangeStats, StatsAccumulator};
+use crate::stats::{median_in_place, RangeStats, StatsAccumulator};
 
 /// Where an evaluated pixel's reference point lies in elevation.
 pub const INSIDE: u8 = 0;
@@ -119,19 +119,6 @@ pub struct MovingPooled {
     pub median_after: Option<f64>,
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 impl MovingPooled {
     fn of(rows: &[[f32; 3]], bins: &RangeStats) -> MovingPooled {
         let kept: Vec<&[f32; 3]> = rows
@@ -150,8 +137,8 @@ impl MovingPooled {
         };
         MovingPooled {
             pixels: kept.len(),
-            median_before: median(err(0)),
-            median_after: median(err(1)),
+            median_before: median_in_place(&mut err(0)),
+            median_after: median_in_place(&mut err(1)),
         }
     }
 }
