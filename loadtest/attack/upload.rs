@@ -28,6 +28,16 @@ pub(crate) enum Wire {
     Grpc,
 }
 
+impl Wire {
+    /// The listener the wire's uploads go to.
+    fn port(self, ctx: &Ctx) -> std::net::SocketAddr {
+        match self {
+            Wire::Grpc => ctx.grpc,
+            Wire::Http1 | Wire::H2 => ctx.http,
+        }
+    }
+}
+
 /// The bytes of one upload: what precedes the body (HTTP/1: the request
 /// head; HTTP/2: the header block) and the body.
 struct Upload {
@@ -130,11 +140,7 @@ async fn burst_one(wire: Wire, addr: std::net::SocketAddr, up: &Upload, counts: 
 /// `big-burst`: `scale.uploads` connections upload a full frame each, all
 /// at once, and never read; they stay open until the attack ends.
 pub(crate) async fn big_burst(ctx: &Ctx, wire: Wire) -> Outcome {
-    let addr = if wire == Wire::Grpc {
-        ctx.grpc
-    } else {
-        ctx.http
-    };
+    let addr = wire.port(ctx);
     let up = Arc::new(Upload::new(wire, ctx));
     let counts = Arc::new(Counts::default());
     let mut tasks = Vec::new();
@@ -236,11 +242,7 @@ async fn slow_one(wire: Wire, s: TcpStream, up: Arc<Upload>, counts: Arc<Counts>
 /// then its body at 1 KB/s, until the attack ends; a connection the server
 /// closes is opened again when persistent.
 pub(crate) async fn slow_upload(ctx: &Ctx, wire: Wire) -> Outcome {
-    let addr = if wire == Wire::Grpc {
-        ctx.grpc
-    } else {
-        ctx.http
-    };
+    let addr = wire.port(ctx);
     let up = Arc::new(Upload::new(wire, ctx));
     let counts = Arc::new(Counts::default());
     let (u, c) = (up.clone(), counts.clone());
