@@ -136,24 +136,7 @@ impl EvalFrame {
         let sparse = landmarks::landmarks(&scan, Some(beams), &calib, size);
         let mask = correction::evaluation_mask(&stereo, Some(&sparse), &full);
         let labels_path = dataset.root.join("labels").join(format!("{id}.label"));
-        let moving = if labels_path.exists() {
-            let labels = split::read_labels(&labels_path)?;
-            if labels.len() != scan.points.len() {
-                return Err(Error::invalid(
-                    labels_path.display().to_string(),
-                    format!("{} labels for {} points", labels.len(), scan.points.len()),
-                ));
-            }
-            let index = split::projected_index(&scan, &calib, size);
-            Some(
-                index
-                    .iter()
-                    .map(|&k| k != u32::MAX && split::is_moving(labels[k as usize]))
-                    .collect::<Vec<bool>>(),
-            )
-        } else {
-            None
-        };
+        let moving = split::moving_pixels(&labels_path, &scan, &calib, size)?;
         let groups = split::groups(&mask, &full, &calib, beams, moving.as_deref());
         let sweeps = match sweeps {
             Some(src) => {

@@ -43,6 +43,34 @@ pub fn read_labels(path: &Path) -> Result<Vec<u32>> {
         .collect())
 }
 
+/// Per pixel of a `w x h` image, whether its reference point (the scan's
+/// projection) is on a moving object, from the scan's `.label` file at
+/// `path`; `None` when there is no such file.
+pub fn moving_pixels(
+    path: &Path,
+    scan: &Scan,
+    calib: &Calibration,
+    size: (usize, usize),
+) -> Result<Option<Vec<bool>>> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let labels = read_labels(path)?;
+    if labels.len() != scan.points.len() {
+        return Err(Error::invalid(
+            path.display().to_string(),
+            format!("{} labels for {} points", labels.len(), scan.points.len()),
+        ));
+    }
+    let index = projected_index(scan, calib, size);
+    Ok(Some(
+        index
+            .iter()
+            .map(|&k| k != u32::MAX && is_moving(labels[k as usize]))
+            .collect(),
+    ))
+}
+
 /// Per pixel of a `width x height` image, the index of the scan point that
 /// the protocol's projection puts there (`u32::MAX` for none).
 pub fn projected_index(scan: &Scan, calib: &Calibration, (w, h): (usize, usize)) -> Vec<u32> {
