@@ -5,8 +5,9 @@
 # BURST_S s each), idles IDLE_S s after each, and prints the server's RSS:
 # after start, the peak of each burst and after each idle period.
 # usage: loadtest/burst.sh [BIN]   (env: BURSTS=4 RATE=60 BURST_S=10 IDLE_S=20)
-# Run it once per allocator (a binary built with --features jemalloc) or
-# environment (MALLOC_ARENA_MAX=2 loadtest/burst.sh).
+# Run it once per allocator (binaries built with --features jemalloc or
+# --features mimalloc; PLPP_MALLOC_TRIM_MS=0 loadtest/burst.sh for glibc
+# untrimmed) or environment (MALLOC_ARENA_MAX=2 loadtest/burst.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN=${1:-target/release/plpp}

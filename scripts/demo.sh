@@ -19,21 +19,34 @@ mkdir -p "$out/depth"
 plpp=target/release/plpp
 k=tests/data/kitti
 id=050004
+# Seconds since $1 (an EPOCHREALTIME).
+since() { awk -v a="$1" -v b="$EPOCHREALTIME" 'BEGIN { printf "%.2f", b - a }'; }
+echo "== CPU: $(grep -m1 '^model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ *//'), $(nproc) cores"
+t=$EPOCHREALTIME
 $plpp estimate --left "$k/image_2/$id.png" --right "$k/image_3/$id.png" \
     --calib "$k/calib/$id.txt" --out "$out/depth/$id.npy"
+t_model=$(since "$t")
 echo "== median absolute depth error (m) against the 64-beam scan, before and after GDC"
 echo "   (4 simulated beams as landmarks; evaluated on the scan's other pixels)"
+t=$EPOCHREALTIME
 $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth"
+t_gdc=$(since "$t")
 echo "== the same with the frame's neighbouring sweeps as landmarks too"
 echo "   (frames 0-9 of the sequence, 4 beams each, moved in with the car's poses)"
 $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences" --json > "$out/report.json"
+t=$EPOCHREALTIME
 $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences"
+t_sweeps=$(since "$t")
 $plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams 4 \
     --sequence "$k/sequences/05" --frame 4 \
     --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
+t=$EPOCHREALTIME
 $plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
     --corrected "$out/corrected.npy" --report "$out/report.json" \
     --lidar "$k/velodyne/$id.bin" --calib "$k/calib/$id.txt" --beams 4 \
     --sequence "$k/sequences/05" --frame 4 --out "$out/demo.png"
+t_picture=$(since "$t")
+echo "== seconds per stage (each command's wall time, loading included): model $t_model," \
+    "GDC + scoring $t_gdc (with sweeps $t_sweeps), picture $t_picture"
 echo "outputs in $out (demo.png: left image, depth before and after GDC with their scales in metres,"
 echo "  the signed error at the scan's pixels, per-range error bars, bird's-eye views with the 4 beams)"

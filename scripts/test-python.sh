@@ -3,7 +3,7 @@
 #
 #   scripts/test-python.sh [PYTEST ARGS...]
 #
-# Builds target/debug/plpp as `cargo test` does (the fixtures start
+# Builds target/release/plpp as `cargo test --release` does (the fixtures start
 # `plpp serve` from it), makes or reuses a venv in
 # ${PLPP_CACHE:-~/.cache/plpp}/python-client-venv, `pip install`s ./clients/python[test] into it (again whenever the
 # client's files or proto/plpp.proto change: the wheel's stubs are
@@ -17,12 +17,12 @@ PY=${PYTHON:-python3}
 ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
 export ORT_DYLIB_PATH
 
-# The binary `cargo test` builds (for the Rust tests' CARGO_BIN_EXE_plpp):
-# after scripts/test.sh's cargo test this is a no-op, where `cargo build
-# --bin plpp` would build the dependencies again without the
-# dev-dependencies' features (minutes on CI's two cores).
-cargo test --locked --no-run --quiet
-export PLPP_BIN=${CARGO_TARGET_DIR:-$PWD/target}/debug/plpp
+# The binary `cargo test --release` builds (for the Rust tests'
+# CARGO_BIN_EXE_plpp): after scripts/test.sh's cargo test this is a no-op,
+# where `cargo build --bin plpp` would build the dependencies again without
+# the dev-dependencies' features (minutes on CI's two cores).
+cargo test --release --locked --no-run --quiet
+export PLPP_BIN=${CARGO_TARGET_DIR:-$PWD/target}/release/plpp
 
 # What the installed client was built from: the proto and the package's files.
 stamp=$( { sha256sum proto/plpp.proto

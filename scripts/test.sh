@@ -13,6 +13,10 @@ export ORT_DYLIB_PATH PLPP_OPENVINO_LIB
 scripts/lint-deploy.sh
 # The alert rules and the dashboard (promtool from Debian's prometheus package).
 scripts/check-monitoring.sh
-cargo test --locked
+# The release profile, the demo's: the dependencies the demo built are
+# reused where the dev-dependencies leave their features unchanged
+# (docs/measurements.md#fresh-machine). Debug assertions are off in it;
+# `cargo test` (the dev profile) runs them.
+cargo test --release --locked
 # The Python client (clients/python) against `plpp serve` on the tiny model.
 scripts/test-python.sh

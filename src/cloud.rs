@@ -8,7 +8,7 @@ use crate::depth::DepthMap;
 use crate::rgb::RgbImage;
 
 /// The coordinate frame of a cloud.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Frame {
     /// Velodyne frame: x forward, y left, z up (what LiDAR detectors read).

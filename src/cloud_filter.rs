@@ -35,7 +35,7 @@ use crate::error::{Error, Result};
 const RANGE_SLACK: f32 = 0.01;
 
 /// Which points to remove (field names are the options' names).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct CloudFilter {
     /// Remove points higher than this (m, LiDAR frame z).

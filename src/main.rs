@@ -1,18 +1,25 @@
 use clap::Parser;
 
 mod cli;
+mod memory_trim;
 
-/// jemalloc (the default feature `jemalloc`), whose background threads
-/// return freed pages to the system after a burst; glibc's per-thread
-/// arenas keep them (docs/service.md, Memory). Only the Rust heap: the
-/// runtime libraries (ONNX Runtime, OpenVINO) keep their own allocators.
+/// The allocator: glibc's by default, whose arenas `memory_trim` trims so
+/// that a burst's memory goes back to the system; jemalloc or mimalloc
+/// with the feature of that name (docs/service.md, Memory, compares the
+/// three). Only the Rust heap: the runtime libraries (ONNX Runtime,
+/// OpenVINO) keep their own allocators.
 #[cfg(feature = "jemalloc")]
 #[global_allocator]
 static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
 
+#[cfg(all(feature = "mimalloc", not(feature = "jemalloc")))]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
     init_logging(args.log_json);
+    memory_trim::start();
     match cli::run(args) {
         Ok(code) => code,
         Err(e) => {

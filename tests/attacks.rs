@@ -49,10 +49,10 @@ async fn every_attack_class_in_short() {
         // The upload classes' 48 full frames (~3.4 MB each) do not fit.
         ("PLPP_REQUEST_BUDGET_MB", "64".into()),
         ("PLPP_WRITE_TIMEOUT_S", "2".into()),
-        // jemalloc returns freed pages at once instead of after ~10 s, so
+        // glibc's arenas are trimmed every 100 ms instead of every 5 s, so
         // that the RSS is what the server holds, not what it recently
         // freed: the bound is on memory pinned by an attack.
-        ("_RJEM_MALLOC_CONF", "dirty_decay_ms:0".into()),
+        ("PLPP_MALLOC_TRIM_MS", "100".into()),
     ];
     let mut under = Under::Spawn(Spawn {
         bin,

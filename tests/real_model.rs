@@ -180,12 +180,13 @@ fn psmnet_on_openvino_bf16_stays_near_the_reference_map() {
 }
 
 /// `auto` runs the default model on OpenVINO bf16 where the CPU computes
-/// bf16, as its OpenVINO variant (the plain 3D-convolution graph), which
-/// records its passed gate in its metadata; ONNX Runtime runs the file
-/// asked for.
+/// bf16, and on OpenVINO f32 where a recorded measurement found it faster
+/// than ONNX Runtime on this CPU class (AVX2), each as its OpenVINO
+/// variant (the plain 3D-convolution graph), which records its passed
+/// gates in its metadata; ONNX Runtime runs the file asked for.
 #[test]
-fn auto_chooses_openvino_bf16_for_the_default_model() {
-    let test = "auto_chooses_openvino_bf16_for_the_default_model";
+fn auto_chooses_the_fastest_gated_backend_for_the_default_model() {
+    let test = "auto_chooses_the_fastest_gated_backend_for_the_default_model";
     if !support::openvino(test) {
         return;
     }
@@ -193,15 +194,24 @@ fn auto_chooses_openvino_bf16_for_the_default_model() {
         .load(&plpp::stereo::resolve_model_path(None))
         .expect("the default model loads");
     let b = model.backend();
-    if plpp::stereo::openvino_backend::cpu_has_bf16() {
-        assert_eq!(
-            (b.backend.as_str(), b.precision.as_str()),
-            ("openvino", "bf16"),
-            "{b:?}"
-        );
-        assert_eq!(b.model_file, "psmnet_kitti2015_conv3d.onnx", "{b:?}");
+    let cpu = plpp::stereo::CpuClass::detect();
+    let f32_faster = plpp::stereo::f32_record::timing(cpu, "psmnet_kitti2015.onnx")
+        .is_some_and(|t| t.openvino_ratio() < 1.0);
+    let expected = if cpu == plpp::stereo::CpuClass::Bf16 {
+        ("openvino", "bf16")
+    } else if f32_faster {
+        ("openvino", "fp32")
     } else {
-        assert_eq!(b.backend, "ort", "{b:?}");
+        ("ort", "fp32")
+    };
+    assert_eq!(
+        (b.backend.as_str(), b.precision.as_str()),
+        expected,
+        "{b:?}"
+    );
+    if expected.0 == "openvino" {
+        assert_eq!(b.model_file, "psmnet_kitti2015_conv3d.onnx", "{b:?}");
+        assert!(b.backend_reason.contains("records a passed"), "{b:?}");
     }
     let ort = plpp::stereo::BackendFlags {
         backend: plpp::stereo::BackendChoice::Ort,

@@ -101,6 +101,15 @@ fn mismatched_pair_is_refused_naming_right() {
 /// `plpp estimate` with the tiny model on the committed KITTI frame
 /// (odometry 05, frame 4), its calibration file given as `calib`.
 fn estimate_command(calib: &std::path::Path, out: &std::path::Path) -> std::process::Command {
+    estimate_command_with(&support::tiny_model(), calib, out)
+}
+
+/// `plpp estimate` on the bundled frame with the model at `model`.
+fn estimate_command_with(
+    model: &std::path::Path,
+    calib: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Command {
     let d = support::root().join("tests/data/kitti");
     let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_plpp"));
     cmd.args(["estimate", "--left"])
@@ -112,7 +121,7 @@ fn estimate_command(calib: &std::path::Path, out: &std::path::Path) -> std::proc
         .arg("--out")
         .arg(out)
         .arg("--model")
-        .arg(support::tiny_model());
+        .arg(model);
     cmd
 }
 
@@ -237,48 +246,67 @@ fn openvino_runs_the_same_model_contract_and_batches_as_onnx_runtime() {
     assert!(e.contains("padding") && e.contains("license"), "{e}");
 }
 
+/// `plpp estimate --backend auto` logs and prints what it chose and why,
+/// and falls back to ONNX Runtime fp32 when OpenVINO does not load. The
+/// tiny model is copied under the default model's name, so that the f32
+/// timing recorded for the default model on this CPU class applies (on
+/// AVX2 it names OpenVINO f32 the faster), with passed gates on its
+/// variant.
 #[test]
 fn auto_backend_says_what_it_chose_and_falls_back_without_openvino() {
     let test = "auto_backend_says_what_it_chose_and_falls_back_without_openvino";
     if !support::ort(test) {
         return;
     }
+    use plpp::stereo::{BF16_GATE_KEY, F32_GATE_KEY, OPENVINO_VARIANT_KEY};
     let dir = tempfile::tempdir().unwrap();
+    let model = support::tiny_model_with(
+        dir.path(),
+        "psmnet_kitti2015.onnx",
+        &[(OPENVINO_VARIANT_KEY, "variant.onnx")],
+    );
+    support::tiny_model_with(
+        dir.path(),
+        "variant.onnx",
+        &[(BF16_GATE_KEY, "met: test"), (F32_GATE_KEY, "met: test")],
+    );
     let d = support::root().join("tests/data/kitti");
     let run = |lib: Option<&str>| {
-        let mut cmd = estimate_command(&d.join("calib/050004.txt"), &dir.path().join("d.npy"));
+        let mut cmd = estimate_command_with(
+            &model,
+            &d.join("calib/050004.txt"),
+            &dir.path().join("d.npy"),
+        );
         cmd.args(["--backend", "auto"]);
         if let Some(lib) = lib {
             cmd.env("PLPP_OPENVINO_LIB", lib);
         }
         let out = cmd.output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stderr).into_owned()
+        let log = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{log}");
+        (log, String::from_utf8_lossy(&out.stdout).into_owned())
     };
-    let log = run(Some("/nonexistent/libopenvino_c.so"));
-    assert!(
-        log.contains("stereo backend: ONNX Runtime fp32 (auto)")
-            && (log.contains("/nonexistent/libopenvino_c.so")
-                || log.contains("neither AMX nor AVX-512 BF16")),
-        "{log}"
-    );
-    if support::openvino(test) {
-        // the tiny model records no bf16 gate: fp32, saying why (the default
-        // model, which does, is chosen for OpenVINO in tests/real_model.rs)
-        let log = run(None);
+    let cpu = plpp::stereo::CpuClass::detect();
+    // Where auto plans OpenVINO here: bf16 hardware, or a CPU class with
+    // a recorded f32 timing that names OpenVINO the faster.
+    let plans_openvino = cpu == plpp::stereo::CpuClass::Bf16
+        || plpp::stereo::f32_record::timing(cpu, "psmnet_kitti2015.onnx")
+            .is_some_and(|t| t.openvino_ratio() < 1.0);
+    let (log, stdout) = run(Some("/nonexistent/libopenvino_c.so"));
+    assert!(log.contains("stereo backend: ONNX Runtime fp32"), "{log}");
+    assert!(stdout.contains("on ort fp32 (auto, on "), "{stdout}");
+    if plans_openvino {
+        assert!(log.contains("/nonexistent/libopenvino_c.so"), "{log}");
+    } else {
         assert!(
-            log.contains("stereo backend: ONNX Runtime fp32 (auto)"),
+            log.contains("no f32 timing of psmnet_kitti2015.onnx"),
             "{log}"
         );
-        if plpp::stereo::openvino_backend::cpu_has_bf16() {
-            assert!(log.contains(plpp::stereo::BF16_GATE_KEY), "{log}");
-        } else {
-            assert!(log.contains("neither AMX nor AVX-512 BF16"), "{log}");
-        }
+    }
+    if support::openvino(test) && plans_openvino {
+        let (log, stdout) = run(None);
+        assert!(log.contains("stereo backend: OpenVINO"), "{log}");
+        assert!(stdout.contains("variant.onnx records a passed"), "{stdout}");
     }
 }
 

@@ -275,7 +275,25 @@ async fn request(h: Honest, req: &pb::EstimateRequest) -> (String, f64, bool, Op
 
 /// Runs the honest clients until `until`, then waits for the calls still
 /// out (each bounded by `h.limit`).
-pub(crate) async fn run(h: Honest, until: Instant, req: Arc<pb::EstimateRequest>) -> Seen {
+/// Runs [`run`] on a thread and runtime of its own: an orchestrator's
+/// probe or another caller is a process of its own, so the honest
+/// clients must not wait behind the attack's own tasks in this process's
+/// scheduler (1,024 uploaders writing at full speed otherwise delay a
+/// probe's connect and read here, and that delay would be charged to the
+/// server). The machine's cores stay shared, as a co-located probe's are.
+pub(crate) async fn run_apart(h: Honest, until: Instant, req: Arc<pb::EstimateRequest>) -> Seen {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::spawn(move || {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("tokio runtime for the honest clients");
+        let _ = tx.send(runtime.block_on(run(h, until, req)));
+    });
+    rx.await.expect("the honest clients' thread reports")
+}
+
+async fn run(h: Honest, until: Instant, req: Arc<pb::EstimateRequest>) -> Seen {
     let other = match h.port {
         Port::Grpc => Port::Http,
         Port::Http => Port::Grpc,

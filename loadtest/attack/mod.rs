@@ -503,7 +503,7 @@ pub(crate) async fn run_class(
     });
     let (outcome, seen) = tokio::join!(
         attack(class, &ctx),
-        honest::run(h, until, payloads.normal.clone())
+        honest::run_apart(h, until, payloads.normal.clone())
     );
     let rss_end = outcome.pinned_rss_mib.or(end_sample.await.ok().flatten());
     let rss_peak = peak.stop();

@@ -32,6 +32,11 @@ pub fn in_background(headers: &HeaderMap, body: Body, max_bytes: usize, timeout:
                 if read > max_bytes {
                     break;
                 }
+                // A client that writes fast keeps its socket readable, so
+                // without this the task would drop a whole body in one
+                // poll while health checks and admitted requests wait
+                // behind it on the same worker.
+                tokio::task::yield_now().await;
             }
         })
         .await;

@@ -9,6 +9,7 @@ use crate::cloud::Frame;
 use crate::cloud_filter::CloudFilter;
 use crate::correction::rig::RigEstimate;
 use crate::error::{Error, Result};
+use crate::gdc::GdcOptions;
 use crate::service::decode::{
     CalibInput, DepthFormat, DepthInput, ImageInput, LidarInput, SweepInput,
 };
@@ -81,66 +82,103 @@ fn lidar(l: Option<pb::Lidar>) -> Result<Option<LidarInput>> {
     })
 }
 
+/// The request's options. Every message is destructured field by field
+/// (no `..`), so a field added to the proto or to [`Options`] does not
+/// compile until it is mapped here.
 fn options(o: Option<pb::Options>) -> Result<Options> {
-    let Some(o) = o else {
+    let Some(pb::Options {
+        gdc,
+        gdc_json,
+        simulate_beams,
+        holdout_fraction,
+        holdout_seed,
+        outputs,
+    }) = o
+    else {
         return Ok(Options::default());
     };
-    let mut out = Options {
-        gdc: o.gdc.unwrap_or(true),
-        simulate_beams: (o.simulate_beams != 0).then_some(o.simulate_beams),
-        holdout_fraction: o.holdout_fraction,
-        holdout_seed: o.holdout_seed,
-        ..Options::default()
-    };
-    if !o.gdc_json.trim().is_empty() {
-        out.gdc_options = serde_json::from_str(&o.gdc_json)
+    let gdc_options = if gdc_json.trim().is_empty() {
+        GdcOptions::default()
+    } else {
+        let g: GdcOptions = serde_json::from_str(&gdc_json)
             .map_err(|e| Error::invalid("options.gdc_json", e.to_string()))?;
         // Checked here so that a bad setting is named as the gRPC caller
         // wrote it (`options.gdc_json: k`), not by its REST JSON path.
-        out.gdc_options.validate().map_err(|e| match e {
+        g.validate().map_err(|e| match e {
             Error::Invalid { field, reason } => Error::invalid(
                 "options.gdc_json",
                 format!("{}: {reason}", field.trim_start_matches("gdc.")),
             ),
             other => other,
         })?;
-    }
-    if let Some(p) = o.outputs {
-        let d = OutputOptions::default();
-        out.outputs = OutputOptions {
-            depth: p.depth.unwrap_or(d.depth),
-            corrected_depth: p.corrected_depth.unwrap_or(d.corrected_depth),
-            points: p.points,
-            depth_format: depth_format("options.outputs.depth_format", p.depth_format)?
-                .unwrap_or(d.depth_format),
-            cloud_frame: match pb::CloudFrame::try_from(p.cloud_frame) {
-                Ok(pb::CloudFrame::Lidar) => Frame::Lidar,
-                Ok(pb::CloudFrame::Camera) => Frame::Camera,
-                Err(_) => {
-                    return Err(Error::invalid(
-                        "options.outputs.cloud_frame",
-                        format!("unknown frame {}", p.cloud_frame),
-                    ))
-                }
-            },
-            cloud_colour: p.cloud_colour,
-            sparsify_width: (p.sparsify_width != 0).then_some(p.sparsify_width as usize),
-            max_points: (p.max_points != 0).then_some(p.max_points as usize),
-            max_depth: p.max_depth.unwrap_or(d.max_depth),
-            cloud_filter: p.cloud_filter.map(cloud_filter).unwrap_or_default(),
-        };
-    }
-    Ok(out)
+        g
+    };
+    Ok(Options {
+        gdc: gdc.unwrap_or(true),
+        gdc_options,
+        simulate_beams: (simulate_beams != 0).then_some(simulate_beams),
+        holdout_fraction,
+        holdout_seed,
+        outputs: match outputs {
+            Some(p) => output_options(p)?,
+            None => OutputOptions::default(),
+        },
+    })
+}
+
+fn output_options(p: pb::OutputOptions) -> Result<OutputOptions> {
+    let pb::OutputOptions {
+        depth,
+        corrected_depth,
+        points,
+        depth_format: format,
+        cloud_frame,
+        cloud_colour,
+        sparsify_width,
+        max_points,
+        max_depth,
+        cloud_filter: filter,
+    } = p;
+    let d = OutputOptions::default();
+    Ok(OutputOptions {
+        depth: depth.unwrap_or(d.depth),
+        corrected_depth: corrected_depth.unwrap_or(d.corrected_depth),
+        points,
+        depth_format: depth_format("options.outputs.depth_format", format)?
+            .unwrap_or(d.depth_format),
+        cloud_frame: match pb::CloudFrame::try_from(cloud_frame) {
+            Ok(pb::CloudFrame::Lidar) => Frame::Lidar,
+            Ok(pb::CloudFrame::Camera) => Frame::Camera,
+            Err(_) => {
+                return Err(Error::invalid(
+                    "options.outputs.cloud_frame",
+                    format!("unknown frame {cloud_frame}"),
+                ))
+            }
+        },
+        cloud_colour,
+        sparsify_width: (sparsify_width != 0).then_some(sparsify_width as usize),
+        max_points: (max_points != 0).then_some(max_points as usize),
+        max_depth: max_depth.unwrap_or(d.max_depth),
+        cloud_filter: filter.map(cloud_filter).unwrap_or_default(),
+    })
 }
 
 fn cloud_filter(p: pb::CloudFilter) -> CloudFilter {
+    let pb::CloudFilter {
+        max_height,
+        model_range,
+        tails,
+        tail_disparity_jump,
+        max_disparity_std,
+    } = p;
     let d = CloudFilter::default();
     CloudFilter {
-        max_height: p.max_height,
-        model_range: p.model_range,
-        tails: p.tails,
-        tail_disparity_jump: p.tail_disparity_jump.unwrap_or(d.tail_disparity_jump),
-        max_disparity_std: p.max_disparity_std.unwrap_or(d.max_disparity_std),
+        max_height,
+        model_range,
+        tails,
+        tail_disparity_jump: tail_disparity_jump.unwrap_or(d.tail_disparity_jump),
+        max_disparity_std: max_disparity_std.unwrap_or(d.max_disparity_std),
     }
 }
 
@@ -386,5 +424,104 @@ pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
         device: b.device,
         precision: b.precision,
         model_file: b.model_file,
+        backend_reason: b.backend_reason,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every option a gRPC caller can set reaches the engine's `Options`
+    /// as set: each field below differs from its default, and the proto
+    /// messages are written out in full, so a new field must be added here.
+    #[test]
+    fn every_grpc_option_reaches_the_engine() {
+        let o = pb::Options {
+            gdc: Some(false),
+            gdc_json: r#"{"k": 8}"#.into(),
+            simulate_beams: 2,
+            holdout_fraction: 0.25,
+            holdout_seed: 7,
+            outputs: Some(pb::OutputOptions {
+                depth: Some(false),
+                corrected_depth: Some(false),
+                points: true,
+                depth_format: pb::DepthFormat::Float32 as i32,
+                cloud_frame: pb::CloudFrame::Camera as i32,
+                cloud_colour: true,
+                sparsify_width: 512,
+                max_points: 1000,
+                max_depth: Some(40.0),
+                cloud_filter: Some(pb::CloudFilter {
+                    max_height: Some(1.5),
+                    model_range: true,
+                    tails: true,
+                    tail_disparity_jump: Some(3.0),
+                    max_disparity_std: Some(1.5),
+                }),
+            }),
+        };
+        let expected = Options {
+            gdc: false,
+            gdc_options: GdcOptions {
+                k: 8,
+                ..GdcOptions::default()
+            },
+            simulate_beams: Some(2),
+            holdout_fraction: 0.25,
+            holdout_seed: 7,
+            outputs: OutputOptions {
+                depth: false,
+                corrected_depth: false,
+                points: true,
+                depth_format: DepthFormat::Float32,
+                cloud_frame: Frame::Camera,
+                cloud_colour: true,
+                sparsify_width: Some(512),
+                max_points: Some(1000),
+                max_depth: 40.0,
+                cloud_filter: CloudFilter {
+                    max_height: Some(1.5),
+                    model_range: true,
+                    tails: true,
+                    tail_disparity_jump: 3.0,
+                    max_disparity_std: 1.5,
+                },
+            },
+        };
+        assert_ne!(expected, Options::default());
+        assert_eq!(options(Some(o)).unwrap(), expected);
+        assert_eq!(options(None).unwrap(), Options::default());
+        // unset optional fields take the engine's defaults
+        let unset = pb::Options {
+            outputs: Some(pb::OutputOptions::default()),
+            ..Default::default()
+        };
+        assert_eq!(options(Some(unset)).unwrap(), Options::default());
+    }
+
+    #[test]
+    fn a_bad_grpc_gdc_setting_is_named_as_the_caller_wrote_it() {
+        let o = pb::Options {
+            gdc_json: r#"{"k": 0}"#.into(),
+            ..Default::default()
+        };
+        match options(Some(o)) {
+            Err(Error::Invalid { field, reason }) => {
+                assert_eq!(field, "options.gdc_json");
+                assert!(reason.starts_with("k"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let o = pb::Options {
+            outputs: Some(pb::OutputOptions {
+                cloud_frame: 9,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let e = options(Some(o)).unwrap_err().to_string();
+        assert!(e.contains("options.outputs.cloud_frame"), "{e}");
     }
 }

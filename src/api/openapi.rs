@@ -1,10 +1,9 @@
 //! The OpenAPI document served at `/openapi.json` (utoipa). The request
-//! options' schemas are derived from their serialised defaults, so the
-//! document lists every option, with its default, without a second copy of
-//! the option types.
+//! options' schemas are derived from the option types themselves: every
+//! field, described by its doc comment, with the default of the type's
+//! `Default` (utoipa reads `#[serde(default)]`), so that neither the
+//! fields nor the defaults have a second copy here.
 
-use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
-use utoipa::openapi::{RefOr, SchemaFormat};
 use utoipa::OpenApi;
 
 use super::error::ErrorBody;
@@ -114,52 +113,16 @@ pub struct CorrectForm {
         ImageJson,
         SweepJson,
         ErrorBody,
-        ErrorEnvelope
+        ErrorEnvelope,
+        Options,
+        OutputOptions
     ))
 )]
 struct ApiDoc;
 
-/// A schema for a JSON value: its type and, for leaves, its default.
-fn schema_of(v: &serde_json::Value) -> Schema {
-    use serde_json::Value as V;
-    let b = ObjectBuilder::new();
-    let b = match v {
-        V::Null => b.description(Some("optional; absent by default")),
-        V::Bool(_) => b.schema_type(Type::Boolean).default(Some(v.clone())),
-        V::Number(n) if n.is_f64() => b
-            .schema_type(Type::Number)
-            .format(Some(SchemaFormat::Custom("double".into())))
-            .default(Some(v.clone())),
-        V::Number(_) => b.schema_type(Type::Integer).default(Some(v.clone())),
-        V::String(_) => b.schema_type(Type::String).default(Some(v.clone())),
-        V::Array(_) => b.schema_type(Type::Array).default(Some(v.clone())),
-        V::Object(map) => {
-            let mut b = b.schema_type(Type::Object);
-            for (k, child) in map {
-                b = b.property(k, RefOr::T(schema_of(child)));
-            }
-            b
-        }
-    };
-    Schema::Object(b.build())
-}
-
 pub fn document() -> utoipa::openapi::OpenApi {
     let mut doc = ApiDoc::openapi();
     let components = doc.components.get_or_insert_with(Default::default);
-    for (name, value) in [
-        ("Options", serde_json::to_value(Options::default())),
-        (
-            "OutputOptions",
-            serde_json::to_value(OutputOptions::default()),
-        ),
-    ] {
-        if let Ok(v) = value {
-            components
-                .schemas
-                .insert(name.to_string(), RefOr::T(schema_of(&v)));
-        }
-    }
     // Servers started with --auth-token-file want `authorization: Bearer`
     // on every route but the health ones (401 otherwise).
     use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
@@ -175,4 +138,108 @@ pub fn document() -> utoipa::openapi::OpenApi {
         ),
     );
     doc
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use serde_json::Value;
+
+    use super::*;
+    use crate::cloud_filter::CloudFilter;
+    use crate::correction::envelope::ElevationBound;
+    use crate::gdc::confidence::Confidence;
+    use crate::gdc::visibility::Visibility;
+    use crate::gdc::{GdcOptions, Region};
+
+    /// The options of a request with every optional field set, so that
+    /// serde writes every field a caller can send.
+    fn every_option_set() -> Options {
+        let d = Options::default();
+        Options {
+            simulate_beams: Some(4),
+            gdc_options: GdcOptions {
+                confidence: Some(Confidence {
+                    threshold: 1.0,
+                    slope: 0.5,
+                }),
+                visibility: Some(Visibility {
+                    half_rows: 2,
+                    half_cols: 3,
+                    relative: 0.1,
+                }),
+                self_calibrate: true,
+                extrapolation: Some(ElevationBound::default()),
+                ..d.gdc_options
+            },
+            outputs: OutputOptions {
+                sparsify_width: Some(512),
+                max_points: Some(1000),
+                cloud_filter: CloudFilter {
+                    max_height: Some(1.0),
+                    ..CloudFilter::default()
+                },
+                ..d.outputs
+            },
+            ..d
+        }
+    }
+
+    fn keys(v: &Value) -> BTreeSet<String> {
+        v.as_object().unwrap().keys().cloned().collect()
+    }
+
+    /// Every field a REST caller can send in `options` (as serde reads and
+    /// writes it) is in the served document, in the schema of its type,
+    /// and every serialised default is that field's `default` there.
+    #[test]
+    fn every_rest_option_is_in_the_document_with_its_default() {
+        let doc = serde_json::to_value(document()).unwrap();
+        let schema = |name: &str| doc["components"]["schemas"][name]["properties"].clone();
+        let full = every_option_set();
+        let sweeps = full.gdc_options.sweeps.unwrap();
+        for (name, value) in [
+            ("Options", serde_json::to_value(&full).unwrap()),
+            (
+                "GdcOptions",
+                serde_json::to_value(&full.gdc_options).unwrap(),
+            ),
+            (
+                "OutputOptions",
+                serde_json::to_value(&full.outputs).unwrap(),
+            ),
+            (
+                "CloudFilter",
+                serde_json::to_value(full.outputs.cloud_filter).unwrap(),
+            ),
+            ("SweepSettings", serde_json::to_value(sweeps).unwrap()),
+            (
+                "ElevationBound",
+                serde_json::to_value(ElevationBound::default()).unwrap(),
+            ),
+            ("Region", serde_json::to_value(Region::default()).unwrap()),
+        ] {
+            let props = schema(name);
+            assert!(
+                props.is_object(),
+                "{name} has no schema: {}",
+                doc["components"]
+            );
+            assert_eq!(keys(&props), keys(&value), "{name}");
+        }
+        // the defaults, from each type's Default
+        let gdc = serde_json::to_value(GdcOptions::default()).unwrap();
+        let props = schema("GdcOptions");
+        for (field, default) in gdc.as_object().unwrap() {
+            assert_eq!(&props[field]["default"], default, "GdcOptions.{field}");
+        }
+        assert_eq!(props["k"]["default"], 10);
+        // a field that serde skips when off still says what it is
+        assert_eq!(props["self_calibrate"]["default"], false);
+        assert!(props["self_calibrate"]["description"]
+            .as_str()
+            .is_some_and(|d| d.contains("rig estimate")));
+        assert_eq!(schema("OutputOptions")["max_depth"]["default"], 80.0);
+    }
 }

@@ -293,13 +293,18 @@ where
 {
     let mut read = 0usize;
     let _ = tokio::time::timeout(d.timeout, async {
-        while let Some(Ok(frame)) =
-            std::future::poll_fn(|cx| Pin::new(&mut body).poll_frame(cx)).await
-        {
-            read += frame.data_ref().map_or(0, Bytes::len);
+        loop {
+            let len = match std::future::poll_fn(|cx| Pin::new(&mut body).poll_frame(cx)).await {
+                Some(Ok(frame)) => frame.data_ref().map_or(0, Bytes::len),
+                _ => break,
+            };
+            read += len;
             if read > d.max_bytes {
                 break;
             }
+            // Dropped bytes yield to other tasks after each frame (see
+            // `discard::in_background`).
+            tokio::task::yield_now().await;
         }
     })
     .await;

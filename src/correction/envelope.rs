@@ -16,7 +16,7 @@ use crate::lidar::elevation_of;
 
 /// How far outside the landmarks' elevation envelope a correction
 /// reaches (degrees).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ElevationBound {
     /// Outside the envelope by at most this, the correction applies in

@@ -29,7 +29,7 @@ use crate::sweep::Sweep;
 /// static scene's correction varies slowly in disparity, so a point whose
 /// correction `fb (1/G - 1/Z)` differs from the nearest own landmark's by
 /// more than `disparity` px is something that moved (a ghost).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Consistency {
     /// Half-height and half-width of the window searched for an own
@@ -56,7 +56,7 @@ impl Consistency {
 }
 
 /// Which sweeps are used and the tests their points pass.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct SweepSettings {
     /// Sweeps used on each side of the frame, nearest in time first.

@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 /// How `disparity_std` maps to a disparity noise.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Confidence {
     /// Spread (px) up to which a pixel keeps `disparity_noise`.

@@ -10,7 +10,7 @@ use crate::correction::sweeps::SweepSettings;
 use crate::error::{Error, Result};
 
 /// Which step-2 problem is solved.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// The paper's eq. 11 as written: fix landmarks, minimise
@@ -25,7 +25,7 @@ pub enum Mode {
 }
 
 /// In which quantity corrections are diffused (diffuse mode).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Domain {
     /// Corrections of inverse depth: stereo errors are roughly constant in
@@ -37,7 +37,7 @@ pub enum Domain {
 }
 
 /// How the k-NN graph is searched.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum KnnSearch {
     /// Exact, by a k-d tree.
@@ -50,7 +50,7 @@ pub enum KnnSearch {
 }
 
 /// The box of rectified-camera space that takes part (metres).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct Region {
     /// Depth: `z_min < z < z_max`.
     pub z: [f64; 2],
@@ -71,7 +71,7 @@ impl Default for Region {
 }
 
 /// All GDC settings.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct GdcOptions {
     pub mode: Mode,

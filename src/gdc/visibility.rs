@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::depth::DepthMap;
 
 /// The occlusion test's window and margin.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Visibility {
     /// Half-height of the window (rows above and below).

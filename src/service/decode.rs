@@ -115,7 +115,7 @@ impl CalibInput {
 }
 
 /// How a depth map is encoded.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum DepthFormat {
     /// KITTI 16-bit PNG (depth * 256).

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
 
 /// Which cloud and maps come back, and how.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct OutputOptions {
     /// Return the stereo depth map (model runs only: a caller's own map is
@@ -55,7 +55,7 @@ impl Default for OutputOptions {
 }
 
 /// Request options.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct Options {
     /// Run GDC when LiDAR is given (a given depth map is always corrected:

@@ -32,6 +32,9 @@ pub struct BackendInfo {
     /// The file name of the model file the backend runs: the model asked
     /// for, or its OpenVINO variant (`stereo::variant`).
     pub model_file: String,
+    /// Why this backend runs: the flag that asked for it, or what `auto`
+    /// weighed (`stereo::select`). Empty until the selection sets it.
+    pub backend_reason: String,
 }
 
 /// One pair's model outputs, every map of the pair's size (cropped like the
@@ -204,6 +207,7 @@ pub(crate) mod tests {
                         device: "cpu".into(),
                         precision: "fp32".into(),
                         model_file: "minimal.onnx".into(),
+                        backend_reason: String::new(),
                     },
                 },
                 runs: Arc::default(),

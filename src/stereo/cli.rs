@@ -43,14 +43,22 @@ impl EstimateArgs {
             fb: calib.fb() as f32,
         };
         let depth = model.infer(&[pair])?.remove(0);
+        let seconds = t0.elapsed().as_secs_f64();
+        let b = model.backend();
         tracing::info!(
-            seconds = t0.elapsed().as_secs_f64(),
+            seconds,
             model = %model.info().name,
-            backend = %model.backend().backend,
-            precision = %model.backend().precision,
+            backend = %b.backend,
+            precision = %b.precision,
             "estimated {}x{}",
             depth.width,
             depth.height
+        );
+        // What produced the map, for whoever reads the run's output: the
+        // model time depends on the runtime and the CPU above all.
+        println!(
+            "model: {seconds:.2} s for {}x{} on {} {} ({})",
+            depth.width, depth.height, b.backend, b.precision, b.backend_reason
         );
         depth.write(&self.out)
     }

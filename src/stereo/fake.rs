@@ -76,6 +76,7 @@ impl FakeBackend {
                 device: "cpu".into(),
                 precision: "fp32".into(),
                 model_file: String::new(),
+                backend_reason: String::new(),
             },
         };
         FakeBackend {

@@ -4,6 +4,7 @@
 //! * [`contract`] - the model contract (ONNX metadata), checked at load;
 //! * [`onnxruntime`] - the ONNX Runtime backend; [`openvino_backend`] - the OpenVINO one;
 //! * [`select`] - which backend runs (`--backend auto|openvino|ort`);
+//! * [`cpu`] - the CPU's class (bf16, AVX-512, AVX2 + FMA); [`f32_record`] - the recorded f32 timings `auto` reads;
 //! * [`variant`] - a model's OpenVINO variant (the same network as a graph OpenVINO runs faster);
 //! * [`onnx_metadata`] - the contract's ONNX metadata, read without a runtime;
 //! * `fake` (feature `testing`) - a deterministic backend for tests (depth from a closed-form disparity);
@@ -13,6 +14,8 @@
 pub mod backend;
 pub mod cli;
 pub mod contract;
+pub mod cpu;
+pub mod f32_record;
 #[cfg(feature = "testing")]
 pub mod fake;
 pub mod onnx_metadata;
@@ -27,11 +30,12 @@ use std::path::PathBuf;
 
 pub use backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
 pub use contract::{ModelInfo, PadConvention};
+pub use cpu::CpuClass;
 pub use onnxruntime::OrtBackend;
 pub use openvino_backend::{OpenVinoBackend, Precision};
 pub use pad::{crop_batch, pad_batch, PaddedBatch, StereoPair};
 pub use runtime::{ExecutionProvider, OptLevel, SessionConfig};
-pub use select::{BackendChoice, BackendFlags, BF16_GATE_KEY};
+pub use select::{BackendChoice, BackendFlags, BF16_GATE_KEY, F32_GATE_KEY};
 pub use variant::{ModelFile, OPENVINO_VARIANT_KEY};
 
 /// The built-in default model, relative to the crate root.

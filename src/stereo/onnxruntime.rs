@@ -102,6 +102,7 @@ impl OrtBackend {
                     device: device.into(),
                     precision: "fp32".into(),
                     model_file: super::variant::file_name(path),
+                    backend_reason: String::new(),
                 },
             },
             path: path.to_path_buf(),

@@ -67,12 +67,7 @@ pub struct OpenVinoConfig {
 /// Whether this CPU computes bf16 natively (AMX or AVX-512 BF16), from
 /// /proc/cpuinfo; `false` where that cannot be read.
 pub fn cpu_has_bf16() -> bool {
-    std::fs::read_to_string("/proc/cpuinfo").is_ok_and(|s| {
-        s.lines().filter(|l| l.starts_with("flags")).any(|l| {
-            l.split_whitespace()
-                .any(|f| f == "amx_bf16" || f == "avx512_bf16")
-        })
-    })
+    super::cpu::CpuClass::detect() == super::cpu::CpuClass::Bf16
 }
 
 /// `${PLPP_CACHE:-$HOME/.cache/plpp}/openvino/<version>/libopenvino_c.so.<abi>`.
@@ -112,10 +107,10 @@ fn ov_err(path: &Path, what: &str, e: impl std::fmt::Display) -> Error {
 }
 
 struct Compiled {
-    /// `[n, height, width]` of the padded batch.
-    shape: [usize; 3],
-    /// One request a stream for batch-1 shapes (a batch of several pairs
-    /// then runs as that many requests at once), else one.
+    /// `[height, width]` of the padded pairs (batch 1).
+    shape: [usize; 2],
+    /// One request a stream: a batch of several pairs runs as that many
+    /// requests at once.
     requests: Vec<openvino::InferRequest>,
     // The request runs on the compiled model: keep it alive beside it.
     _model: openvino::CompiledModel,
@@ -127,8 +122,8 @@ pub struct OpenVinoBackend {
     path: PathBuf,
     description: BackendDescription,
     compiled: Vec<Compiled>,
-    /// Executor streams: with more than one, the pairs of a batch run as
-    /// concurrent batch-1 requests instead of one batch-N request.
+    /// Executor streams: the pairs of a batch run as batch-1 requests,
+    /// this many at once.
     streams: usize,
 }
 
@@ -184,13 +179,14 @@ impl OpenVinoBackend {
                     device: "cpu".into(),
                     precision: config.precision.label().into(),
                     model_file: file.file_name(),
+                    backend_reason: String::new(),
                 },
             },
             compiled: Vec::new(),
             streams: config.streams.max(1),
         };
         let t0 = Instant::now();
-        let shape = [1, backend.info().input_height, backend.info().input_width];
+        let shape = [backend.info().input_height, backend.info().input_width];
         backend.compiled_for(shape)?;
         let info = backend.info();
         info!(model = %info.name, version = %info.version, path = %path.display(),
@@ -199,9 +195,10 @@ impl OpenVinoBackend {
         Ok(backend)
     }
 
-    /// The index of the compiled model for `shape`, compiling it first
+    /// The index of the model compiled for batch-1 inputs of `shape`
+    /// (`[height, width]`), with `streams` requests, compiling it first
     /// when needed (the least recently used one goes beyond MAX_SHAPES).
-    fn compiled_for(&mut self, shape: [usize; 3]) -> Result<usize> {
+    fn compiled_for(&mut self, shape: [usize; 2]) -> Result<usize> {
         if let Some(i) = self.compiled.iter().position(|c| c.shape == shape) {
             // Most recently used last.
             let c = self.compiled.remove(i);
@@ -215,9 +212,9 @@ impl OpenVinoBackend {
             .core
             .read_model_from_file(&path_str, "")
             .map_err(|e| err("read", e))?;
-        let [n, h, w] = shape.map(|v| v as i64);
-        let image = PartialShape::new_static(4, &[n, 3, h, w]).map_err(|e| err("shape", e))?;
-        let fb = PartialShape::new_static(1, &[n]).map_err(|e| err("shape", e))?;
+        let [h, w] = shape.map(|v| v as i64);
+        let image = PartialShape::new_static(4, &[1, 3, h, w]).map_err(|e| err("shape", e))?;
+        let fb = PartialShape::new_static(1, &[1]).map_err(|e| err("shape", e))?;
         model
             .reshape(&[("left", &image), ("right", &image), ("fb", &fb)])
             .map_err(|e| err("reshape (inputs left, right, fb)", e))?;
@@ -234,8 +231,7 @@ impl OpenVinoBackend {
                 )
             })?;
         }
-        let n_requests = if n == 1 { self.streams } else { 1 };
-        let requests = (0..n_requests)
+        let requests = (0..self.streams)
             .map(|_| {
                 compiled
                     .create_infer_request()
@@ -282,19 +278,22 @@ impl StereoBackend for OpenVinoBackend {
     fn infer_outputs(
         &mut self,
         pairs: &[StereoPair<'_>],
-        _stop: &(dyn Fn() -> bool + Sync),
+        stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
         let batch = pad_batch(pairs, &self.description.model)?;
-        // Several streams: one batch-1 request a pair, run at once.
-        let per_pair = self.streams > 1 && batch.n > 1;
-        let n = if per_pair { 1 } else { batch.n };
-        let i = self.compiled_for([n, batch.height, batch.width])?;
+        // One batch-1 request a pair, `streams` of them at once. A batch-N
+        // request would hold N pairs' activations (the cost volumes) at
+        // once, in a model compiled for N and kept beside those compiled
+        // for other N; on a CPU it buys no speed, the cores being busy
+        // with one pair already (docs/service.md, Memory). Between rounds
+        // the run stops once nobody waits for it.
+        let i = self.compiled_for([batch.height, batch.width])?;
         let t_compile = t0.elapsed();
         let path = self.path.clone();
         let err = |what: &str, e: openvino::InferenceError| ov_err(&path, what, e);
         let plane = 3 * batch.height * batch.width;
-        let image = [n, 3, batch.height, batch.width];
+        let image = [1, 3, batch.height, batch.width];
         let requests = &mut self.compiled[i].requests;
         let t_run = Instant::now();
         let names = self.description.model.output_names();
@@ -302,34 +301,33 @@ impl StereoBackend for OpenVinoBackend {
             .iter()
             .map(|_| Vec::with_capacity(batch.n * batch.height * batch.width))
             .collect();
-        // Items [k, k + n) go to request j; with per_pair, a round of up to
-        // `streams` pairs runs at once, then the next round.
+        // Item k + j goes to request j: a round of up to `streams` pairs
+        // runs at once, then the next round.
         let mut k = 0;
         while k < batch.n {
-            let round = if per_pair {
-                requests.len().min(batch.n - k)
-            } else {
-                1
-            };
+            if k > 0 && stop() {
+                return Err(super::backend::stopped_run());
+            }
+            let round = requests.len().min(batch.n - k);
             for (j, req) in requests.iter_mut().take(round).enumerate() {
-                let item = k + j * n;
+                let item = k + j;
                 let left = tensor(
                     &path,
                     ElementType::U8,
                     &image,
-                    &batch.left[item * plane..(item + n) * plane],
+                    &batch.left[item * plane..(item + 1) * plane],
                 )?;
                 let right = tensor(
                     &path,
                     ElementType::U8,
                     &image,
-                    &batch.right[item * plane..(item + n) * plane],
+                    &batch.right[item * plane..(item + 1) * plane],
                 )?;
-                let fb_bytes: Vec<u8> = batch.fb[item..item + n]
+                let fb_bytes: Vec<u8> = batch.fb[item..item + 1]
                     .iter()
                     .flat_map(|v| v.to_le_bytes())
                     .collect();
-                let fb = tensor(&path, ElementType::F32, &[n], &fb_bytes)?;
+                let fb = tensor(&path, ElementType::F32, &[1], &fb_bytes)?;
                 req.set_tensor("left", &left)
                     .map_err(|e| err("input left", e))?;
                 req.set_tensor("right", &right)
@@ -349,7 +347,7 @@ impl StereoBackend for OpenVinoBackend {
                     );
                 }
             }
-            k += round * n;
+            k += round;
         }
         let run = t_run.elapsed();
         let maps = data
@@ -358,7 +356,7 @@ impl StereoBackend for OpenVinoBackend {
             .collect::<Result<Vec<_>>>()?;
         debug!(
             n = batch.n,
-            concurrent = per_pair,
+            streams = self.streams,
             prepare_ms = t_compile.as_secs_f64() * 1e3,
             run_ms = run.as_secs_f64() * 1e3,
             "stereo batch (OpenVINO)"

@@ -103,18 +103,20 @@ pub fn file_name(path: &Path) -> String {
         .unwrap_or_default()
 }
 
+/// A copy of the tiny model named `name` in `dir` with `entries` added to
+/// its metadata (for the unit tests here and of the backend choice).
+#[cfg(test)]
+pub(crate) fn tiny_with(dir: &Path, name: &str, entries: &[(&str, &str)]) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let bytes = std::fs::read(root.join("models/tiny_random.onnx")).unwrap();
+    let path = dir.join(name);
+    std::fs::write(&path, onnx_metadata::with_entries(&bytes, entries)).unwrap();
+    path
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A copy of the tiny model with `entries` added to its metadata.
-    fn tiny_with(dir: &Path, name: &str, entries: &[(&str, &str)]) -> PathBuf {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let bytes = std::fs::read(root.join("models/tiny_random.onnx")).unwrap();
-        let path = dir.join(name);
-        std::fs::write(&path, onnx_metadata::with_entries(&bytes, entries)).unwrap();
-        path
-    }
 
     fn resolve(path: &Path) -> Result<PathBuf> {
         ModelFile::read(path)?.openvino_variant().map(|f| f.path)

@@ -1,8 +1,8 @@
-"""Live plpp servers for the client's tests: `target/debug/plpp serve` with
+"""Live plpp servers for the client's tests: `target/release/plpp serve` with
 the tiny model (models/tiny_random.onnx, ONNX Runtime) on free loopback
 ports, started by a fixture and stopped (SIGTERM) after the tests.
 
-PLPP_BIN names another binary; scripts/test-python.sh builds the debug one
+PLPP_BIN names another binary; scripts/test-python.sh builds the release one
 and exports ORT_DYLIB_PATH (else the server looks in ${PLPP_CACHE}/ort).
 """
 
@@ -27,7 +27,7 @@ TOKEN = "python-client-test-token-0123456789"
 
 
 def plpp_bin() -> Path:
-    p = Path(os.environ.get("PLPP_BIN", ROOT / "target" / "debug" / "plpp"))
+    p = Path(os.environ.get("PLPP_BIN", ROOT / "target" / "release" / "plpp"))
     if not p.is_file():
         pytest.fail(f"{p} not found: build it (cargo build --bin plpp) or run scripts/test-python.sh")
     return p

@@ -131,6 +131,7 @@ class ModelInfo:
     precision: str
     gdc_queue_capacity: int
     model_file: str
+    backend_reason: str
 
     @classmethod
     def _from(cls, m) -> "ModelInfo":
