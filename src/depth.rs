@@ -54,16 +54,11 @@ impl DepthMap {
     /// An error naming `field` unless this map is `depth`'s size (`what`
     /// says what the map is, for the message).
     pub fn expect_size_of(&self, depth: &DepthMap, field: &str, what: &str) -> Result<()> {
-        if (self.width, self.height) == (depth.width, depth.height) {
-            return Ok(());
-        }
-        Err(Error::invalid(
+        Error::check_size(
             field,
-            format!(
-                "{what} is {}x{} but the depth map is {}x{}",
-                self.width, self.height, depth.width, depth.height
-            ),
-        ))
+            (what, (self.width, self.height)),
+            ("the depth map", (depth.width, depth.height)),
+        )
     }
 
     /// Number of pixels with a usable depth.

@@ -48,6 +48,25 @@ impl Error {
         }
     }
 
+    /// An [`Error::Invalid`] naming `field` unless the map `what` has the
+    /// size `want` of the map `against` (sizes as width x height).
+    pub fn check_size(
+        field: &str,
+        (what, got): (&str, (usize, usize)),
+        (against, want): (&str, (usize, usize)),
+    ) -> Result<()> {
+        if got == want {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            field,
+            format!(
+                "{what} is {}x{} but {against} is {}x{}",
+                got.0, got.1, want.0, want.1
+            ),
+        ))
+    }
+
     /// Wraps an I/O error with the path it concerns.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {

@@ -126,10 +126,10 @@ fn runtime() -> &'static tokio::runtime::Runtime {
     })
 }
 
-/// Every stage a job's inputs go through before any model or GDC work:
-/// option validation and the full decode.
+/// Every stage a job's inputs go through before any model or GDC work
+/// (its options were checked when the request was parsed): the full
+/// decode.
 fn decoded(job: &Job) -> Result<()> {
-    job.options.validate()?;
     crate::service::engine::decode_inputs(job, MAX_PIXELS)
 }
 

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 
 /// Element types accepted for depth maps.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Dtype {
+pub(crate) enum Dtype {
     F32,
     F64,
 }
@@ -26,7 +26,7 @@ impl Dtype {
 
 /// A parsed header and the data bytes it describes.
 #[derive(Debug)]
-pub struct Npy<'a> {
+pub(crate) struct Npy<'a> {
     /// (rows, columns).
     pub shape: (usize, usize),
     pub dtype: Dtype,
@@ -41,7 +41,7 @@ const MAX_HEADER: usize = 1 << 16;
 
 /// Parses the header of `bytes` and checks that exactly the data it
 /// describes follows.
-pub fn parse<'a>(field: &str, bytes: &'a [u8]) -> Result<Npy<'a>> {
+pub(crate) fn parse<'a>(field: &str, bytes: &'a [u8]) -> Result<Npy<'a>> {
     let bad = |why: String| Error::invalid(field, format!("not a valid .npy: {why}"));
     if !bytes.starts_with(MAGIC) {
         return Err(bad("missing the \\x93NUMPY magic".into()));
@@ -143,7 +143,7 @@ pub fn parse<'a>(field: &str, bytes: &'a [u8]) -> Result<Npy<'a>> {
 impl Npy<'_> {
     /// The values as f32 in row-major order (a Fortran-order array is
     /// transposed into place).
-    pub fn to_f32_row_major(&self) -> Vec<f32> {
+    pub(crate) fn to_f32_row_major(&self) -> Vec<f32> {
         let values: Vec<f32> = match self.dtype {
             Dtype::F32 => self
                 .data

@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 /// Decodes `bytes` as records of `N` little-endian float32 values; an
 /// error naming `field` when the length is not a whole number of records
 /// (`what` names a record: "point", "pixel").
-pub fn decode_f32_records<const N: usize>(
+pub(crate) fn decode_f32_records<const N: usize>(
     field: &str,
     bytes: &[u8],
     what: &str,

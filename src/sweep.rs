@@ -11,11 +11,11 @@ use crate::camera::{apply, det3, Mat4};
 use crate::error::{Error, Result};
 
 /// The most sweeps one frame may carry.
-pub const MAX_SWEEPS: usize = 32;
+pub(crate) const MAX_SWEEPS: usize = 32;
 
 /// How far `RᵀR` may be from the identity, elementwise, for a transform
 /// to count as rigid.
-pub const RIGID_TOLERANCE: f64 = 1e-3;
+pub(crate) const RIGID_TOLERANCE: f64 = 1e-3;
 
 /// One other sweep.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,7 +72,7 @@ impl Sweep {
 
 /// Refuses a transform that is not finite, not affine or not rigid
 /// (`RᵀR = I` within [`RIGID_TOLERANCE`], `det R = +1`), naming `field`.
-pub fn check_rigid(field: &str, m: &Mat4) -> Result<()> {
+pub(crate) fn check_rigid(field: &str, m: &Mat4) -> Result<()> {
     if m.iter().flatten().any(|v| !v.is_finite()) {
         return Err(Error::invalid(field, "every element must be finite"));
     }
@@ -100,7 +100,7 @@ pub fn check_rigid(field: &str, m: &Mat4) -> Result<()> {
 }
 
 /// Validates every sweep and their count.
-pub fn validate_all(sweeps: &[Sweep]) -> Result<()> {
+pub(crate) fn validate_all(sweeps: &[Sweep]) -> Result<()> {
     if sweeps.len() > MAX_SWEEPS {
         return Err(Error::invalid(
             "sweeps",

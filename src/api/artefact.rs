@@ -7,7 +7,7 @@ use crate::service::Outcome;
 
 /// One binary output.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ArtefactKind {
+pub(crate) enum ArtefactKind {
     DepthPng,
     PointsBin,
     PointsPly,
@@ -15,7 +15,7 @@ pub enum ArtefactKind {
 
 impl ArtefactKind {
     /// The `output` query value: `None` for JSON.
-    pub fn from_query(value: Option<&str>) -> Result<Option<Self>> {
+    pub(crate) fn from_query(value: Option<&str>) -> Result<Option<Self>> {
         match value {
             None | Some("json") => Ok(None),
             Some("depth_png") => Ok(Some(ArtefactKind::DepthPng)),
@@ -28,14 +28,14 @@ impl ArtefactKind {
         }
     }
 
-    pub fn content_type(self) -> &'static str {
+    pub(crate) fn content_type(self) -> &'static str {
         match self {
             ArtefactKind::DepthPng => "image/png",
             ArtefactKind::PointsBin | ArtefactKind::PointsPly => "application/octet-stream",
         }
     }
 
-    pub fn file_name(self) -> &'static str {
+    pub(crate) fn file_name(self) -> &'static str {
         match self {
             ArtefactKind::DepthPng => "depth.png",
             ArtefactKind::PointsBin => "points.bin",
@@ -45,7 +45,7 @@ impl ArtefactKind {
 
     /// The artefact's bytes, from the best depth of the run (cloud settings
     /// from the run's output options).
-    pub fn render(self, outcome: &Outcome) -> Result<Vec<u8>> {
+    pub(crate) fn render(self, outcome: &Outcome) -> Result<Vec<u8>> {
         Ok(match self {
             ArtefactKind::DepthPng => outcome.best_depth().to_png16()?,
             ArtefactKind::PointsBin => to_kitti_bin(&encode::outcome_cloud(outcome)?),

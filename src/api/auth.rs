@@ -25,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::service::metrics::Metrics;
 
 /// Shortest token accepted: a guessable secret is no secret.
-pub const MIN_TOKEN_LEN: usize = 16;
+pub(crate) const MIN_TOKEN_LEN: usize = 16;
 
 /// The accepted tokens and which paths need none.
 #[derive(Debug)]
@@ -89,7 +89,7 @@ fn parse_tokens(source: &str, text: &str) -> Result<Vec<Vec<u8>>> {
 /// The tokens of a token file: one a line, blank lines and `#` comments
 /// skipped, each at least MIN_TOKEN_LEN bytes of printable ASCII (the file
 /// names itself in the error otherwise).
-pub fn read_tokens(path: &Path) -> Result<Vec<Vec<u8>>> {
+pub(crate) fn read_tokens(path: &Path) -> Result<Vec<Vec<u8>>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     parse_tokens(&path.display().to_string(), &text)
 }
@@ -211,7 +211,7 @@ impl Auth {
 /// What the layers need: the tokens, where refusals are counted, and the
 /// bounds within which a refused body is read and dropped.
 #[derive(Clone)]
-pub struct Gate {
+pub(crate) struct Gate {
     pub auth: Arc<Auth>,
     pub metrics: Arc<Metrics>,
     pub max_body_bytes: usize,
@@ -220,7 +220,7 @@ pub struct Gate {
 
 impl Gate {
     /// The gate in front of `state`'s listeners, when authentication is on.
-    pub fn of(state: &super::State) -> Option<Gate> {
+    pub(crate) fn of(state: &super::State) -> Option<Gate> {
         state.auth.clone().map(|auth| Gate {
             auth,
             metrics: state.metrics.clone(),
@@ -242,7 +242,7 @@ impl Gate {
 }
 
 /// REST: 401 with the JSON error envelope and `WWW-Authenticate`.
-pub async fn rest_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+pub(crate) async fn rest_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
     match gate.admit(&req) {
         Ok(()) => next.run(req).await,
         Err(r) => {
@@ -266,7 +266,7 @@ pub async fn rest_layer(State(gate): State<Gate>, req: Request, next: Next) -> R
 }
 
 /// gRPC: a trailers-only UNAUTHENTICATED status.
-pub async fn grpc_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
+pub(crate) async fn grpc_layer(State(gate): State<Gate>, req: Request, next: Next) -> Response {
     match gate.admit(&req) {
         Ok(()) => next.run(req).await,
         Err(r) => tonic::Status::unauthenticated(r.message())

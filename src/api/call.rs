@@ -26,7 +26,7 @@ use crate::service::{Job, Outcome};
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 
 /// The id of a request: `header` when given, else `body`, else a new one.
-pub fn request_id(header: &str, body: &str) -> String {
+pub(crate) fn request_id(header: &str, body: &str) -> String {
     let given = if header.is_empty() { body } else { header };
     if !given.is_empty() {
         return given
@@ -54,7 +54,7 @@ pub fn request_id(header: &str, body: &str) -> String {
 /// Refuses a response of `bytes` over the message limit, naming the
 /// option, instead of letting the transport fail it (gRPC: counted and
 /// logged as OK) or sending it (REST).
-pub fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
+pub(crate) fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
     if bytes > limit {
         return Err(Error::invalid(
             "options",
@@ -71,26 +71,30 @@ pub fn check_response_size(bytes: usize, limit: usize) -> Result<()> {
 /// Refuses a response over the message limit (see
 /// [`check_response_size`]) or one the response budget has no room for,
 /// else charges it to the budget.
-pub fn charge_response(budget: &Arc<ResponseBudget>, bytes: usize, limit: usize) -> Result<Charge> {
+pub(crate) fn charge_response(
+    budget: &Arc<ResponseBudget>,
+    bytes: usize,
+    limit: usize,
+) -> Result<Charge> {
     check_response_size(bytes, limit)?;
     budget.charge(bytes)
 }
 
 /// A parsed request: the body's own id and the job.
-pub struct Parsed {
+pub(crate) struct Parsed {
     pub body_id: String,
     pub job: Job,
 }
 
 /// One call of `method` that arrived at `started`.
-pub struct Call {
+pub(crate) struct Call {
     pub method: &'static str,
     pub header_id: String,
     pub started: Instant,
 }
 
 impl Call {
-    pub fn new(method: &'static str, header_id: String) -> Self {
+    pub(crate) fn new(method: &'static str, header_id: String) -> Self {
         Call {
             method,
             header_id,
@@ -103,7 +107,7 @@ impl Call {
     /// `deadline`, encodes its payload with `encode` on the blocking pool,
     /// and builds the response with `respond`. Returns the request id with
     /// the result, so the front end can echo the id on errors too.
-    pub async fn run<P, T>(
+    pub(crate) async fn run<P, T>(
         self,
         state: &State,
         deadline: Result<Option<Instant>>,

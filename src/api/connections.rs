@@ -27,12 +27,12 @@ use crate::service::metrics::Metrics;
 /// How long a connection must have waited on its client before it may be
 /// closed to make room for a new one: a client that reads its response a
 /// moment late is not a stalled one.
-pub const BLOCKED_AFTER: Duration = Duration::from_millis(500);
+pub(crate) const BLOCKED_AFTER: Duration = Duration::from_millis(500);
 
 /// How long a new connection that has not yet sent a request is spared:
 /// time to send its first one (otherwise, at the limit, each new arrival
 /// would close the one before it).
-pub const FRESH_GRACE: Duration = Duration::from_millis(500);
+pub(crate) const FRESH_GRACE: Duration = Duration::from_millis(500);
 
 /// How often a listener at its limit with no connection to close looks
 /// again (a connection turns idle with a wake-up; one that waits on its
@@ -41,7 +41,7 @@ const ROOM_POLL: Duration = Duration::from_millis(100);
 
 /// Why a connection ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CloseReason {
+pub(crate) enum CloseReason {
     /// No request in flight for the idle timeout.
     Idle,
     /// Older than the maximum connection age (and its grace).
@@ -63,7 +63,7 @@ pub enum CloseReason {
 }
 
 impl CloseReason {
-    pub fn label(self) -> &'static str {
+    pub(crate) fn label(self) -> &'static str {
         match self {
             CloseReason::Idle => "idle",
             CloseReason::Age => "age",
@@ -94,7 +94,7 @@ impl Clock {
 }
 
 /// The connections of one listener.
-pub struct Registry {
+pub(crate) struct Registry {
     name: &'static str,
     max_connections: usize,
     /// Connections per peer address at most (0: no limit).
@@ -118,7 +118,7 @@ struct Table {
 }
 
 impl Registry {
-    pub fn new(
+    pub(crate) fn new(
         name: &'static str,
         max_connections: usize,
         max_per_peer: usize,
@@ -141,11 +141,11 @@ impl Registry {
         })
     }
 
-    pub fn name(&self) -> &'static str {
+    pub(crate) fn name(&self) -> &'static str {
         self.name
     }
 
-    pub fn metrics(&self) -> &Metrics {
+    pub(crate) fn metrics(&self) -> &Metrics {
         &self.metrics
     }
 
@@ -162,7 +162,7 @@ impl Registry {
     }
 
     /// Whether `peer` may open another connection.
-    pub fn peer_allowed(&self, peer: IpAddr) -> bool {
+    pub(crate) fn peer_allowed(&self, peer: IpAddr) -> bool {
         if self.max_per_peer == 0 {
             return true;
         }
@@ -177,7 +177,7 @@ impl Registry {
     /// Returns when a new connection fits under the limit: at once below
     /// it, else after closing a connection to make room (see the module
     /// comment), else when one closes or turns idle.
-    pub async fn room(&self) {
+    pub(crate) async fn room(&self) {
         loop {
             let changed = self.changed.notified();
             tokio::pin!(changed);
@@ -229,7 +229,7 @@ impl Registry {
     }
 
     /// Registers a new connection from `peer`.
-    pub fn admit(self: &Arc<Self>, peer: IpAddr) -> Arc<Conn> {
+    pub(crate) fn admit(self: &Arc<Self>, peer: IpAddr) -> Arc<Conn> {
         let mut t = self.table();
         t.next_id += 1;
         let conn = Arc::new(Conn {
@@ -260,7 +260,7 @@ impl Registry {
     }
 
     /// Forgets a connection that has ended, counting why.
-    pub fn remove(&self, conn: &Conn, reason: CloseReason) {
+    pub(crate) fn remove(&self, conn: &Conn, reason: CloseReason) {
         let mut t = self.table();
         if t.conns.remove(&conn.id).is_none() {
             return;
@@ -288,12 +288,12 @@ impl Registry {
     }
 
     /// Open connections now.
-    pub fn open(&self) -> usize {
+    pub(crate) fn open(&self) -> usize {
         self.open.load(Ordering::Acquire)
     }
 
     /// Returns when no connection is open.
-    pub async fn drained(&self) {
+    pub(crate) async fn drained(&self) {
         loop {
             let changed = self.changed.notified();
             tokio::pin!(changed);
@@ -336,7 +336,7 @@ impl Activity {
 }
 
 /// One open connection.
-pub struct Conn {
+pub(crate) struct Conn {
     id: u64,
     registry: Arc<Registry>,
     pub opened: Instant,
@@ -351,16 +351,16 @@ impl Conn {
         self.activity.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    pub fn id(&self) -> u64 {
+    pub(crate) fn id(&self) -> u64 {
         self.id
     }
 
-    pub fn registry(&self) -> &Registry {
+    pub(crate) fn registry(&self) -> &Registry {
         &self.registry
     }
 
     /// Asks the connection's task to close it (the first reason given wins).
-    pub fn close(&self, reason: CloseReason) {
+    pub(crate) fn close(&self, reason: CloseReason) {
         {
             let mut r = self.reason.lock().unwrap_or_else(|p| p.into_inner());
             if r.is_some() {
@@ -373,7 +373,7 @@ impl Conn {
     }
 
     /// Waits until [`Conn::close`] is called; returns the reason.
-    pub async fn close_requested(&self) -> CloseReason {
+    pub(crate) async fn close_requested(&self) -> CloseReason {
         self.close.notified().await;
         self.reason
             .lock()
@@ -383,19 +383,19 @@ impl Conn {
 
     /// Marks the connection as going away for a reason of its own task
     /// (idle, age, shutdown): no longer a candidate to make room.
-    pub fn going_away(&self) {
+    pub(crate) fn going_away(&self) {
         self.activity().closing = true;
     }
 
     /// Requests in flight now, and since when there were none.
-    pub fn in_flight(&self) -> (usize, Instant) {
+    pub(crate) fn in_flight(&self) -> (usize, Instant) {
         let a = self.activity();
         (a.in_flight, a.idle_since)
     }
 
     /// The requests in flight whose responses have made no progress
     /// since before `stalled_before`.
-    pub fn stalled(&self, stalled_before: Instant) -> Vec<Arc<RequestState>> {
+    pub(crate) fn stalled(&self, stalled_before: Instant) -> Vec<Arc<RequestState>> {
         let clock = self.registry.clock;
         self.activity()
             .requests
@@ -407,7 +407,7 @@ impl Conn {
 
     /// The earliest time a response of this connection made progress
     /// last, among those waiting on their client to read.
-    pub fn oldest_handed(&self) -> Option<Instant> {
+    pub(crate) fn oldest_handed(&self) -> Option<Instant> {
         let clock = self.registry.clock;
         self.activity()
             .requests
@@ -417,7 +417,7 @@ impl Conn {
     }
 
     /// A request begins: counted until the returned guard is dropped.
-    pub fn begin(self: &Arc<Self>) -> InFlight {
+    pub(crate) fn begin(self: &Arc<Self>) -> InFlight {
         let state = Arc::new(RequestState {
             conn: self.clone(),
             clock: self.registry.clock,
@@ -463,7 +463,7 @@ const RESPONSE_HANDED: u8 = 2;
 const RESPONSE_DONE: u8 = 3;
 
 /// What one request in flight is waiting for, as its body wrappers see it.
-pub struct RequestState {
+pub(crate) struct RequestState {
     conn: Arc<Conn>,
     clock: Clock,
     /// Since when the request body has waited for the client (0: not).
@@ -482,7 +482,7 @@ pub struct RequestState {
 impl RequestState {
     /// The request body's consumer found nothing to read (`true`) or got
     /// something (`false`).
-    pub fn body_waiting(&self, waiting: bool) {
+    pub(crate) fn body_waiting(&self, waiting: bool) {
         if waiting {
             let _ = self.body_waiting.compare_exchange(
                 0,
@@ -496,19 +496,19 @@ impl RequestState {
     }
 
     /// The response body was asked for a frame and has none yet.
-    pub fn response_waiting(&self) {
+    pub(crate) fn response_waiting(&self) {
         self.response.store(RESPONSE_WAITING, Ordering::Release);
     }
 
     /// The response body handed a frame to the connection.
-    pub fn response_handed(&self) {
+    pub(crate) fn response_handed(&self) {
         self.handed_at
             .store(self.clock.stamp(Instant::now()), Ordering::Release);
         self.response.store(RESPONSE_HANDED, Ordering::Release);
     }
 
     /// The response body is done.
-    pub fn response_done(&self) {
+    pub(crate) fn response_done(&self) {
         self.response.store(RESPONSE_DONE, Ordering::Release);
     }
 
@@ -537,13 +537,13 @@ impl RequestState {
     }
 
     /// Ties this request to its HTTP/2 stream (see [`super::stream_exec`]).
-    pub fn bind_stream(&self, cancel: StreamCancel) {
+    pub(crate) fn bind_stream(&self, cancel: StreamCancel) {
         let _ = self.stream.set(cancel);
     }
 
     /// Gives up on this request's response: resets its HTTP/2 stream, or
     /// closes its HTTP/1 connection. Returns whether a stream was reset.
-    pub fn abort(&self, reason: CloseReason) -> bool {
+    pub(crate) fn abort(&self, reason: CloseReason) -> bool {
         self.aborted.store(true, Ordering::Release);
         match self.stream.get() {
             Some(s) => {
@@ -559,10 +559,10 @@ impl RequestState {
 }
 
 /// A request in flight on a connection; dropping it ends the request.
-pub struct InFlight(Arc<RequestState>);
+pub(crate) struct InFlight(Arc<RequestState>);
 
 impl InFlight {
-    pub fn state(&self) -> &Arc<RequestState> {
+    pub(crate) fn state(&self) -> &Arc<RequestState> {
         &self.0
     }
 }

@@ -16,7 +16,7 @@ use futures_util::StreamExt;
 
 /// Drops `body` as it arrives, in a task of its own, up to `max_bytes` and
 /// `timeout`, whichever comes first.
-pub fn in_background(headers: &HeaderMap, body: Body, max_bytes: usize, timeout: Duration) {
+pub(crate) fn in_background(headers: &HeaderMap, body: Body, max_bytes: usize, timeout: Duration) {
     let expects_continue = headers
         .get(header::EXPECT)
         .is_some_and(|v| v.as_bytes().eq_ignore_ascii_case(b"100-continue"));

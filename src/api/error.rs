@@ -16,15 +16,15 @@ use crate::error::Error;
 
 /// Seconds a refused client should wait: about one model run on this
 /// hardware class; clients back off further themselves.
-pub const RETRY_AFTER_S: u32 = 1;
+pub(crate) const RETRY_AFTER_S: u32 = 1;
 
 /// gRPC metadata naming the field of an INVALID_ARGUMENT (the HTTP body's
 /// `field`).
-pub const FIELD_METADATA: &str = "plpp-error-field";
+pub(crate) const FIELD_METADATA: &str = "plpp-error-field";
 
 /// The error as the API shows it.
 #[derive(Clone, Debug, Serialize, PartialEq, utoipa::ToSchema)]
-pub struct ErrorBody {
+pub(crate) struct ErrorBody {
     /// INVALID_ARGUMENT, RESOURCE_EXHAUSTED, DEADLINE_EXCEEDED,
     /// REQUEST_TIMEOUT or INTERNAL.
     pub code: &'static str,
@@ -34,7 +34,7 @@ pub struct ErrorBody {
 }
 
 impl ErrorBody {
-    pub fn from_error(e: &Error) -> Self {
+    pub(crate) fn from_error(e: &Error) -> Self {
         let (code, field) = match e {
             Error::Invalid { field, .. } => ("INVALID_ARGUMENT", field.clone()),
             Error::Overloaded(_) | Error::Unavailable(_) => ("RESOURCE_EXHAUSTED", String::new()),
@@ -51,7 +51,7 @@ impl ErrorBody {
 }
 
 /// The gRPC status for an error (the message starts with the field).
-pub fn grpc_status(e: &Error) -> tonic::Status {
+pub(crate) fn grpc_status(e: &Error) -> tonic::Status {
     use tonic::Code;
     let msg = e.to_string();
     match e {
@@ -79,13 +79,13 @@ pub fn grpc_status(e: &Error) -> tonic::Status {
 }
 
 /// The status label used in metrics.
-pub fn status_label(e: &Error) -> &'static str {
+pub(crate) fn status_label(e: &Error) -> &'static str {
     ErrorBody::from_error(e).code
 }
 
 /// A library error as an HTTP response.
 #[derive(Debug)]
-pub struct ApiError(pub Error);
+pub(crate) struct ApiError(pub Error);
 
 impl From<Error> for ApiError {
     fn from(e: Error) -> Self {
@@ -100,7 +100,7 @@ struct Envelope {
 
 /// An HTTP error that is not a library error (no route, wrong method), in
 /// the same `{"error": {...}}` envelope.
-pub fn http_error(status: StatusCode, code: &'static str, message: String) -> Response {
+pub(crate) fn http_error(status: StatusCode, code: &'static str, message: String) -> Response {
     let body = Envelope {
         error: ErrorBody {
             code,

@@ -17,19 +17,19 @@ fn stamp(path: &Path) -> Stamp {
 
 /// The stamps of some files when they were last read.
 #[derive(Debug)]
-pub struct Seen(RwLock<Vec<Stamp>>);
+pub(crate) struct Seen(RwLock<Vec<Stamp>>);
 
 impl Seen {
     /// The files' stamps now: take them before reading the files, so that a
     /// change during the read is seen next time.
-    pub fn of(paths: &[&Path]) -> Seen {
+    pub(crate) fn of(paths: &[&Path]) -> Seen {
         Seen(RwLock::new(paths.iter().map(|p| stamp(p)).collect()))
     }
 
     /// Whether any of `paths` (the same files, in the same order) changed
     /// since last seen; a change is recorded as seen, so a file that then
     /// fails to load is tried again only when it changes again.
-    pub fn changed(&self, paths: &[&Path]) -> bool {
+    pub(crate) fn changed(&self, paths: &[&Path]) -> bool {
         let now: Vec<Stamp> = paths.iter().map(|p| stamp(p)).collect();
         if *self.0.read().unwrap_or_else(|p| p.into_inner()) == now {
             return false;
@@ -40,14 +40,14 @@ impl Seen {
 }
 
 /// What [`poll`] logs: after a reload, and after one that failed.
-pub struct Messages {
+pub(crate) struct Messages {
     pub reloaded: &'static str,
     pub kept: &'static str,
 }
 
 /// Calls `reload` on `target` every `every` while `target` lives (the task
 /// holds only a weak reference), logging a reload and a failed one.
-pub fn poll<T: Send + Sync + 'static>(
+pub(crate) fn poll<T: Send + Sync + 'static>(
     target: &std::sync::Arc<T>,
     every: std::time::Duration,
     reload: fn(&T) -> crate::error::Result<bool>,

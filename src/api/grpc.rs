@@ -58,7 +58,7 @@ fn metadata_id<T>(req: &Request<T>) -> String {
 }
 
 #[derive(Clone)]
-pub struct PlppService {
+pub(crate) struct PlppService {
     state: State,
 }
 
@@ -247,7 +247,7 @@ fn stream_error(request_id: String, e: &Error) -> pb::EstimateResponse {
 /// Serves gRPC on `listener` until `shutdown`: the plpp service, the
 /// standard health service (SERVING while the engine is ready) and
 /// reflection.
-pub fn serve(
+pub(crate) fn serve(
     state: State,
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,

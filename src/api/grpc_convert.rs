@@ -15,7 +15,7 @@ use crate::service::decode::{
 };
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
 use crate::service::outcome::Statistics;
-use crate::service::{Job, Options, Outcome, OutputOptions, StereoSource};
+use crate::service::{CheckedOptions, Job, Options, Outcome, OutputOptions, StereoSource};
 use crate::stats::{BinStats, RangeStats};
 
 fn missing(field: &str) -> Error {
@@ -85,7 +85,7 @@ fn lidar(l: Option<pb::Lidar>) -> Result<Option<LidarInput>> {
 /// The request's options. Every message is destructured field by field
 /// (no `..`), so a field added to the proto or to [`Options`] does not
 /// compile until it is mapped here.
-fn options(o: Option<pb::Options>) -> Result<Options> {
+fn options(o: Option<pb::Options>) -> Result<CheckedOptions> {
     let Some(pb::Options {
         gdc,
         gdc_json,
@@ -95,25 +95,14 @@ fn options(o: Option<pb::Options>) -> Result<Options> {
         outputs,
     }) = o
     else {
-        return Ok(Options::default());
+        return Ok(CheckedOptions::default());
     };
     let gdc_options = if gdc_json.trim().is_empty() {
         GdcOptions::default()
     } else {
-        let g: GdcOptions = serde_json::from_str(&gdc_json)
-            .map_err(|e| Error::invalid("options.gdc_json", e.to_string()))?;
-        // Checked here so that a bad setting is named as the gRPC caller
-        // wrote it (`options.gdc_json: k`), not by its REST JSON path.
-        g.validate().map_err(|e| match e {
-            Error::Invalid { field, reason } => Error::invalid(
-                "options.gdc_json",
-                format!("{}: {reason}", field.trim_start_matches("gdc.")),
-            ),
-            other => other,
-        })?;
-        g
+        serde_json::from_str(&gdc_json).map_err(|e| Error::invalid(GDC_JSON, e.to_string()))?
     };
-    Ok(Options {
+    Options {
         gdc: gdc.unwrap_or(true),
         gdc_options,
         simulate_beams: (simulate_beams != 0).then_some(simulate_beams),
@@ -123,8 +112,13 @@ fn options(o: Option<pb::Options>) -> Result<Options> {
             Some(p) => output_options(p)?,
             None => OutputOptions::default(),
         },
-    })
+    }
+    .check(GDC_JSON)
 }
+
+/// Where a gRPC caller writes the GDC settings (as JSON): errors name a
+/// setting `options.gdc_json.<name>`.
+const GDC_JSON: &str = "options.gdc_json";
 
 fn output_options(p: pb::OutputOptions) -> Result<OutputOptions> {
     let pb::OutputOptions {
@@ -204,7 +198,7 @@ fn sweeps(s: Vec<pb::Sweep>) -> Vec<SweepInput> {
 
 /// An `Estimate` request as an engine job. Destructured whole: a field
 /// added to the message does not compile until it is mapped here.
-pub fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
+pub(crate) fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
     let pb::EstimateRequest {
         request_id,
         left,
@@ -239,7 +233,7 @@ pub fn estimate_job(r: pb::EstimateRequest) -> Result<Parsed> {
 
 /// A `Correct` request as an engine job, destructured whole as
 /// [`estimate_job`].
-pub fn correct_job(r: pb::CorrectRequest) -> Result<Parsed> {
+pub(crate) fn correct_job(r: pb::CorrectRequest) -> Result<Parsed> {
     let pb::CorrectRequest {
         request_id,
         depth,
@@ -360,7 +354,7 @@ fn diag_json(o: &Outcome) -> String {
 }
 
 /// A run's outcome and payloads as an `Estimate` response.
-pub fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateResponse {
+pub(crate) fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateResponse {
     let (model_name, model_version) = o
         .model
         .as_ref()
@@ -384,7 +378,7 @@ pub fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::EstimateRespon
 
 /// A run's outcome and payloads as a `Correct` response: the `Estimate`
 /// response without the model's fields.
-pub fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse {
+pub(crate) fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse {
     let r = estimate_response(id, o, e);
     pb::CorrectResponse {
         timings: r.timings,
@@ -399,7 +393,7 @@ pub fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectResponse
 }
 
 /// The model description as protobuf.
-pub fn model_info(d: ModelDescription) -> pb::ModelInfo {
+pub(crate) fn model_info(d: ModelDescription) -> pb::ModelInfo {
     let (m, b) = (d.model, d.backend);
     pb::ModelInfo {
         name: m.name,
@@ -491,14 +485,14 @@ mod tests {
             },
         };
         assert_ne!(expected, Options::default());
-        assert_eq!(options(Some(o)).unwrap(), expected);
-        assert_eq!(options(None).unwrap(), Options::default());
+        assert_eq!(*options(Some(o)).unwrap(), expected);
+        assert_eq!(*options(None).unwrap(), Options::default());
         // unset optional fields take the engine's defaults
         let unset = pb::Options {
             outputs: Some(pb::OutputOptions::default()),
             ..Default::default()
         };
-        assert_eq!(options(Some(unset)).unwrap(), Options::default());
+        assert_eq!(*options(Some(unset)).unwrap(), Options::default());
     }
 
     #[test]
@@ -509,8 +503,8 @@ mod tests {
         };
         match options(Some(o)) {
             Err(Error::Invalid { field, reason }) => {
-                assert_eq!(field, "options.gdc_json");
-                assert!(reason.starts_with("k"), "{reason}");
+                assert_eq!(field, "options.gdc_json.k");
+                assert!(reason.contains("not in 1..=64"), "{reason}");
             }
             other => panic!("{other:?}"),
         }

@@ -5,29 +5,29 @@
 //! each ([`error::grpc_status`], [`error::ApiError`]).
 
 pub mod admission;
-pub mod artefact;
-pub mod auth;
-pub mod call;
+pub(crate) mod artefact;
+pub(crate) mod auth;
+pub(crate) mod call;
 pub mod client;
-pub mod connections;
-pub mod discard;
-pub mod error;
-pub mod file_stamp;
-pub mod grpc;
-pub mod grpc_convert;
+pub(crate) mod connections;
+pub(crate) mod discard;
+pub(crate) mod error;
+pub(crate) mod file_stamp;
+pub(crate) mod grpc;
+pub(crate) mod grpc_convert;
 pub mod listener;
-pub mod model_info;
-pub mod openapi;
+pub(crate) mod model_info;
+pub(crate) mod openapi;
 pub mod proto;
-pub mod request_budget;
-pub mod response_budget;
-pub mod rest;
-pub mod rest_body;
-pub mod rest_json;
-pub mod stream_exec;
+pub(crate) mod request_budget;
+pub(crate) mod response_budget;
+pub(crate) mod rest;
+pub(crate) mod rest_body;
+pub(crate) mod rest_json;
+pub(crate) mod stream_exec;
 mod stream_sweeps;
-pub mod tls;
-pub mod tracked;
+pub(crate) mod tls;
+pub(crate) mod tracked;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -9,7 +9,7 @@ use crate::stereo::{BackendInfo, ModelInfo};
 /// The model, its backend, and the serving settings. REST's JSON has the
 /// model's and the backend's fields at the top level.
 #[derive(Clone, Debug, Serialize)]
-pub struct ModelDescription {
+pub(crate) struct ModelDescription {
     #[serde(flatten)]
     pub model: ModelInfo,
     #[serde(flatten)]
@@ -24,7 +24,7 @@ pub struct ModelDescription {
 }
 
 impl ModelDescription {
-    pub fn of(state: &State) -> Self {
+    pub(crate) fn of(state: &State) -> Self {
         let e = state.engine.description();
         ModelDescription {
             model: e.model,

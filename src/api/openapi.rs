@@ -13,14 +13,14 @@ use crate::service::{Options, OutputOptions};
 /// `{"error": {...}}`.
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
-pub struct ErrorEnvelope {
+pub(crate) struct ErrorEnvelope {
     error: ErrorBody,
 }
 
 /// `/v1/estimate` as multipart/form-data: one part per field.
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
-pub struct EstimateForm {
+pub(crate) struct EstimateForm {
     /// Left (camera 2) image, PNG or JPEG.
     #[schema(value_type = String, format = Binary)]
     left: Vec<u8>,
@@ -55,7 +55,7 @@ pub struct EstimateForm {
 /// `/v1/correct` as multipart/form-data: one part per field.
 #[derive(utoipa::ToSchema)]
 #[allow(dead_code)]
-pub struct CorrectForm {
+pub(crate) struct CorrectForm {
     /// The depth map to correct: .npy (float32 m) or 16-bit PNG.
     #[schema(value_type = String, format = Binary)]
     depth: Vec<u8>,
@@ -120,7 +120,7 @@ pub struct CorrectForm {
 )]
 struct ApiDoc;
 
-pub fn document() -> utoipa::openapi::OpenApi {
+pub(crate) fn document() -> utoipa::openapi::OpenApi {
     let mut doc = ApiDoc::openapi();
     let components = doc.components.get_or_insert_with(Default::default);
     // Servers started with --auth-token-file want `authorization: Bearer`

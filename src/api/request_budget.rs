@@ -182,7 +182,7 @@ impl Drop for RawBytes {
 
 /// How the rest of a refused body is read and dropped.
 #[derive(Clone, Copy, Debug)]
-pub struct Drain {
+pub(crate) struct Drain {
     pub max_bytes: usize,
     pub timeout: Duration,
 }
@@ -190,7 +190,7 @@ pub struct Drain {
 /// A request body whose frames are charged to a [`Slot`] as they arrive.
 /// A frame that does not fit ends the body with `refuse()`'s error, and
 /// the rest of the body is drained in the background when `drain` says so.
-pub struct Counted<B> {
+pub(crate) struct Counted<B> {
     inner: Option<B>,
     slot: Arc<Slot>,
     refuse: fn(Error) -> BoxError,
@@ -200,7 +200,7 @@ pub struct Counted<B> {
 }
 
 impl<B> Counted<B> {
-    pub fn new(
+    pub(crate) fn new(
         inner: B,
         slot: Arc<Slot>,
         refuse: fn(Error) -> BoxError,
@@ -218,14 +218,14 @@ impl<B> Counted<B> {
     /// Ends the body with a `ReadTimeout` (`--body-timeout-s`) when it has
     /// not ended `timeout` from now: gRPC has no other bound on how long a
     /// message may take to arrive (REST bounds its whole parse instead).
-    pub fn within(mut self, timeout: Duration) -> Self {
+    pub(crate) fn within(mut self, timeout: Duration) -> Self {
         self.deadline = Some((Box::pin(tokio::time::sleep(timeout)), timeout));
         self
     }
 }
 
 /// The refusal as a plain error (REST maps it from the slot).
-pub fn plain_refusal(e: Error) -> BoxError {
+pub(crate) fn plain_refusal(e: Error) -> BoxError {
     Box::new(e)
 }
 

@@ -33,10 +33,10 @@ use crate::service::encode;
 use crate::service::engine::Admission;
 
 /// The header carrying a REST request's time budget in milliseconds.
-pub const TIMEOUT_HEADER: &str = "x-request-timeout-ms";
+pub(crate) const TIMEOUT_HEADER: &str = "x-request-timeout-ms";
 
 #[derive(Deserialize, Default)]
-pub struct OutputQuery {
+pub(crate) struct OutputQuery {
     output: Option<String>,
 }
 
@@ -310,7 +310,7 @@ async fn openapi() -> Response {
 }
 
 /// The REST routes; the body limit is the configured message size.
-pub fn router(state: State) -> Router {
+pub(crate) fn router(state: State) -> Router {
     let limit = state.settings.max_message_bytes;
     let gate = super::auth::Gate::of(&state);
     let router = Router::new()
@@ -337,7 +337,7 @@ pub fn router(state: State) -> Router {
 }
 
 /// Serves REST on `listener` until `shutdown`, then lets in-flight requests finish.
-pub async fn serve(
+pub(crate) async fn serve(
     state: State,
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,

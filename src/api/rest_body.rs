@@ -10,11 +10,11 @@ use serde::Deserialize;
 use super::call::Parsed;
 use crate::error::{Error, Result};
 use crate::service::decode::{CalibInput, DepthInput, ImageInput, LidarInput, SweepInput};
-use crate::service::{Job, Options, StereoSource};
+use crate::service::{Job, Options, StereoSource, GDC_OPTIONS_FIELD};
 
 /// Which endpoint a body is for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Endpoint {
+pub(crate) enum Endpoint {
     /// A stereo pair, run through the model.
     Estimate,
     /// The caller's depth map, corrected.
@@ -24,7 +24,7 @@ pub enum Endpoint {
 /// An image in a JSON body: base64 PNG/JPEG, or raw RGB8.
 #[derive(Deserialize, utoipa::ToSchema)]
 #[serde(untagged)]
-pub enum ImageJson {
+pub(crate) enum ImageJson {
     Encoded(String),
     Raw {
         width: usize,
@@ -36,7 +36,7 @@ pub enum ImageJson {
 /// Another sweep of the LiDAR in a JSON body.
 #[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct SweepJson {
+pub(crate) struct SweepJson {
     /// base64 KITTI .bin points in the sweep's own LiDAR frame.
     pub points: String,
     /// Row-major 4x4 rigid transform from the sweep's LiDAR frame into the
@@ -58,7 +58,7 @@ struct SweepPose {
 /// `POST /v1/estimate` as JSON.
 #[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct EstimateJson {
+pub(crate) struct EstimateJson {
     #[serde(default)]
     pub request_id: String,
     pub left: ImageJson,
@@ -83,7 +83,7 @@ pub struct EstimateJson {
 /// `POST /v1/correct` as JSON.
 #[derive(Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-pub struct CorrectJson {
+pub(crate) struct CorrectJson {
     #[serde(default)]
     pub request_id: String,
     /// base64 depth map: PNG16 or .npy.
@@ -192,7 +192,7 @@ impl Fields {
                 ground_truth: self.ground_truth,
                 disparity_std,
                 sweeps: self.sweeps,
-                options: self.options,
+                options: self.options.check(GDC_OPTIONS_FIELD)?,
                 deadline: None,
             },
         })
@@ -440,7 +440,7 @@ async fn json_fields(req: Request, endpoint: Endpoint) -> Result<Fields> {
 }
 
 /// Reads a request body for `endpoint` into a job.
-pub async fn parse(req: Request, endpoint: Endpoint) -> Result<Parsed> {
+pub(crate) async fn parse(req: Request, endpoint: Endpoint) -> Result<Parsed> {
     let fields = if is_multipart(&req) {
         let mp = Multipart::from_request(req, &())
             .await

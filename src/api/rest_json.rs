@@ -44,7 +44,7 @@ struct CloudJson<'a> {
 
 /// `POST /v1/estimate` and `/v1/correct` answers.
 #[derive(Serialize)]
-pub struct ResponseJson<'a> {
+pub(crate) struct ResponseJson<'a> {
     request_id: &'a str,
     #[serde(skip_serializing_if = "str::is_empty")]
     model_name: &'a str,
@@ -84,7 +84,7 @@ fn cloud_json(c: &EncodedCloud) -> CloudJson<'_> {
 }
 
 impl<'a> ResponseJson<'a> {
-    pub fn new(id: &'a str, o: &'a Outcome, e: &'a Encoded) -> Self {
+    pub(crate) fn new(id: &'a str, o: &'a Outcome, e: &'a Encoded) -> Self {
         let (name, version) = o
             .model
             .as_ref()

@@ -17,10 +17,10 @@ tokio::task_local! {
 
 /// Cancels one spawned stream task.
 #[derive(Clone, Default)]
-pub struct StreamCancel(Arc<Notify>);
+pub(crate) struct StreamCancel(Arc<Notify>);
 
 impl StreamCancel {
-    pub fn cancel(&self) {
+    pub(crate) fn cancel(&self) {
         // A stored permit: a cancel before the task waits is not lost.
         self.0.notify_one();
     }
@@ -31,14 +31,14 @@ impl StreamCancel {
 
     /// The cancel handle of the stream task running this code, if any
     /// (none on HTTP/1, whose requests run in the connection's task).
-    pub fn current() -> Option<StreamCancel> {
+    pub(crate) fn current() -> Option<StreamCancel> {
         STREAM.try_with(Clone::clone).ok()
     }
 }
 
 /// Spawns on tokio, each task cancellable through [`StreamCancel`].
 #[derive(Clone, Copy, Debug, Default)]
-pub struct StreamExec;
+pub(crate) struct StreamExec;
 
 impl<F> hyper::rt::Executor<F> for StreamExec
 where

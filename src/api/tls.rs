@@ -99,7 +99,7 @@ impl ResolvesServerCert for CertFiles {
 
 /// The server side of TLS, made from PEM files (read again by
 /// [`CertFiles::watch`]).
-pub fn acceptor(cert: &Path, key: &Path) -> Result<Tls> {
+pub(crate) fn acceptor(cert: &Path, key: &Path) -> Result<Tls> {
     // ring, not aws-lc-rs: it builds with cc alone (no cmake) in CI and in
     // the container build. Its provider lacks post-quantum key exchange,
     // which rustls now flags as deprecated; classical ECDHE stays.

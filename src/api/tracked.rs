@@ -30,17 +30,17 @@ use super::stream_exec::StreamCancel;
 
 /// The largest piece of a response body handed to the connection at once
 /// (HTTP/2's default frame size).
-pub const CHUNK: usize = 16 * 1024;
+pub(crate) const CHUNK: usize = 16 * 1024;
 
 /// `router`, serving the requests of one connection.
 #[derive(Clone)]
-pub struct Tracked {
+pub(crate) struct Tracked {
     router: Router,
     conn: Arc<Conn>,
 }
 
 impl Tracked {
-    pub fn new(router: Router, conn: Arc<Conn>) -> Self {
+    pub(crate) fn new(router: Router, conn: Arc<Conn>) -> Self {
         Tracked { router, conn }
     }
 }
@@ -88,7 +88,7 @@ impl tower_service::Service<Request<Incoming>> for Tracked {
 
 /// A request body that tells its request's state when it waits for the
 /// client.
-pub struct RequestBody {
+pub(crate) struct RequestBody {
     inner: Incoming,
     state: Arc<RequestState>,
 }
@@ -117,7 +117,7 @@ impl http_body::Body for RequestBody {
 
 /// A response body handed out in pieces, holding its request in flight and
 /// its budget share until it is done.
-pub struct ResponseBody {
+pub(crate) struct ResponseBody {
     inner: Body,
     /// The rest of a frame larger than [`CHUNK`].
     pending: Option<Bytes>,

@@ -10,14 +10,8 @@ use super::{GdcFlags, WindowFlag};
 
 #[derive(clap::Args, Debug)]
 pub(crate) struct Args {
-    /// Stereo (or any) depth map: .npy or KITTI 16-bit .png.
-    #[arg(long)]
-    pub depth: PathBuf,
-    /// LiDAR scan (.bin) giving the landmarks.
-    #[arg(long)]
-    pub lidar: PathBuf,
-    #[arg(long)]
-    pub calib: PathBuf,
+    #[command(flatten)]
+    pub files: super::FrameFiles,
     /// Simulate a sparse LiDAR from a full scan first: `4`, `2` or
     /// intervals (applied to every sweep).
     #[arg(long)]
@@ -45,14 +39,14 @@ pub(crate) struct Args {
 
 pub(super) fn run(a: Args) -> anyhow::Result<()> {
     let opts = a.window.apply(a.gdc.options()?);
-    let depth = DepthMap::read(&a.depth)?;
-    let calib = read_object_calib(&a.calib)?;
+    let depth = DepthMap::read(&a.files.depth)?;
+    let calib = read_object_calib(&a.files.calib)?;
     let beams = a
         .beams
         .as_deref()
         .map(str::parse::<BeamFilter>)
         .transpose()?;
-    let mut scan = read_scan(&a.lidar)?;
+    let mut scan = read_scan(&a.files.lidar)?;
     if let Some(b) = &beams {
         scan = b.apply(&scan);
     }

@@ -72,6 +72,21 @@ pub(crate) fn run(cli: Cli) -> anyhow::Result<std::process::ExitCode> {
     done.map(|()| std::process::ExitCode::SUCCESS)
 }
 
+/// One frame's files, shared by `correct` and `stats`.
+#[derive(clap::Args, Debug, Clone)]
+pub(crate) struct FrameFiles {
+    /// Depth map: .npy (float32 m) or KITTI 16-bit .png.
+    #[arg(long)]
+    pub depth: std::path::PathBuf,
+    /// LiDAR scan (.bin): the landmarks for `correct`, the reference for
+    /// `stats`.
+    #[arg(long)]
+    pub lidar: std::path::PathBuf,
+    /// KITTI object-format calibration (.txt).
+    #[arg(long)]
+    pub calib: std::path::PathBuf,
+}
+
 /// GDC flags shared by `correct` and `eval-gdc`.
 #[derive(clap::Args, Debug, Clone)]
 pub(crate) struct GdcFlags {

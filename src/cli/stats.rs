@@ -1,5 +1,3 @@
-use std::path::PathBuf;
-
 use plpp::depth::DepthMap;
 use plpp::kitti::{read_object_calib, read_scan};
 use plpp::lidar::{project_to_depth, ProjectionOptions};
@@ -7,23 +5,17 @@ use plpp::stats::{range_stats, DEFAULT_EDGES};
 
 #[derive(clap::Args, Debug)]
 pub(crate) struct Args {
-    /// Predicted depth map (.npy float32 or KITTI 16-bit .png).
-    #[arg(long)]
-    pub depth: PathBuf,
-    /// Reference LiDAR scan (.bin).
-    #[arg(long)]
-    pub lidar: PathBuf,
-    #[arg(long)]
-    pub calib: PathBuf,
+    #[command(flatten)]
+    pub files: super::FrameFiles,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
 }
 
 pub(super) fn run(a: Args) -> anyhow::Result<()> {
-    let depth = DepthMap::read(&a.depth)?;
-    let calib = read_object_calib(&a.calib)?;
-    let scan = read_scan(&a.lidar)?;
+    let depth = DepthMap::read(&a.files.depth)?;
+    let calib = read_object_calib(&a.files.calib)?;
+    let scan = read_scan(&a.files.lidar)?;
     let reference = project_to_depth(
         &scan,
         &calib,

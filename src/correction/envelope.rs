@@ -71,14 +71,14 @@ impl ElevationBound {
 
 /// The elevation (degrees, LiDAR frame) of the point at pixel `i` of a
 /// `width`-wide map at depth `z`.
-pub fn elevation(calib: &Calibration, width: usize, i: usize, z: f64) -> f64 {
+pub(crate) fn elevation(calib: &Calibration, width: usize, i: usize, z: f64) -> f64 {
     let (u, v) = ((i % width) as f64, (i / width) as f64);
     elevation_of(calib.rect_to_velo(calib.image_to_rect(u, v, z)))
 }
 
 /// The landmarks' elevation range `[lo, hi]` (degrees), `trim` of them
 /// left out at each end; `None` without landmarks.
-pub fn envelope(landmarks: &DepthMap, calib: &Calibration, trim: f64) -> Option<[f64; 2]> {
+pub(crate) fn envelope(landmarks: &DepthMap, calib: &Calibration, trim: f64) -> Option<[f64; 2]> {
     let mut e: Vec<f64> = landmarks
         .data
         .iter()
@@ -97,7 +97,7 @@ pub fn envelope(landmarks: &DepthMap, calib: &Calibration, trim: f64) -> Option<
 
 /// Fades `corrected`'s correction of `stereo` (in inverse depth) outside
 /// the envelope of `landmarks`; returns how many pixels were damped.
-pub fn bound(
+pub(crate) fn bound(
     stereo: &DepthMap,
     corrected: &mut DepthMap,
     landmarks: &DepthMap,

@@ -17,8 +17,8 @@
 //!
 //! Everything that changes how a frame is corrected enters here, once.
 
-pub mod envelope;
-pub mod evaluation;
+pub(crate) mod envelope;
+pub(crate) mod evaluation;
 mod frame;
 pub mod landmarks;
 mod maps;

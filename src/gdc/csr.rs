@@ -15,7 +15,7 @@ const ROWS_PER_TASK: usize = 2048;
 /// its coarse levels sums of them: small integers, exact in f32, so one
 /// copy serves the f64 products of CG and the f32 products of the V-cycle.
 #[derive(Clone, Debug)]
-pub struct Csr {
+pub(crate) struct Csr {
     pub offsets: Vec<u32>,
     pub cols: Vec<u32>,
     pub weights: Vec<f32>,
@@ -27,7 +27,7 @@ pub struct Csr {
 /// slot in the current row), so no row is buffered and sorted. Used by
 /// tests only.
 #[cfg(test)]
-pub struct RowSink<'a> {
+pub(crate) struct RowSink<'a> {
     row: u32,
     row_start: usize,
     pushed: usize,
@@ -41,7 +41,7 @@ pub struct RowSink<'a> {
 #[cfg(test)]
 impl RowSink<'_> {
     #[inline]
-    pub fn push(&mut self, (c, w): (u32, f32)) {
+    pub(crate) fn push(&mut self, (c, w): (u32, f32)) {
         self.pushed += 1;
         if c == self.row {
             self.on_diagonal.push(w);
@@ -50,24 +50,20 @@ impl RowSink<'_> {
         self.block.add(self.position, self.row_start, c, w);
     }
 
-    pub fn extend(&mut self, entries: impl IntoIterator<Item = (u32, f32)>) {
+    pub(crate) fn extend(&mut self, entries: impl IntoIterator<Item = (u32, f32)>) {
         entries.into_iter().for_each(|e| self.push(e));
     }
 
     /// Entries pushed to this row so far, duplicates included.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.pushed
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.pushed == 0
     }
 }
 
 /// The row ranges `(start, end)` a matrix of `n` rows is built in: a few
 /// blocks per thread, at least `min_rows` rows each (each block needs an
 /// `n`-long marker array, and fresh large allocations cost page faults).
-pub fn row_blocks(n: usize, min_rows: usize) -> Vec<(usize, usize)> {
+pub(crate) fn row_blocks(n: usize, min_rows: usize) -> Vec<(usize, usize)> {
     let block = n.div_ceil(4 * rayon::current_num_threads()).max(min_rows);
     (0..n)
         .step_by(block)
@@ -78,7 +74,7 @@ pub fn row_blocks(n: usize, min_rows: usize) -> Vec<(usize, usize)> {
 /// Consecutive rows of a matrix being built: row lengths, entries, and
 /// the diagonal.
 #[derive(Default)]
-pub struct RowBlock {
+pub(crate) struct RowBlock {
     pub lens: Vec<u32>,
     pub cols: Vec<u32>,
     pub weights: Vec<f32>,
@@ -86,7 +82,7 @@ pub struct RowBlock {
 }
 
 impl RowBlock {
-    pub fn with_capacity(rows: usize, entries: usize) -> RowBlock {
+    pub(crate) fn with_capacity(rows: usize, entries: usize) -> RowBlock {
         RowBlock {
             lens: Vec::with_capacity(rows),
             cols: Vec::with_capacity(entries),
@@ -101,7 +97,7 @@ impl RowBlock {
     /// `u32::MAX`-filled marker array, one per block, never reset: an index
     /// before `row_start` belongs to an earlier row).
     #[inline(always)]
-    pub fn add(&mut self, position: &mut [u32], row_start: usize, c: u32, w: f32) {
+    pub(crate) fn add(&mut self, position: &mut [u32], row_start: usize, c: u32, w: f32) {
         let pos = position[c as usize];
         if pos != u32::MAX && pos as usize >= row_start {
             self.weights[pos as usize] += w;
@@ -114,7 +110,7 @@ impl RowBlock {
 }
 
 impl Csr {
-    pub fn n(&self) -> usize {
+    pub(crate) fn n(&self) -> usize {
         self.diag.len()
     }
 
@@ -127,7 +123,7 @@ impl Csr {
     /// result does not depend on the thread count. Test-only: the library's
     /// builds write their rows out by hand.
     #[cfg(test)]
-    pub fn build(n: usize, fill: impl Fn(usize, &mut RowSink) -> f64 + Sync) -> Self {
+    pub(crate) fn build(n: usize, fill: impl Fn(usize, &mut RowSink) -> f64 + Sync) -> Self {
         let blocks: Vec<RowBlock> = row_blocks(n, 64)
             .into_par_iter()
             .map(|(start, end)| {
@@ -159,7 +155,7 @@ impl Csr {
 
     /// Joins blocks of consecutive rows into one matrix, copying each
     /// block's entries to its own range in parallel.
-    pub fn from_blocks(blocks: Vec<RowBlock>) -> Csr {
+    pub(crate) fn from_blocks(blocks: Vec<RowBlock>) -> Csr {
         let n = blocks.iter().map(|b| b.diag.len()).sum();
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0u32);
@@ -202,19 +198,19 @@ impl Csr {
     }
 
     #[inline]
-    pub fn row(&self, i: usize) -> (&[u32], &[f32]) {
+    pub(crate) fn row(&self, i: usize) -> (&[u32], &[f32]) {
         let (a, b) = (self.offsets[i] as usize, self.offsets[i + 1] as usize);
         (&self.cols[a..b], &self.weights[a..b])
     }
 
     /// `out = A x` in f64.
-    pub fn apply(&self, x: &[f64], out: &mut [f64]) {
+    pub(crate) fn apply(&self, x: &[f64], out: &mut [f64]) {
         self.apply_dot(x, out);
     }
 
     /// `out = A x` in f64, returning `x . out` summed per fixed chunk of
     /// rows as [`dot`](super::solve::dot) sums it (one pass instead of two).
-    pub fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
+    pub(crate) fn apply_dot(&self, x: &[f64], out: &mut [f64]) -> f64 {
         fill_chunks_sum(out, |start, o| {
             let mut s = 0.0;
             for (r, oi) in o.iter_mut().enumerate() {
@@ -255,7 +251,9 @@ impl Operator for Csr {
 }
 
 /// Values a weighted gather can be summed in.
-pub trait Real: Copy + std::ops::Add<Output = Self> + std::ops::Mul<Output = Self> {
+pub(crate) trait Real:
+    Copy + std::ops::Add<Output = Self> + std::ops::Mul<Output = Self>
+{
     const ZERO: Self;
     fn from_weight(w: f32) -> Self;
 }

@@ -10,7 +10,7 @@
 
 /// `A = L L^T` of a symmetric positive definite matrix.
 #[derive(Clone, Debug)]
-pub struct Cholesky {
+pub(crate) struct Cholesky {
     n: usize,
     /// `L` in row-major order (`n * n`, the upper triangle is zero).
     l: Vec<f64>,
@@ -37,7 +37,7 @@ impl Cholesky {
     /// Factors the `n x n` row-major matrix `a` (only its lower triangle
     /// is read); `None` when a pivot is not positive and finite, i.e. the
     /// matrix is not numerically positive definite.
-    pub fn factor(mut a: Vec<f64>, n: usize) -> Option<Cholesky> {
+    pub(crate) fn factor(mut a: Vec<f64>, n: usize) -> Option<Cholesky> {
         if a.len() != n * n {
             return None;
         }
@@ -62,7 +62,7 @@ impl Cholesky {
     }
 
     /// Overwrites `x` (the right-hand side) with `A^-1 x`.
-    pub fn solve_in_place(&self, x: &mut [f64]) {
+    pub(crate) fn solve_in_place(&self, x: &mut [f64]) {
         let n = self.n;
         debug_assert_eq!(x.len(), n);
         // L y = b, forward.

@@ -73,23 +73,23 @@
 //! order).
 
 mod buckets;
-pub mod confidence;
-pub mod csr;
-pub mod dense;
+pub(crate) mod confidence;
+pub(crate) mod csr;
+pub(crate) mod dense;
 pub mod graph;
 pub mod kdtree;
-pub mod multigrid;
-pub mod options;
-pub mod problem;
+pub(crate) mod multigrid;
+pub(crate) mod options;
+pub(crate) mod problem;
 pub mod select;
-pub mod sell;
-pub mod solve;
+pub(crate) mod sell;
+pub(crate) mod solve;
 mod stages;
-pub mod standby;
+pub(crate) mod standby;
 #[cfg(test)]
 mod test_rng;
-pub mod visibility;
-pub mod weights;
+pub(crate) mod visibility;
+pub(crate) mod weights;
 
 use serde::Serialize;
 

@@ -38,7 +38,7 @@ struct Level {
 }
 
 /// The multigrid hierarchy over a borrowed fine matrix.
-pub struct Multigrid<'a> {
+pub(crate) struct Multigrid<'a> {
     fine: &'a Csr,
     /// `coarse[l]` = the matrix of level `l + 1`.
     coarse: Vec<Csr>,
@@ -189,7 +189,7 @@ fn galerkin(a: &Csr, agg: &[u32], members: &Members, nc: usize) -> Csr {
 }
 
 impl<'a> Multigrid<'a> {
-    pub fn new(fine: &'a Csr) -> Self {
+    pub(crate) fn new(fine: &'a Csr) -> Self {
         let mut coarse: Vec<Csr> = Vec::new();
         let mut levels = Vec::new();
         loop {
@@ -264,8 +264,9 @@ impl<'a> Multigrid<'a> {
         }
     }
 
+    #[cfg(test)]
     /// Unknowns per level, finest first (for diagnostics and tests).
-    pub fn level_sizes(&self) -> Vec<usize> {
+    pub(crate) fn level_sizes(&self) -> Vec<usize> {
         std::iter::once(self.fine.n())
             .chain(self.coarse.iter().map(Csr::n))
             .collect()
@@ -279,8 +280,9 @@ impl<'a> Multigrid<'a> {
         }
     }
 
+    #[cfg(test)]
     /// `z = M^-1 r`, one V-cycle from zero.
-    pub fn precondition(&self, r: &[f64], z: &mut [f64]) {
+    pub(crate) fn precondition(&self, r: &[f64], z: &mut [f64]) {
         self.precondition_dot(r, z);
     }
 
@@ -292,7 +294,7 @@ impl<'a> Multigrid<'a> {
     /// The restriction is a gather over aggregate members; the coarse
     /// correction, the widening to f64 and `r . z` share one pass. Both
     /// run in parallel only from [`PARALLEL_MIN`] unknowns on.
-    pub fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
+    pub(crate) fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64 {
         let Some(level) = self.levels.first() else {
             self.solve_coarsest(r, z);
             return dot(r, z);

@@ -187,13 +187,13 @@ impl Default for GdcOptions {
 /// Bounds of the work settings (`validate`), so that no setting asks
 /// for unbounded work: tolerances below f64's reach of a residual norm
 /// only burn iterations, and every iteration is counted.
-pub const MIN_TOLERANCE: f64 = 1e-12;
-pub const MAX_ITERATIONS: usize = 100_000;
+pub(crate) const MIN_TOLERANCE: f64 = 1e-12;
+pub(crate) const MAX_ITERATIONS: usize = 100_000;
 /// Voxels smaller than a pixel's footprint at 1 m keep every point, as
 /// `voxel: null` does, at more cost.
-pub const MIN_VOXEL: f64 = 0.01;
+pub(crate) const MIN_VOXEL: f64 = 0.01;
 /// The largest depth or lateral extent of the region (m).
-pub const MAX_DEPTH: f64 = 1000.0;
+pub(crate) const MAX_DEPTH: f64 = 1000.0;
 
 impl GdcOptions {
     /// The paper's settings (the published code's defaults): its band,
@@ -229,9 +229,16 @@ impl GdcOptions {
         Ok(opts)
     }
 
-    /// Checks every field; errors name it.
+    /// Checks every field; errors name it as `gdc.<name>`.
     pub fn validate(&self) -> Result<()> {
-        let bad = |f: &str, r: String| Err(Error::invalid(format!("gdc.{f}"), r));
+        self.validate_at("gdc")
+    }
+
+    /// Checks every field; errors name it as `<at>.<name>`, `at` being
+    /// where the caller wrote these settings (`options.gdc_options` in a
+    /// REST body, `options.gdc_json` over gRPC).
+    pub fn validate_at(&self, at: &str) -> Result<()> {
+        let bad = |f: &str, r: String| Err(Error::invalid(format!("{at}.{f}"), r));
         if !(1..=64).contains(&self.k) {
             return bad("k", format!("{} not in 1..=64", self.k));
         }

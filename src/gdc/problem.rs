@@ -8,7 +8,7 @@ use super::csr::{row_blocks, Csr, RowBlock};
 use super::graph::{Incoming, KnnGraph};
 
 /// Free nodes and the map back to all nodes.
-pub struct FreeSet {
+pub(crate) struct FreeSet {
     /// Node index of each unknown.
     pub nodes: Vec<u32>,
     /// Unknown index of each node, `u32::MAX` when fixed.
@@ -16,7 +16,7 @@ pub struct FreeSet {
 }
 
 impl FreeSet {
-    pub fn new(is_free: &[bool]) -> Self {
+    pub(crate) fn new(is_free: &[bool]) -> Self {
         let mut index = vec![u32::MAX; is_free.len()];
         let mut nodes = Vec::new();
         for (i, &f) in is_free.iter().enumerate() {
@@ -29,7 +29,7 @@ impl FreeSet {
     }
 
     /// A full-length vector: `fixed` at fixed nodes, `x` at free ones.
-    pub fn scatter(&self, x: &[f64], fixed: &[f64], out: &mut [f64]) {
+    pub(crate) fn scatter(&self, x: &[f64], fixed: &[f64], out: &mut [f64]) {
         out.copy_from_slice(fixed);
         for (u, &node) in self.nodes.iter().enumerate() {
             out[node as usize] = x[u];
@@ -39,7 +39,7 @@ impl FreeSet {
 
 /// The paper's objective `||A z||^2`, `A = I - W`, restricted to the free
 /// nodes: normal matrix `A_U^T A_U` and right-hand side `-A_U^T A_F z_F`.
-pub struct PaperSystem<'a> {
+pub(crate) struct PaperSystem<'a> {
     pub graph: &'a KnnGraph,
     pub incoming: &'a Incoming,
     pub weights: &'a [f64],
@@ -88,7 +88,7 @@ impl PaperSystem<'_> {
     }
 
     /// `out = A_U^T A_U x`.
-    pub fn apply(&self, x: &[f64], out: &mut [f64]) {
+    pub(crate) fn apply(&self, x: &[f64], out: &mut [f64]) {
         let n = self.free.index.len();
         let mut v = vec![0.0; n];
         for (u, &node) in self.free.nodes.iter().enumerate() {
@@ -100,7 +100,7 @@ impl PaperSystem<'_> {
     }
 
     /// `-A_U^T A_F z_F` for fixed values `fixed` (free entries ignored).
-    pub fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
+    pub(crate) fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
         let n = self.free.index.len();
         let mut v = fixed.to_vec();
         for &node in &self.free.nodes {
@@ -120,7 +120,7 @@ impl PaperSystem<'_> {
 /// both directions (a mutual pair counts twice) plus the extra edges, and
 /// `D` its degree matrix. Stored once, deduplicated, as the compressed
 /// matrix the CG products and the multigrid's finest level share.
-pub struct DiffusionSystem {
+pub(crate) struct DiffusionSystem {
     pub matrix: Csr,
     /// Per free row: the edges to fixed nodes, as node indices (repeated
     /// for multiple edges).
@@ -132,7 +132,8 @@ impl DiffusionSystem {
     /// `extra` are undirected edges added to the k-NN graph's (see
     /// [`super::graph::image_edges`]); `lambda` is the decay weight, one
     /// for every node or (`decay`) one per node.
-    pub fn new(
+    #[cfg(test)]
+    pub(crate) fn new(
         graph: &KnnGraph,
         incoming: &Incoming,
         extra: &[(u32, u32)],
@@ -143,7 +144,7 @@ impl DiffusionSystem {
     }
 
     /// [`DiffusionSystem::new`] with node `m`'s decay weight `decay(m)`.
-    pub fn with_decay(
+    pub(crate) fn with_decay(
         graph: &KnnGraph,
         incoming: &Incoming,
         extra: &[(u32, u32)],
@@ -236,18 +237,19 @@ impl DiffusionSystem {
     /// `u`: `omega` to its diagonal, `omega * target` to its right-hand
     /// side `b`. The matrix stays symmetric and, for `omega >= 0`, positive
     /// definite whenever it was.
-    pub fn add_data_term(&mut self, b: &mut [f64], u: usize, omega: f64, target: f64) {
+    pub(crate) fn add_data_term(&mut self, b: &mut [f64], u: usize, omega: f64, target: f64) {
         self.matrix.diag[u] += omega;
         b[u] += omega * target;
     }
 
     /// `out = (L_UU + lambda D_UU) x`.
-    pub fn apply(&self, x: &[f64], out: &mut [f64]) {
+    #[cfg(test)]
+    pub(crate) fn apply(&self, x: &[f64], out: &mut [f64]) {
         self.matrix.apply(x, out);
     }
 
     /// `-L_UF c_F`: the pull of the fixed corrections on each free node.
-    pub fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
+    pub(crate) fn rhs(&self, fixed: &[f64]) -> Vec<f64> {
         (0..self.matrix.n())
             .map(|u| {
                 let (a, b) = (

@@ -192,7 +192,6 @@ pub fn select_nodes(
     calib: &Calibration,
     opts: &GdcOptions,
 ) -> Nodes {
-    let r = &opts.region;
     // theta = asin(y / |p|) is monotone in y / |p|, so the band test
     // compares sines instead of taking an arcsine per pixel.
     let band = opts
@@ -205,62 +204,84 @@ pub fn select_nodes(
     let row_starts: Vec<usize> = (0..depth.height).step_by(ROWS_PER_TASK).collect();
     let blocks: Vec<RowBlock> = row_starts
         .par_iter()
-        .map(|&v0| {
-            let mut block = RowBlock::default();
-            for v in v0..(v0 + ROWS_PER_TASK).min(depth.height) {
-                if !row_in_band(v) {
-                    let row = &lidar.data[v * width..(v + 1) * width];
-                    block.lidar_outside += row.iter().filter(|&&g| DepthMap::valid(g)).count();
-                    continue;
-                }
-                for u in 0..width {
-                    let i = v * width + u;
-                    let z = depth.data[i];
-                    let g = lidar.data[i];
-                    let has_lidar = DepthMap::valid(g);
-                    let zf = z as f64;
-                    let p = calib.image_to_rect(u as f64, v as f64, zf);
-                    let keep = DepthMap::valid(z)
-                        && zf > r.z[0]
-                        && zf < r.z[1]
-                        && p[0] >= r.x[0]
-                        && p[0] < r.x[1]
-                        && p[1] >= r.y[0]
-                        && p[1] < r.y[1]
-                        && band.is_none_or(|(lo, hi)| {
-                            let s = p[1] / (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-                            s >= lo && s < hi
-                        });
-                    if !keep {
-                        if has_lidar {
-                            block.lidar_outside += 1;
-                        }
-                        continue;
-                    }
-                    let landmark = if has_lidar {
-                        if passes_gate(zf, g as f64, opts) {
-                            Some(g as f64)
-                        } else {
-                            block.gated_out += 1;
-                            None
-                        }
-                    } else {
-                        None
-                    };
-                    block.kept.push(Kept {
-                        pixel: i as u32,
-                        xyz: p,
-                        landmark,
-                    });
-                }
-            }
-            if let Some(s) = opts.voxel {
-                group_block(&mut block, s);
-            }
-            block
-        })
+        .map(|&v0| select_rows(v0, depth, lidar, calib, opts, band, &row_in_band))
         .collect();
 
+    merge_blocks(blocks, opts)
+}
+
+/// The kept pixels of rows `v0..v0 + ROWS_PER_TASK`: the per-pixel test
+/// (back-projection, region, band, gate), then, with voxels, the grouping
+/// of the block's pixels by voxel.
+fn select_rows(
+    v0: usize,
+    depth: &DepthMap,
+    lidar: &DepthMap,
+    calib: &Calibration,
+    opts: &GdcOptions,
+    band: Option<(f64, f64)>,
+    row_in_band: &(dyn Fn(usize) -> bool + Sync),
+) -> RowBlock {
+    let r = &opts.region;
+    let width = depth.width;
+    let mut block = RowBlock::default();
+    for v in v0..(v0 + ROWS_PER_TASK).min(depth.height) {
+        if !row_in_band(v) {
+            let row = &lidar.data[v * width..(v + 1) * width];
+            block.lidar_outside += row.iter().filter(|&&g| DepthMap::valid(g)).count();
+            continue;
+        }
+        for u in 0..width {
+            let i = v * width + u;
+            let z = depth.data[i];
+            let g = lidar.data[i];
+            let has_lidar = DepthMap::valid(g);
+            let zf = z as f64;
+            let p = calib.image_to_rect(u as f64, v as f64, zf);
+            let keep = DepthMap::valid(z)
+                && zf > r.z[0]
+                && zf < r.z[1]
+                && p[0] >= r.x[0]
+                && p[0] < r.x[1]
+                && p[1] >= r.y[0]
+                && p[1] < r.y[1]
+                && band.is_none_or(|(lo, hi)| {
+                    let s = p[1] / (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+                    s >= lo && s < hi
+                });
+            if !keep {
+                if has_lidar {
+                    block.lidar_outside += 1;
+                }
+                continue;
+            }
+            let landmark = if has_lidar {
+                if passes_gate(zf, g as f64, opts) {
+                    Some(g as f64)
+                } else {
+                    block.gated_out += 1;
+                    None
+                }
+            } else {
+                None
+            };
+            block.kept.push(Kept {
+                pixel: i as u32,
+                xyz: p,
+                landmark,
+            });
+        }
+    }
+    if let Some(s) = opts.voxel {
+        group_block(&mut block, s);
+    }
+    block
+}
+
+/// Numbers the nodes over the blocks in scan order, each voxel by its
+/// first pixel, so that numbering and representatives do not depend on
+/// how the rows were split among threads.
+fn merge_blocks(blocks: Vec<RowBlock>, opts: &GdcOptions) -> Nodes {
     let kept_total: usize = blocks.iter().map(|b| b.kept.len()).sum();
     let mut nodes = Nodes {
         members: Vec::with_capacity(kept_total),

@@ -28,7 +28,7 @@ type Window = (Vec<u32>, Vec<u32>);
 
 /// A symmetric matrix `diag(d) - W` laid out for products.
 #[derive(Clone, Debug)]
-pub struct Sell {
+pub(crate) struct Sell {
     diag: Vec<f64>,
     /// Row of each lane of each slice, `u32::MAX` for padding lanes.
     rows: Vec<u32>,
@@ -43,7 +43,7 @@ pub struct Sell {
 }
 
 impl Sell {
-    pub fn from_csr(a: &Csr) -> Sell {
+    pub(crate) fn from_csr(a: &Csr) -> Sell {
         let n = a.n();
         let len = |i: u32| a.offsets[i as usize + 1] - a.offsets[i as usize];
         // Per window: its rows in slice order and the width of each slice.
@@ -117,7 +117,7 @@ impl Sell {
         }
     }
 
-    pub fn n(&self) -> usize {
+    pub(crate) fn n(&self) -> usize {
         self.diag.len()
     }
 

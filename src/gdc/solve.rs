@@ -20,10 +20,10 @@ type UpdateChunk<'a> = (
 /// ([`super::standby`]) that takes posted work at once, so passes are
 /// split from here on. The chunks and their summation order are the same
 /// either way.
-pub const PARALLEL_MIN: usize = 8_192;
+pub(crate) const PARALLEL_MIN: usize = 8_192;
 
 /// `sum a_i b_i`, summed per fixed chunk, chunks added in order.
-pub fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let partial: Vec<f64> = if a.len() >= 8 * CHUNK {
         a.par_chunks(CHUNK)
             .zip(b.par_chunks(CHUNK))
@@ -43,7 +43,7 @@ fn norm(a: &[f64]) -> f64 {
 }
 
 /// A symmetric positive (semi-)definite operator `out = A x`.
-pub trait Operator: Sync {
+pub(crate) trait Operator: Sync {
     fn apply(&self, x: &[f64], out: &mut [f64]);
 
     /// `out = A x`, returning `x . out` summed as [`dot`] sums it; an
@@ -61,7 +61,7 @@ impl<F: Fn(&[f64], &mut [f64]) + Sync> Operator for F {
 }
 
 /// A symmetric preconditioner `z = M^-1 r`, which may be inexact.
-pub trait Preconditioner: Sync {
+pub(crate) trait Preconditioner: Sync {
     /// `z = M^-1 r`, returning `r . z` summed as [`dot`] sums it.
     fn precondition_dot(&self, r: &[f64], z: &mut [f64]) -> f64;
 }
@@ -70,13 +70,13 @@ pub trait Preconditioner: Sync {
 /// there are several: `f(first index, chunk)` writes one chunk and returns
 /// a partial sum, and the partials are added in chunk order, so the total
 /// (like [`dot`]'s) does not depend on the thread count.
-pub fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
+pub(crate) fn fill_chunks_sum(out: &mut [f64], f: impl Fn(usize, &mut [f64]) -> f64 + Sync) -> f64 {
     fill_chunks_sum_seq_below(CHUNK + 1, out, f)
 }
 
 /// [`fill_chunks_sum`] on the calling thread when `out` is shorter than
 /// `min` (same chunks, same summation order, so the same result).
-pub fn fill_chunks_sum_seq_below(
+pub(crate) fn fill_chunks_sum_seq_below(
     min: usize,
     out: &mut [f64],
     f: impl Fn(usize, &mut [f64]) -> f64 + Sync,
@@ -97,7 +97,7 @@ pub fn fill_chunks_sum_seq_below(
 
 /// When CG stops.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CgSettings {
+pub(crate) struct CgSettings {
     /// Converged at `||r|| <= tolerance ||b||`.
     pub tolerance: f64,
     /// At most this many iterations.
@@ -124,7 +124,7 @@ pub enum StopReason {
 
 /// Outcome of a CG run.
 #[derive(Clone, Debug)]
-pub struct CgOutcome {
+pub(crate) struct CgOutcome {
     pub x: Vec<f64>,
     pub iterations: usize,
     /// `||b - A x|| / ||b||`, recomputed from scratch at the end.
@@ -133,7 +133,8 @@ pub struct CgOutcome {
 }
 
 impl CgOutcome {
-    pub fn converged(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn converged(&self) -> bool {
         self.stop == StopReason::Converged
     }
 }
@@ -150,7 +151,7 @@ impl CgOutcome {
 /// the updates of `x` and `r` with `r . r` and `r . z_old`; the
 /// preconditioner with `r . z`; the update of `p`): with vectors of a few
 /// 10^4 entries the passes, not the arithmetic, cost the time.
-pub fn conjugate_gradient(
+pub(crate) fn conjugate_gradient(
     op: &dyn Operator,
     b: &[f64],
     x0: Vec<f64>,
@@ -166,20 +167,7 @@ pub fn conjugate_gradient(
     let mut x = x0;
     let b_norm = norm(b);
     if n == 0 || b_norm == 0.0 {
-        // b = 0: x0 = 0 is exact for SPD A; report the true residual of x0.
-        let mut ax = vec![0.0; n];
-        op.apply(&x, &mut ax);
-        let r = norm(&ax);
-        return CgOutcome {
-            true_relative_residual: if b_norm == 0.0 { r } else { 0.0 },
-            stop: if r == 0.0 {
-                StopReason::Converged
-            } else {
-                StopReason::Breakdown
-            },
-            x,
-            iterations: 0,
-        };
+        return zero_rhs_outcome(op, x, b_norm);
     }
     let mut r = vec![0.0; n];
     op.apply(&x, &mut r);
@@ -211,38 +199,7 @@ pub fn conjugate_gradient(
             break;
         }
         let alpha = rz / pap;
-        // x += alpha p and r -= alpha Ap, with r . r and r . z_old.
-        let update = |((xs, rs), ((ps, aps), zs)): UpdateChunk| {
-            let (mut rr, mut rz) = (0.0, 0.0);
-            for ((xi, ri), ((pi, api), zi)) in xs
-                .iter_mut()
-                .zip(rs.iter_mut())
-                .zip(ps.iter().zip(aps).zip(zs))
-            {
-                *xi += alpha * pi;
-                *ri -= alpha * api;
-                rr += *ri * *ri;
-                rz += *ri * zi;
-            }
-            (rr, rz)
-        };
-        let sums: Vec<(f64, f64)> = if n >= PARALLEL_MIN {
-            x.par_chunks_mut(CHUNK)
-                .zip(r.par_chunks_mut(CHUNK))
-                .zip(
-                    p.par_chunks(CHUNK)
-                        .zip(ap.par_chunks(CHUNK))
-                        .zip(z.par_chunks(CHUNK)),
-                )
-                .map(update)
-                .collect()
-        } else {
-            x.chunks_mut(CHUNK)
-                .zip(r.chunks_mut(CHUNK))
-                .zip(p.chunks(CHUNK).zip(ap.chunks(CHUNK)).zip(z.chunks(CHUNK)))
-                .map(update)
-                .collect()
-        };
+        let sums = step_x_r(&mut x, &mut r, &p, &ap, &z, alpha);
         rr = sums.iter().map(|s| s.0).sum();
         let r_z_old: f64 = sums.iter().map(|s| s.1).sum();
         iterations += 1;
@@ -253,25 +210,9 @@ pub fn conjugate_gradient(
         let rz_new = precondition(&r, &mut z, rr);
         let beta = ((rz_new - r_z_old) / rz).max(0.0);
         rz = rz_new;
-        if n >= PARALLEL_MIN {
-            p.par_iter_mut()
-                .zip(&z)
-                .with_min_len(CHUNK)
-                .for_each(|(pi, zi)| *pi = zi + beta * *pi);
-        } else {
-            p.iter_mut()
-                .zip(&z)
-                .for_each(|(pi, zi)| *pi = zi + beta * *pi);
-        }
+        step_p(&mut p, &z, beta);
     }
-    op.apply(&x, &mut ap);
-    let true_res = ap
-        .iter()
-        .zip(b)
-        .map(|(a, b)| (b - a) * (b - a))
-        .sum::<f64>()
-        .sqrt()
-        / b_norm;
+    let true_res = true_relative_residual(op, &x, b, &mut ap, b_norm);
     CgOutcome {
         x,
         iterations,
@@ -282,4 +223,99 @@ pub fn conjugate_gradient(
             reason
         },
     }
+}
+
+/// The outcome for b = 0 (or an empty system): x0 = 0 is exact for an SPD
+/// A, so CG does no iteration and reports the true residual of x0.
+fn zero_rhs_outcome(op: &dyn Operator, x: Vec<f64>, b_norm: f64) -> CgOutcome {
+    let mut ax = vec![0.0; x.len()];
+    op.apply(&x, &mut ax);
+    let r = norm(&ax);
+    CgOutcome {
+        true_relative_residual: if b_norm == 0.0 { r } else { 0.0 },
+        stop: if r == 0.0 {
+            StopReason::Converged
+        } else {
+            StopReason::Breakdown
+        },
+        x,
+        iterations: 0,
+    }
+}
+
+/// x += alpha p and r -= alpha Ap in one pass, returning the chunks'
+/// partial sums of r . r and r . z_old (summed by the caller in chunk
+/// order, so the result is the same for any thread count).
+fn step_x_r(
+    x: &mut [f64],
+    r: &mut [f64],
+    p: &[f64],
+    ap: &[f64],
+    z: &[f64],
+    alpha: f64,
+) -> Vec<(f64, f64)> {
+    let update = |((xs, rs), ((ps, aps), zs)): UpdateChunk| {
+        let (mut rr, mut rz) = (0.0, 0.0);
+        for ((xi, ri), ((pi, api), zi)) in xs
+            .iter_mut()
+            .zip(rs.iter_mut())
+            .zip(ps.iter().zip(aps).zip(zs))
+        {
+            *xi += alpha * pi;
+            *ri -= alpha * api;
+            rr += *ri * *ri;
+            rz += *ri * zi;
+        }
+        (rr, rz)
+    };
+    if x.len() >= PARALLEL_MIN {
+        x.par_chunks_mut(CHUNK)
+            .zip(r.par_chunks_mut(CHUNK))
+            .zip(
+                p.par_chunks(CHUNK)
+                    .zip(ap.par_chunks(CHUNK))
+                    .zip(z.par_chunks(CHUNK)),
+            )
+            .map(update)
+            .collect()
+    } else {
+        x.chunks_mut(CHUNK)
+            .zip(r.chunks_mut(CHUNK))
+            .zip(p.chunks(CHUNK).zip(ap.chunks(CHUNK)).zip(z.chunks(CHUNK)))
+            .map(update)
+            .collect()
+    }
+}
+
+/// p = z + beta p.
+fn step_p(p: &mut [f64], z: &[f64], beta: f64) {
+    if p.len() >= PARALLEL_MIN {
+        p.par_iter_mut()
+            .zip(z)
+            .with_min_len(CHUNK)
+            .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+    } else {
+        p.iter_mut()
+            .zip(z)
+            .for_each(|(pi, zi)| *pi = zi + beta * *pi);
+    }
+}
+
+/// |b - A x| / |b|, recomputed from x (CG's recursive residual drifts);
+/// `scratch` holds A x.
+fn true_relative_residual(
+    op: &dyn Operator,
+    x: &[f64],
+    b: &[f64],
+    scratch: &mut [f64],
+    b_norm: f64,
+) -> f64 {
+    op.apply(x, scratch);
+    scratch
+        .iter()
+        .zip(b)
+        .map(|(a, b)| (b - a) * (b - a))
+        .sum::<f64>()
+        .sqrt()
+        / b_norm
 }

@@ -37,7 +37,7 @@ use std::time::{Duration, Instant};
 /// Runs `f` while another thread of the pool, if one is free, stands by
 /// to take the parallel halves `f` posts the moment they appear (see the
 /// module documentation for why this always returns once `f` does).
-pub fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+pub(crate) fn with_standby_helper<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if rayon::current_num_threads() < 2 {
         return f();
     }

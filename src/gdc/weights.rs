@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use super::graph::KnnGraph;
 
 /// Weights aligned with the graph's slots (0 in unused slots).
-pub fn reconstruction_weights(graph: &KnnGraph, depth: &[f64], eps: f64) -> Vec<f64> {
+pub(crate) fn reconstruction_weights(graph: &KnnGraph, depth: &[f64], eps: f64) -> Vec<f64> {
     let k = graph.k;
     let mut w = vec![0.0; graph.neighbours.len()];
     if k == 0 {

@@ -2,9 +2,9 @@
 //! projection into the image as a sparse depth map, and the 64-line angular
 //! sparsification of pseudo-LiDAR clouds.
 
-pub mod angular;
-pub mod beams;
-pub mod project;
+pub(crate) mod angular;
+pub(crate) mod beams;
+pub(crate) mod project;
 
 pub use angular::sparsify_64_lines;
 pub use beams::BeamFilter;

@@ -28,37 +28,66 @@ fn colours(part: &Canvas, x0: u32) -> usize {
     set.len()
 }
 
+/// A 25 m scene: the stereo reads 27 m before and 25.5 m after; a scan on
+/// every 4th row, landmarks on every 20th.
+struct Fixture {
+    left: RgbImage,
+    before: DepthMap,
+    after: DepthMap,
+    reference: DepthMap,
+    landmarks: DepthMap,
+    calib: crate::camera::Calibration,
+    stats_before: crate::stats::RangeStats,
+    stats_after: crate::stats::RangeStats,
+}
+
+impl Fixture {
+    fn new() -> Fixture {
+        let truth = map(|_, _| 25.0);
+        let before = map(|_, _| 27.0);
+        let after = map(|_, _| 25.5);
+        Fixture {
+            left: RgbImage {
+                width: W,
+                height: H,
+                data: vec![90; W * H * 3],
+            },
+            stats_before: range_stats(&before, &truth, None, &DEFAULT_EDGES).unwrap(),
+            stats_after: range_stats(&after, &truth, None, &DEFAULT_EDGES).unwrap(),
+            before,
+            after,
+            reference: map(|_, v| if v % 4 == 0 { 25.0 } else { 0.0 }),
+            landmarks: map(|_, v| if v % 20 == 0 { 25.0 } else { 0.0 }),
+            calib: object_calib(),
+        }
+    }
+
+    fn scene(&self) -> Scene<'_> {
+        Scene {
+            left: &self.left,
+            before: &self.before,
+            after: &self.after,
+            stats_before: &self.stats_before,
+            stats_after: &self.stats_after,
+            lidar: Some(Lidar {
+                calib: &self.calib,
+                reference: &self.reference,
+                landmarks: &self.landmarks,
+                name: "4 LiDAR beams",
+                sweep_landmarks: None,
+            }),
+        }
+    }
+}
+
+fn part<'a>(all: &'a [Part], name: &str) -> &'a Canvas {
+    &all.iter().find(|p| p.0 == name).unwrap().1
+}
+
 #[test]
-fn every_part_is_there_titled_keyed_and_drawn() {
-    let left = RgbImage {
-        width: W,
-        height: H,
-        data: vec![90; W * H * 3],
-    };
-    let truth = map(|_, _| 25.0);
-    let before = map(|_, _| 27.0);
-    let after = map(|_, _| 25.5);
-    // A scan: every 4th row; the landmarks: every 20th row.
-    let reference = map(|_, v| if v % 4 == 0 { 25.0 } else { 0.0 });
-    let landmarks = map(|_, v| if v % 20 == 0 { 25.0 } else { 0.0 });
-    let calib = object_calib();
-    let sb = range_stats(&before, &truth, None, &DEFAULT_EDGES).unwrap();
-    let sa = range_stats(&after, &truth, None, &DEFAULT_EDGES).unwrap();
-    let lidar = Lidar {
-        calib: &calib,
-        reference: &reference,
-        landmarks: &landmarks,
-        name: "4 LiDAR beams",
-        sweep_landmarks: None,
-    };
-    let scene = Scene {
-        left: &left,
-        before: &before,
-        after: &after,
-        stats_before: &sb,
-        stats_after: &sa,
-        lidar: Some(lidar),
-    };
+fn every_part_is_there_titled_and_drawn() {
+    let f = Fixture::new();
+    let scene = f.scene();
     let all = parts(&scene).unwrap();
     let names: Vec<&str> = all.iter().map(|p| p.0).collect();
     assert_eq!(
@@ -77,7 +106,6 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         ]
     );
     let width = (W + GAP + scale::KEY_WIDTH) as u32;
-    let part = |name: &str| &all.iter().find(|p| p.0 == name).unwrap().1;
     for (name, p) in &all {
         assert_eq!(p.width(), width, "{name}");
         // Not blank: a title or a body drawn on the paper.
@@ -88,17 +116,22 @@ fn every_part_is_there_titled_keyed_and_drawn() {
     let height: u32 =
         all.iter().map(|p| p.1.height()).sum::<u32>() + (GAP * (all.len() - 1)) as u32;
     assert_eq!((img.width(), img.height()), (width, height));
+}
 
+#[test]
+fn every_panel_shows_its_key_and_its_values() {
+    let f = Fixture::new();
+    let all = parts(&f.scene()).unwrap();
     let key_x = (W + GAP) as u32;
     // The depth keys: a rainbow beside each depth panel.
     for name in ["depth before", "depth after"] {
-        assert!(colours(part(name), key_x) > 50, "{name}");
+        assert!(colours(part(&all, name), key_x) > 50, "{name}");
     }
     // The error panels: +2 m before, +0.5 m after, at the scan's pixels
     // (not its landmark rows), and the signed key beside them.
     let e = |x: f32| scale::error_colour(x);
-    let eb = part("error before");
-    let ea = part("error after");
+    let eb = part(&all, "error before");
+    let ea = part(&all, "error after");
     assert!(count(eb, 0, e(2.0)) > W && count(ea, 0, e(0.5)) > W);
     assert_eq!(count(eb, 0, e(0.5)), 0);
     for p in [eb, ea] {
@@ -107,7 +140,7 @@ fn every_part_is_there_titled_keyed_and_drawn() {
     }
     // The bars: the 20-30 m bin's "before" bar the taller.
     let column = |rgb: [u8; 3]| {
-        let b = part("bars");
+        let b = part(&all, "bars");
         (0..b.width())
             .map(|x| {
                 (0..b.height())
@@ -120,7 +153,7 @@ fn every_part_is_there_titled_keyed_and_drawn() {
     assert!(column(bars::BEFORE) > column(bars::AFTER) && column(bars::AFTER) > 0);
     // The bird's-eye views: cloud points and landmarks both drawn.
     for name in ["bev before", "bev after"] {
-        let p = part(name);
+        let p = part(&all, name);
         assert!(count(p, 0, bev::LANDMARK) > 20, "{name}");
         let grey = p
             .pixels()
@@ -129,7 +162,7 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         assert!(grey > 100, "{name}: {grey}");
     }
     // The legend: both swatches, on a line each at this width.
-    let legend = part("bev legend");
+    let legend = part(&all, "bev legend");
     assert_eq!(legend.height() as usize, 2 * canvas::STRIP);
     let swatch = 16 * font::height(canvas::LABEL);
     assert_eq!(count(legend, 0, bev::LANDMARK), swatch);
@@ -137,28 +170,34 @@ fn every_part_is_there_titled_keyed_and_drawn() {
         legend.get_pixel(6, canvas::STRIP as u32 + 10).0,
         bev::LANDMARK
     );
+}
 
-    // With other sweeps: their landmarks in their own colour, under a
-    // third legend entry; none of it without them.
-    assert_eq!(count(part("bev after"), 0, bev::SWEEP_LANDMARK), 0);
+#[test]
+fn other_sweeps_landmarks_have_their_own_colour_and_legend_entry() {
+    let f = Fixture::new();
+    let all = parts(&f.scene()).unwrap();
+    assert_eq!(count(part(&all, "bev after"), 0, bev::SWEEP_LANDMARK), 0);
     let swept = map(|_, v| if v % 20 == 10 { 35.0 } else { 0.0 });
-    let with_sweeps = Scene {
-        lidar: Some(Lidar {
-            sweep_landmarks: Some(&swept),
-            ..lidar
-        }),
-        ..scene
-    };
-    let all_sweeps = parts(&with_sweeps).unwrap();
-    let part_s = |name: &str| &all_sweeps.iter().find(|p| p.0 == name).unwrap().1;
-    assert!(count(part_s("bev after"), 0, bev::SWEEP_LANDMARK) > 20);
-    assert!(count(part_s("bev after"), 0, bev::LANDMARK) > 20);
-    assert_eq!(count(part_s("bev legend"), 0, bev::SWEEP_LANDMARK), swatch);
+    let mut scene = f.scene();
+    if let Some(lidar) = scene.lidar.as_mut() {
+        lidar.sweep_landmarks = Some(&swept);
+    }
+    let all = parts(&scene).unwrap();
+    let swatch = 16 * font::height(canvas::LABEL);
+    assert!(count(part(&all, "bev after"), 0, bev::SWEEP_LANDMARK) > 20);
+    assert!(count(part(&all, "bev after"), 0, bev::LANDMARK) > 20);
+    assert_eq!(
+        count(part(&all, "bev legend"), 0, bev::SWEEP_LANDMARK),
+        swatch
+    );
+}
 
-    // Without the LiDAR: no error panels, no bird's-eye view.
+#[test]
+fn without_lidar_no_error_panels_and_a_wrong_size_is_named() {
+    let f = Fixture::new();
     let bare = Scene {
         lidar: None,
-        ..scene
+        ..f.scene()
     };
     let names: Vec<&str> = parts(&bare).unwrap().iter().map(|p| p.0).collect();
     assert_eq!(

@@ -25,7 +25,7 @@ pub struct Variant {
 
 /// A filter's figures over the frames.
 #[derive(Clone, Debug, Serialize)]
-pub struct Measured {
+pub struct FilterFigures {
     pub variant: Variant,
     /// Cloud points (pixels with a depth up to `max_depth`) before.
     pub points: usize,
@@ -35,7 +35,7 @@ pub struct Measured {
     pub kept: RangeStats,
 }
 
-impl Measured {
+impl FilterFigures {
     pub fn removed_fraction(&self) -> f64 {
         self.removed as f64 / self.points.max(1) as f64
     }
@@ -48,7 +48,7 @@ pub fn measure(
     variants: &[Variant],
     model_range: (f32, f32),
     max_depth: f32,
-) -> Result<Vec<Measured>> {
+) -> Result<Vec<FilterFigures>> {
     let mut out = Vec::new();
     for v in variants {
         let (mut points, mut removed) = (0, 0);
@@ -71,7 +71,7 @@ pub fn measure(
                 }
             }
         }
-        out.push(Measured {
+        out.push(FilterFigures {
             variant: v.clone(),
             points,
             removed,
@@ -84,7 +84,7 @@ pub fn measure(
 /// Two tables: the median absolute error of the kept points per range
 /// bin, and the share of each bin's evaluated pixels that the filter
 /// removed (against the first variant, the unfiltered cloud).
-pub struct Tables<'a>(pub &'a [Measured]);
+pub struct Tables<'a>(pub &'a [FilterFigures]);
 
 impl fmt::Display for Tables<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

@@ -11,7 +11,7 @@ pub mod cloud_filter;
 pub mod cv;
 pub mod frames_csv;
 pub mod sequences;
-pub mod split;
+pub(crate) mod split;
 
 use std::fmt;
 use std::path::Path;

@@ -17,20 +17,20 @@ use crate::lidar::{project_with_index, BeamFilter, ProjectionOptions, Scan};
 use crate::stats::{median_in_place, RangeStats, StatsAccumulator};
 
 /// Where an evaluated pixel's reference point lies in elevation.
-pub const INSIDE: u8 = 0;
-pub const ABOVE: u8 = 1;
-pub const BELOW: u8 = 2;
+pub(crate) const INSIDE: u8 = 0;
+pub(crate) const ABOVE: u8 = 1;
+pub(crate) const BELOW: u8 = 2;
 /// Set on a pixel whose reference point is on a moving object.
-pub const MOVING: u8 = 4;
+pub(crate) const MOVING: u8 = 4;
 
 /// SemanticKITTI's moving-object classes (moving car ... moving other
 /// vehicle).
-pub fn is_moving(label: u32) -> bool {
+pub(crate) fn is_moving(label: u32) -> bool {
     (252..=259).contains(&(label & 0xFFFF))
 }
 
 /// Reads a `.label` file: one little-endian uint32 per point.
-pub fn read_labels(path: &Path) -> Result<Vec<u32>> {
+pub(crate) fn read_labels(path: &Path) -> Result<Vec<u32>> {
     let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     if b.len() % 4 != 0 {
         return Err(Error::invalid(
@@ -46,7 +46,7 @@ pub fn read_labels(path: &Path) -> Result<Vec<u32>> {
 /// Per pixel of a `w x h` image, whether its reference point (the scan's
 /// projection) is on a moving object, from the scan's `.label` file at
 /// `path`; `None` when there is no such file.
-pub fn moving_pixels(
+pub(crate) fn moving_pixels(
     path: &Path,
     scan: &Scan,
     calib: &Calibration,
@@ -73,14 +73,18 @@ pub fn moving_pixels(
 
 /// Per pixel of a `width x height` image, the index of the scan point that
 /// the protocol's projection puts there (`u32::MAX` for none).
-pub fn projected_index(scan: &Scan, calib: &Calibration, (w, h): (usize, usize)) -> Vec<u32> {
+pub(crate) fn projected_index(
+    scan: &Scan,
+    calib: &Calibration,
+    (w, h): (usize, usize),
+) -> Vec<u32> {
     project_with_index(scan, calib, w, h, ProjectionOptions::default()).1
 }
 
 /// The group of each evaluated pixel (`mask` order): [`INSIDE`],
 /// [`ABOVE`] or [`BELOW`] the band of `beams` by the elevation of the
 /// reference point, with [`MOVING`] set from `moving` (per pixel).
-pub fn groups(
+pub(crate) fn groups(
     mask: &[bool],
     reference: &DepthMap,
     calib: &Calibration,
@@ -126,7 +130,7 @@ pub struct GroupStats {
 }
 
 /// Pooled accumulators of the groups.
-pub struct SplitAccumulator {
+pub(crate) struct SplitAccumulator {
     band: [[StatsAccumulator; 2]; 3],
     moving: [StatsAccumulator; 2],
     /// The moving-object pixels themselves, for [`MovingPooled`].
@@ -136,7 +140,7 @@ pub struct SplitAccumulator {
 
 /// Moving-object bins with fewer pixels than this are left out of
 /// [`MovingPooled`]: their medians are noise.
-pub const MOVING_MIN_BIN_PIXELS: usize = 500;
+pub(crate) const MOVING_MIN_BIN_PIXELS: usize = 500;
 
 /// The moving-object pixels of the range bins that have at least
 /// [`MOVING_MIN_BIN_PIXELS`] of them, pooled into one median.
@@ -191,7 +195,7 @@ impl Default for SplitAccumulator {
 impl SplitAccumulator {
     /// Adds a frame's samples (`[stereo, corrected, reference]`) with
     /// their groups; `labelled` when the frame had labels.
-    pub fn add(&mut self, rows: &[[f32; 3]], groups: &[u8], labelled: bool) {
+    pub(crate) fn add(&mut self, rows: &[[f32; 3]], groups: &[u8], labelled: bool) {
         self.has_labels |= labelled;
         for (r, &g) in rows.iter().zip(groups) {
             let band = &mut self.band[usize::from(g & 3)];
@@ -205,7 +209,7 @@ impl SplitAccumulator {
         }
     }
 
-    pub fn finish(&self) -> SplitReport {
+    pub(crate) fn finish(&self) -> SplitReport {
         let g = |p: &[StatsAccumulator; 2]| GroupStats {
             before: p[0].finish(),
             after: p[1].finish(),

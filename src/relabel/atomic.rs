@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 
 /// The temporary name of `path`: `.NAME.tmp` in the same folder.
-pub fn temp_path(path: &Path) -> PathBuf {
+pub(crate) fn temp_path(path: &Path) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -26,7 +26,7 @@ pub fn temp_path(path: &Path) -> PathBuf {
 /// Writes `bytes` to `path` through its temporary name. The data is not
 /// synced to the device: a killed process loses nothing that was renamed
 /// (the page cache survives it); only a power cut could.
-pub fn write(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = temp_path(path);
     let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
     f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
@@ -35,7 +35,7 @@ pub fn write(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Removes the temporary file of `path` left by a killed run, if any.
-pub fn remove_stale(path: &Path) -> Result<()> {
+pub(crate) fn remove_stale(path: &Path) -> Result<()> {
     let tmp = temp_path(path);
     match std::fs::remove_file(&tmp) {
         Ok(()) => Ok(()),

@@ -13,7 +13,7 @@ use crate::depth::DepthMap;
 use crate::gdc::GdcOptions;
 
 /// A frame after the GDC stage.
-pub struct CorrectedFrame {
+pub(crate) struct CorrectedFrame {
     pub id: String,
     pub calib: Calibration,
     /// The model's depth.
@@ -32,7 +32,7 @@ pub struct CorrectedFrame {
 
 impl CorrectedFrame {
     /// The depth the outputs are made from: corrected when GDC ran.
-    pub fn best(&self) -> &DepthMap {
+    pub(crate) fn best(&self) -> &DepthMap {
         self.correction.best(&self.stereo)
     }
 }
@@ -40,7 +40,7 @@ impl CorrectedFrame {
 /// Corrects and evaluates one frame. A GDC error fails the frame: a
 /// relabelled dataset must not mix corrected and uncorrected frames
 /// silently.
-pub fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameFailure> {
+pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameFailure> {
     let t0 = Instant::now();
     let size = (e.stereo.width, e.stereo.height);
     let fail = |err| FrameFailure::new(&e.id, Stage::Gdc, err);

@@ -28,7 +28,10 @@ pub struct Estimated {
 /// Runs the model on one pair (a batch of one: the depth of a pair does
 /// not depend on what else is in its batch, and one pair keeps the memory
 /// of the pipeline to a frame per stage).
-pub fn estimate(model: &mut dyn StereoBackend, l: Loaded) -> Result<Estimated, FrameFailure> {
+pub(crate) fn estimate(
+    model: &mut dyn StereoBackend,
+    l: Loaded,
+) -> Result<Estimated, FrameFailure> {
     let t0 = Instant::now();
     let pair = StereoPair {
         left: &l.left,

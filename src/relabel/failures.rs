@@ -53,7 +53,7 @@ struct Line<'a> {
 }
 
 /// The open failures file.
-pub struct FailureLog {
+pub(crate) struct FailureLog {
     path: PathBuf,
     file: std::fs::File,
     count: usize,
@@ -61,7 +61,7 @@ pub struct FailureLog {
 
 impl FailureLog {
     /// Creates (truncates) `path`.
-    pub fn create(path: &Path) -> Result<FailureLog> {
+    pub(crate) fn create(path: &Path) -> Result<FailureLog> {
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
         Ok(FailureLog {
             path: path.to_path_buf(),
@@ -71,7 +71,7 @@ impl FailureLog {
     }
 
     /// Appends one failure and flushes it, so a killed job keeps it.
-    pub fn record(&mut self, f: &FrameFailure) -> Result<()> {
+    pub(crate) fn record(&mut self, f: &FrameFailure) -> Result<()> {
         let line = Line {
             id: &f.id,
             stage: f.stage,
@@ -88,7 +88,7 @@ impl FailureLog {
         Ok(())
     }
 
-    pub fn count(&self) -> usize {
+    pub(crate) fn count(&self) -> usize {
         self.count
     }
 }

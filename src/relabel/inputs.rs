@@ -57,7 +57,11 @@ pub struct Loaded {
 /// Reads frame `id`. A missing full scan is no error (test splits have
 /// none: the frame then has no statistics) unless beams are to be
 /// simulated from it.
-pub fn load(dataset: &Dataset, id: &str, lidar: &LidarSource) -> Result<Loaded, FrameFailure> {
+pub(crate) fn load(
+    dataset: &Dataset,
+    id: &str,
+    lidar: &LidarSource,
+) -> Result<Loaded, FrameFailure> {
     let t0 = Instant::now();
     let fail = |stage, e| FrameFailure::new(id, stage, e);
     let paths = dataset.frame(id);

@@ -77,7 +77,7 @@ struct Manifest<'a> {
 }
 
 /// The job's frames: the selection, then the shard.
-pub fn job_frames(s: &Settings) -> Result<Vec<String>> {
+pub(crate) fn job_frames(s: &Settings) -> Result<Vec<String>> {
     let ids = frames::select(&Dataset::new(&s.kitti), &s.selection)?;
     if ids.is_empty() {
         return Err(Error::invalid(

@@ -23,13 +23,17 @@ pub struct ModelUsed {
 }
 
 /// The file of a job (`relabel.json`, or `relabel.shard-I-of-N.json`).
-pub fn path(out: &Path, shard_suffix: &str) -> PathBuf {
+pub(crate) fn path(out: &Path, shard_suffix: &str) -> PathBuf {
     out.join(format!("relabel{shard_suffix}.json"))
 }
 
 /// Writes `settings` as the folder's manifest, or checks it against the
 /// one there. With `overwrite` the old one is replaced.
-pub fn check_or_write<T: Serialize>(file: &Path, settings: &T, overwrite: bool) -> Result<()> {
+pub(crate) fn check_or_write<T: Serialize>(
+    file: &Path,
+    settings: &T,
+    overwrite: bool,
+) -> Result<()> {
     let ours = serde_json::to_value(settings)
         .map_err(|e| Error::Internal(format!("manifest JSON: {e}")))?;
     if !overwrite {

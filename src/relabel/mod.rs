@@ -23,24 +23,24 @@
 //! rerun gives the same bytes as one uninterrupted run (timings excepted:
 //! they are kept apart in `timings/`).
 
-pub mod atomic;
-pub mod correct;
-pub mod estimate;
-pub mod failures;
+pub(crate) mod atomic;
+pub(crate) mod correct;
+pub(crate) mod estimate;
+pub(crate) mod failures;
 pub mod frames;
-pub mod inputs;
-pub mod job;
-pub mod manifest;
+pub(crate) mod inputs;
+pub(crate) mod job;
+pub(crate) mod manifest;
 pub mod outputs;
-pub mod pipeline;
-pub mod plot;
+pub(crate) mod pipeline;
+pub(crate) mod plot;
 pub mod progress;
 pub mod pseudo_lidar;
 pub mod remote;
-pub mod shard;
+pub(crate) mod shard;
 pub mod summary;
-pub mod timings;
-pub mod write;
+pub(crate) mod timings;
+pub(crate) mod write;
 
 pub use inputs::LidarSource;
 pub use job::{run, summarize, Report, Settings};

@@ -44,7 +44,7 @@ pub enum Pipelining {
 }
 
 /// What the stages need, besides the model.
-pub struct Stages<'a> {
+pub(crate) struct Stages<'a> {
     pub dataset: &'a Dataset,
     pub lidar: &'a LidarSource,
     pub gdc: &'a GdcOptions,
@@ -52,21 +52,21 @@ pub struct Stages<'a> {
 }
 
 /// A frame's end: written (with its timings), or failed.
-pub type FrameResult = Result<(String, FrameTimings), FrameFailure>;
+pub(crate) type FrameOutcome = Result<(String, FrameTimings), FrameFailure>;
 
 /// Frames in flight between two stages (beyond the one each stage holds).
 const CHANNEL_FRAMES: usize = 1;
 
 /// Runs every frame of `ids` through the stages; `done` sees each frame's
 /// end, in the order of `ids`, on the caller's thread.
-pub fn run(
+pub(crate) fn run(
     ids: &[String],
     stage: ModelStage<'_>,
     st: &Stages<'_>,
     mode: Pipelining,
-    mut done: impl FnMut(FrameResult),
+    mut done: impl FnMut(FrameOutcome),
 ) {
-    let write = |c: super::correct::CorrectedFrame| -> FrameResult {
+    let write = |c: super::correct::CorrectedFrame| -> FrameOutcome {
         let t = write_frame(&c, st.write)?;
         Ok((c.id, t))
     };

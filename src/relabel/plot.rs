@@ -16,7 +16,7 @@ fn plot_error<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) ->
 }
 
 /// The plot as SVG text.
-pub fn summary_svg(s: &Summary) -> Result<String> {
+pub(crate) fn summary_svg(s: &Summary) -> Result<String> {
     let mut svg = String::new();
     draw(s, &mut svg).map_err(plot_error)?;
     Ok(svg)

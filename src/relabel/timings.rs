@@ -14,6 +14,6 @@ pub struct FrameTimings {
 }
 
 /// Milliseconds since `t0`.
-pub fn ms_since(t0: std::time::Instant) -> f64 {
+pub(crate) fn ms_since(t0: std::time::Instant) -> f64 {
     t0.elapsed().as_secs_f64() * 1e3
 }

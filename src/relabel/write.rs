@@ -20,7 +20,7 @@ use crate::stats::RangeStats;
 
 /// What the writer needs to know of the job.
 #[derive(Clone, Debug)]
-pub struct WriteSettings {
+pub(crate) struct WriteSettings {
     pub out: PathBuf,
     pub outputs: OutputSet,
     pub cloud: CloudSettings,
@@ -135,7 +135,7 @@ fn write_all(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
 
 /// Encodes and writes the frame's outputs, then its timings; returns the
 /// frame's timings.
-pub fn write_frame(
+pub(crate) fn write_frame(
     c: &CorrectedFrame,
     s: &WriteSettings,
 ) -> std::result::Result<FrameTimings, FrameFailure> {
@@ -155,7 +155,7 @@ pub fn write_frame(
 
 /// Removes the temporary files a killed run may have left for frame `id`,
 /// of every kind of output (an earlier run may have asked for others).
-pub fn remove_stale(out: &Path, id: &str) -> Result<()> {
+pub(crate) fn remove_stale(out: &Path, id: &str) -> Result<()> {
     use clap::ValueEnum;
     for f in OutputSet::new(Output::value_variants()).files(out, id) {
         atomic::remove_stale(&f)?;

@@ -14,7 +14,7 @@ use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tracing::{info, warn};
 
-pub mod config;
+pub(crate) mod config;
 
 pub use config::Config;
 

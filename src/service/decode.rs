@@ -46,10 +46,15 @@ impl ImageInput {
 /// The default of the server's `--max-pixels`: a 4 MP camera (2048 x
 /// 2048), twice the 1920 x 1208 of today's automotive cameras and nine
 /// times KITTI's 1242 x 375.
-pub const DEFAULT_MAX_PIXELS: usize = 1 << 22;
+pub(crate) const DEFAULT_MAX_PIXELS: usize = 1 << 22;
 
 /// Refuses a `width x height` image of more than `max_pixels` pixels.
-pub fn check_pixels(field: &str, width: usize, height: usize, max_pixels: usize) -> Result<()> {
+pub(crate) fn check_pixels(
+    field: &str,
+    width: usize,
+    height: usize,
+    max_pixels: usize,
+) -> Result<()> {
     check_dims(field, width, height)?;
     if width * height > max_pixels {
         return Err(Error::invalid(
@@ -79,7 +84,7 @@ fn check_encoded(field: &str, bytes: &[u8], max_pixels: usize) -> Result<()> {
 
 /// Largest accepted image side: far above any camera, and small enough
 /// that `width * height * 4` cannot overflow.
-pub const MAX_SIDE: usize = 1 << 15;
+pub(crate) const MAX_SIDE: usize = 1 << 15;
 
 fn check_dims(field: &str, width: usize, height: usize) -> Result<()> {
     if width > MAX_SIDE || height > MAX_SIDE {
@@ -216,7 +221,7 @@ pub struct SweepInput {
 
 /// The sweeps as library values, beams simulated as for the request's own
 /// scan; every error names `sweeps[i]`.
-pub fn decode_sweeps(sweeps: &[SweepInput], options: &Options) -> Result<Vec<Sweep>> {
+pub(crate) fn decode_sweeps(sweeps: &[SweepInput], options: &Options) -> Result<Vec<Sweep>> {
     if sweeps.len() > MAX_SWEEPS {
         return Err(Error::invalid(
             "sweeps",
@@ -246,7 +251,7 @@ pub fn decode_sweeps(sweeps: &[SweepInput], options: &Options) -> Result<Vec<Swe
 }
 
 /// Decodes a scan field, refusing an empty one.
-pub fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
+pub(crate) fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
     if bytes.is_empty() {
         return Err(Error::invalid(field, "empty LiDAR scan"));
     }
@@ -255,7 +260,7 @@ pub fn decode_scan(field: &str, bytes: &[u8]) -> Result<Scan> {
 
 /// Sparse LiDAR as a depth map of the `w x h` image (after beam
 /// simulation, when asked).
-pub fn decode_lidar(
+pub(crate) fn decode_lidar(
     lidar: &LidarInput,
     calib: &Calibration,
     (w, h): (usize, usize),
@@ -282,15 +287,8 @@ pub fn decode_lidar(
                 ));
             }
             let map = d.decode("lidar", w * h)?;
-            if (map.width, map.height) != (w, h) {
-                return Err(Error::invalid(
-                    "lidar",
-                    format!(
-                        "sparse depth map is {}x{} but the image is {w}x{h}",
-                        map.width, map.height
-                    ),
-                ));
-            }
+            let sparse = ("sparse depth map", (map.width, map.height));
+            Error::check_size("lidar", sparse, ("the image", (w, h)))?;
             Ok(map)
         }
     }
@@ -298,22 +296,15 @@ pub fn decode_lidar(
 
 /// The stereo network's disparity spread (px) that comes with a given
 /// depth map: its size, every value finite and non-negative (0: unknown).
-pub fn decode_disparity_std(
+pub(crate) fn decode_disparity_std(
     input: &DepthInput,
     (w, h): (usize, usize),
     max_pixels: usize,
 ) -> Result<DepthMap> {
     let field = "disparity_std";
     let map = input.decode(field, max_pixels)?;
-    if (map.width, map.height) != (w, h) {
-        return Err(Error::invalid(
-            field,
-            format!(
-                "spread map is {}x{} but the depth map is {w}x{h}",
-                map.width, map.height
-            ),
-        ));
-    }
+    let spread = ("spread map", (map.width, map.height));
+    Error::check_size(field, spread, ("the depth map", (w, h)))?;
     if let Some(i) = map.data.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
         return Err(Error::invalid(
             field,
@@ -329,7 +320,7 @@ pub fn decode_disparity_std(
 }
 
 /// A full ground-truth scan as a depth map of the `w x h` image.
-pub fn decode_ground_truth(
+pub(crate) fn decode_ground_truth(
     bytes: &[u8],
     calib: &Calibration,
     (w, h): (usize, usize),

@@ -15,7 +15,7 @@ use crate::rgb::RgbImage;
 
 /// An encoded depth map.
 #[derive(Clone, Debug, PartialEq)]
-pub struct EncodedDepth {
+pub(crate) struct EncodedDepth {
     pub width: usize,
     pub height: usize,
     /// `Png16` or `Float32`.
@@ -25,7 +25,7 @@ pub struct EncodedDepth {
 
 /// An encoded point cloud: float32 x, y, z per point, optional RGB8.
 #[derive(Clone, Debug, PartialEq)]
-pub struct EncodedCloud {
+pub(crate) struct EncodedCloud {
     pub frame: Frame,
     pub count: usize,
     pub xyz: Vec<u8>,
@@ -34,7 +34,7 @@ pub struct EncodedCloud {
 
 /// The payloads a caller asked for.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Encoded {
+pub(crate) struct Encoded {
     pub depth: Option<EncodedDepth>,
     pub corrected_depth: Option<EncodedDepth>,
     pub points: Option<EncodedCloud>,
@@ -42,7 +42,7 @@ pub struct Encoded {
 
 impl Encoded {
     /// Bytes of payload (before any base64).
-    pub fn bytes(&self) -> usize {
+    pub(crate) fn bytes(&self) -> usize {
         let depth = |d: &Option<EncodedDepth>| d.as_ref().map_or(0, |d| d.data.len());
         depth(&self.depth)
             + depth(&self.corrected_depth)
@@ -54,7 +54,7 @@ impl Encoded {
 }
 
 /// Encodes `d` as asked (`Npy`, refused by validation, falls back to PNG).
-pub fn depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
+pub(crate) fn depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
     let (format, data) = match format {
         DepthFormat::Float32 => (
             DepthFormat::Float32,
@@ -71,7 +71,7 @@ pub fn depth(d: &DepthMap, format: DepthFormat) -> Result<EncodedDepth> {
 }
 
 /// The cloud as asked: filter, frame, 64-line sparsification, size cap.
-pub fn cloud(
+pub(crate) fn cloud(
     depth: &DepthMap,
     calib: &Calibration,
     o: &OutputOptions,
@@ -108,7 +108,7 @@ pub fn cloud(
 /// The cloud of a run's best depth, as its caller asked: the filter's
 /// model range is the model's that made the depth (none for a caller's own
 /// map), its spread map the run's.
-pub fn outcome_cloud(outcome: &Outcome) -> Result<PointCloud> {
+pub(crate) fn outcome_cloud(outcome: &Outcome) -> Result<PointCloud> {
     let ctx = Context {
         model_range: outcome.model.as_ref().map(|m| m.depth_range),
         disparity_std: outcome.disparity_std.as_deref(),
@@ -117,7 +117,7 @@ pub fn outcome_cloud(outcome: &Outcome) -> Result<PointCloud> {
 }
 
 /// The colour image for a cloud, when the caller asked for colour.
-pub fn colour(outcome: &Outcome) -> Option<&RgbImage> {
+pub(crate) fn colour(outcome: &Outcome) -> Option<&RgbImage> {
     outcome
         .left
         .as_deref()
@@ -152,7 +152,7 @@ fn encode_cloud(cloud: &PointCloud, colour: Option<&RgbImage>) -> EncodedCloud {
 /// Encodes what the caller asked for (`outcome.outputs`). The depth before
 /// correction comes back only when the model made it (a caller's own map is
 /// not sent back).
-pub fn outputs(outcome: &Outcome) -> Result<Encoded> {
+pub(crate) fn outputs(outcome: &Outcome) -> Result<Encoded> {
     let o = &outcome.outputs;
     let mut e = Encoded::default();
     if o.depth && outcome.model.is_some() {

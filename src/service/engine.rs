@@ -14,8 +14,9 @@ use tracing::debug;
 use super::batcher::{BatchSettings, Batcher, ModelPlace};
 use super::decode::{decode_disparity_std, decode_ground_truth, decode_lidar, decode_sweeps};
 use super::job::{Job, StereoSource};
-use super::measure::{correct_and_measure, MeasureInput};
+use super::measure::{correct_and_measure, FrameMeasurement, MeasureInput};
 use super::metrics::Metrics;
+use super::options::CheckedOptions;
 use super::outcome::{ModelRun, Outcome, Timings};
 use super::pool::{GdcPlace, GdcPool};
 use crate::camera::Calibration;
@@ -324,15 +325,8 @@ fn decode(job: &Job, max_pixels: usize) -> Result<Decoded> {
                 .map(|l| l.decode("left", max_pixels))
                 .transpose()?;
             if let Some(l) = &left {
-                if (l.width, l.height) != size {
-                    return Err(Error::invalid(
-                        "left",
-                        format!(
-                            "image is {}x{} but the depth map is {}x{}",
-                            l.width, l.height, size.0, size.1
-                        ),
-                    ));
-                }
+                let image = ("image", (l.width, l.height));
+                Error::check_size("left", image, ("the depth map", size))?;
             }
             (Source::Given(depth), left.map(Arc::new), size)
         }
@@ -382,7 +376,6 @@ impl Engine {
     /// [`Engine::run`] for a request admitted with [`Engine::admit`].
     pub async fn run_admitted(&self, job: Job, admitted: Admitted) -> Result<Outcome> {
         let t_start = Instant::now();
-        job.options.validate()?;
         let deadline = job.deadline;
         check_deadline(deadline, "decoding")?;
         let from_model = matches!(job.stereo, StereoSource::Model { .. });
@@ -390,16 +383,7 @@ impl Engine {
         // that the decoded inputs waiting for a stage are bounded by its
         // capacity (a given map needs only GDC).
         let Admitted { ticket, raw } = admitted;
-        let first = match (ticket, from_model) {
-            (Some(Ticket::Model(p)), true) => Ticket::Model(p),
-            (Some(Ticket::Correction(p)), false) => Ticket::Correction(p),
-            (_, true) => Ticket::Model(self.batcher.reserve()?),
-            (_, false) => Ticket::Correction(self.gdc.admit()?),
-        };
-        let (mut model_place, place) = match first {
-            Ticket::Model(p) => (Some(p), None),
-            Ticket::Correction(p) => (None, Some(p)),
-        };
+        let (model_place, place) = self.first_place(ticket, from_model)?;
         let max_pixels = self.settings.max_pixels;
         // The raw inputs (and their share of the request budget) are
         // released as soon as they are decoded; only the options go on.
@@ -409,16 +393,7 @@ impl Engine {
             Ok((decoded, Arc::new(job.options)))
         })
         .await?;
-        let Decoded {
-            calib,
-            source,
-            left,
-            landmarks,
-            ground_truth,
-            disparity_std,
-            sweeps,
-            mut warnings,
-        } = decoded;
+        let (calib, mut warnings) = (decoded.calib, decoded.warnings);
         let t_decode = t_start.elapsed();
         self.metrics.stage("decode", t_decode.as_secs_f64());
 
@@ -426,34 +401,16 @@ impl Engine {
             decode_ms: ms(t_decode),
             ..Timings::default()
         };
-        let (depth, disparity_std, model) = match source {
+        let (depth, disparity_std, model) = match decoded.source {
             Source::Pair(l, r) => {
-                check_deadline(deadline, "queueing")?;
-                let fb = calib.fb() as f32;
-                let Some(queue_place) = model_place.take() else {
-                    return Err(Error::Internal(
-                        "a model run without its queue place".into(),
-                    ));
-                };
-                let out = self.batcher.submit(queue_place, l, r, fb, deadline).await?;
-                self.metrics.stage("queue", out.queue.as_secs_f64());
-                debug!(
-                    batch = out.batch_size,
-                    model_ms = ms(out.model),
-                    "model done"
-                );
-                timings.queue_ms = ms(out.queue);
-                timings.model_ms = ms(out.model);
-                timings.batch_size = out.batch_size;
-                let info = self.batcher.info();
-                let run = ModelRun {
-                    name: info.name.clone(),
-                    version: info.version.clone(),
-                    depth_range: (info.depth_min, info.depth_max),
-                };
-                (out.depth, out.disparity_std, Some(run))
+                let place = model_place
+                    .ok_or_else(|| Error::Internal("a model run without its queue place".into()))?;
+                let (depth, std, run) = self
+                    .stereo_stage(place, l, r, &calib, deadline, &mut timings)
+                    .await?;
+                (depth, std, Some(run))
             }
-            Source::Given(given) => (given, disparity_std, None),
+            Source::Given(given) => (given, decoded.disparity_std, None),
         };
 
         check_deadline(deadline, "GDC")?;
@@ -464,27 +421,16 @@ impl Engine {
         let depth = Arc::new(depth);
         let run_gdc = options.gdc || model.is_none();
         let disparity_std = disparity_std.map(Arc::new);
-        let std = disparity_std.clone();
-        let (c, dm, opts) = (calib.clone(), depth.clone(), options.clone());
-        // GDC stops at its next check once the deadline passes or this
-        // future is dropped (the caller went away, or a wrapper's timeout).
-        let gone = Arc::new(AtomicBool::new(false));
-        let _flag_on_drop = SetOnDrop(gone.clone());
+        let frame = FrameInputs {
+            depth: depth.clone(),
+            calib: calib.clone(),
+            landmarks: decoded.landmarks,
+            disparity_std: disparity_std.clone(),
+            sweeps: decoded.sweeps,
+            ground_truth: decoded.ground_truth,
+        };
         let measured = self
-            .gdc
-            .run(move || {
-                let stop = || {
-                    gone.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d)
-                };
-                let input = MeasureInput {
-                    frame: FrameMaps::new(&dm, &c)
-                        .with_landmarks(landmarks.as_ref())
-                        .with_disparity_std(std.as_deref())
-                        .with_sweeps(&sweeps),
-                    ground_truth: ground_truth.as_ref(),
-                };
-                correct_and_measure(input, &opts, run_gdc, &stop)
-            })
+            .correction_stage(frame, options.clone(), run_gdc, deadline)
             .await?;
         self.metrics.stage("gdc", measured.gdc.as_secs_f64());
         if model.is_some() {
@@ -506,7 +452,7 @@ impl Engine {
             corrected: measured.corrected,
             disparity_std,
             calib,
-            left,
+            left: decoded.left,
             stats: measured.stats,
             diagnostics: measured.diagnostics,
             rig: measured.rig,
@@ -515,4 +461,99 @@ impl Engine {
             outputs: options.outputs.clone(),
         })
     }
+
+    /// The request's place in the stage it enters first: the one taken at
+    /// admission when it fits the request, else one taken now (refused at
+    /// once when the stage is full). Returns the model queue's place or the
+    /// GDC stage's.
+    fn first_place(
+        &self,
+        ticket: Option<Ticket>,
+        from_model: bool,
+    ) -> Result<(Option<ModelPlace>, Option<GdcPlace>)> {
+        let first = match (ticket, from_model) {
+            (Some(Ticket::Model(p)), true) => Ticket::Model(p),
+            (Some(Ticket::Correction(p)), false) => Ticket::Correction(p),
+            (_, true) => Ticket::Model(self.batcher.reserve()?),
+            (_, false) => Ticket::Correction(self.gdc.admit()?),
+        };
+        Ok(match first {
+            Ticket::Model(p) => (Some(p), None),
+            Ticket::Correction(p) => (None, Some(p)),
+        })
+    }
+
+    /// The stereo pair through the batching queue and the model: its depth,
+    /// its spread map (with a contract-2 model) and the model's name.
+    async fn stereo_stage(
+        &self,
+        place: ModelPlace,
+        left: Arc<RgbImage>,
+        right: Arc<RgbImage>,
+        calib: &Calibration,
+        deadline: Option<Instant>,
+        timings: &mut Timings,
+    ) -> Result<(DepthMap, Option<DepthMap>, ModelRun)> {
+        check_deadline(deadline, "queueing")?;
+        let fb = calib.fb() as f32;
+        let out = self
+            .batcher
+            .submit(place, left, right, fb, deadline)
+            .await?;
+        self.metrics.stage("queue", out.queue.as_secs_f64());
+        debug!(
+            batch = out.batch_size,
+            model_ms = ms(out.model),
+            "model done"
+        );
+        timings.queue_ms = ms(out.queue);
+        timings.model_ms = ms(out.model);
+        timings.batch_size = out.batch_size;
+        let info = self.batcher.info();
+        let run = ModelRun {
+            name: info.name.clone(),
+            version: info.version.clone(),
+            depth_range: (info.depth_min, info.depth_max),
+        };
+        Ok((out.depth, out.disparity_std, run))
+    }
+
+    /// GDC and the statistics on a pool worker. GDC stops at its next check
+    /// once the deadline passes or this future is dropped (the caller went
+    /// away, or a wrapper's timeout).
+    async fn correction_stage(
+        &self,
+        frame: FrameInputs,
+        options: Arc<CheckedOptions>,
+        run_gdc: bool,
+        deadline: Option<Instant>,
+    ) -> Result<FrameMeasurement> {
+        let gone = Arc::new(AtomicBool::new(false));
+        let _flag_on_drop = SetOnDrop(gone.clone());
+        self.gdc
+            .run(move || {
+                let stop = || {
+                    gone.load(Ordering::Acquire) || deadline.is_some_and(|d| Instant::now() >= d)
+                };
+                let input = MeasureInput {
+                    frame: FrameMaps::new(&frame.depth, &frame.calib)
+                        .with_landmarks(frame.landmarks.as_ref())
+                        .with_disparity_std(frame.disparity_std.as_deref())
+                        .with_sweeps(&frame.sweeps),
+                    ground_truth: frame.ground_truth.as_ref(),
+                };
+                correct_and_measure(input, &options, run_gdc, &stop)
+            })
+            .await
+    }
+}
+
+/// A decoded frame's maps, owned, for the move onto a GDC worker.
+struct FrameInputs {
+    depth: Arc<DepthMap>,
+    calib: Calibration,
+    landmarks: Option<DepthMap>,
+    disparity_std: Option<Arc<DepthMap>>,
+    sweeps: Vec<Sweep>,
+    ground_truth: Option<DepthMap>,
 }

@@ -16,7 +16,7 @@ fn mix(mut z: u64) -> u64 {
 }
 
 /// Splits `lidar` into (landmarks for GDC, held-out pixels).
-pub fn split(lidar: &DepthMap, fraction: f64, seed: u64) -> (DepthMap, DepthMap) {
+pub(crate) fn split(lidar: &DepthMap, fraction: f64, seed: u64) -> (DepthMap, DepthMap) {
     let mut keep = lidar.clone();
     let mut held = DepthMap::zeros(lidar.width, lidar.height);
     if fraction <= 0.0 {

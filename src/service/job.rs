@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use super::decode::{CalibInput, DepthInput, ImageInput, LidarInput, SweepInput};
-use super::options::Options;
+use super::options::CheckedOptions;
 
 /// Where the depth before correction comes from.
 #[derive(Clone, Debug)]
@@ -30,7 +30,8 @@ pub struct Job {
     pub disparity_std: Option<DepthInput>,
     /// Other sweeps of the LiDAR, with their transforms and lags.
     pub sweeps: Vec<SweepInput>,
-    pub options: Options,
+    /// Checked by the front end that parsed them.
+    pub options: CheckedOptions,
     /// No stage starts after this instant, and a model batch whose every
     /// request has passed it is not run.
     pub deadline: Option<Instant>,

@@ -16,7 +16,7 @@ use crate::stats::RangeStats;
 
 /// What [`correct_and_measure`] produces.
 #[derive(Debug)]
-pub struct Measured {
+pub(crate) struct FrameMeasurement {
     pub corrected: Option<DepthMap>,
     pub stats: Statistics,
     pub diagnostics: Option<Diagnostics>,
@@ -43,7 +43,7 @@ fn evaluate(
 /// `landmarks` the request's whole sparse LiDAR, before the hold-out
 /// split) and the full scan to evaluate against.
 #[derive(Clone, Copy, Debug)]
-pub struct MeasureInput<'a> {
+pub(crate) struct MeasureInput<'a> {
     pub frame: FrameMaps<'a>,
     pub ground_truth: Option<&'a DepthMap>,
 }
@@ -52,12 +52,12 @@ pub struct MeasureInput<'a> {
 /// depth before and after it. A GDC failure that is not the caller's fault
 /// leaves the depth uncorrected, with a warning; `stop()` ends GDC early
 /// (deadline passed, caller gone) with `DeadlineExceeded`.
-pub fn correct_and_measure(
+pub(crate) fn correct_and_measure(
     input: MeasureInput<'_>,
     options: &Options,
     run_gdc: bool,
     stop: &(dyn Fn() -> bool + Sync),
-) -> Result<Measured> {
+) -> Result<FrameMeasurement> {
     let MeasureInput {
         frame,
         ground_truth,
@@ -106,7 +106,7 @@ pub fn correct_and_measure(
         stats.stereo_vs_ground_truth = Some(before);
         stats.corrected_vs_ground_truth = after;
     }
-    Ok(Measured {
+    Ok(FrameMeasurement {
         stats,
         warnings: warnings.iter().map(|w| w.to_string()).collect(),
         gdc: c.elapsed,

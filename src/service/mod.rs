@@ -9,19 +9,19 @@
 //! * [`outcome`] - what a run produces, typed; [`encode`] - its payloads as bytes;
 //! * [`holdout`] - the seeded LiDAR hold-out; [`metrics`] - Prometheus.
 
-pub mod batcher;
-pub mod decode;
-pub mod encode;
+pub(crate) mod batcher;
+pub(crate) mod decode;
+pub(crate) mod encode;
 pub mod engine;
-pub mod holdout;
-pub mod job;
-pub mod measure;
-pub mod metrics;
-pub mod options;
-pub mod outcome;
-pub mod pool;
+pub(crate) mod holdout;
+pub(crate) mod job;
+pub(crate) mod measure;
+pub(crate) mod metrics;
+pub(crate) mod options;
+pub(crate) mod outcome;
+pub(crate) mod pool;
 
 pub use engine::Engine;
 pub use job::{Job, StereoSource};
-pub use options::{Options, OutputOptions};
+pub use options::{CheckedOptions, Options, OutputOptions, GDC_OPTIONS_FIELD};
 pub use outcome::Outcome;

@@ -84,20 +84,36 @@ impl Default for Options {
     }
 }
 
+/// Where a request's GDC settings stand in what its caller sent, so that
+/// an error names the field as the caller wrote it.
+pub const GDC_OPTIONS_FIELD: &str = "options.gdc_options";
+
+/// Options that passed [`Options::check`]. The engine takes only these: a
+/// request's options are checked once, at the front end that parsed them
+/// and knows the caller's field names.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CheckedOptions(Options);
+
+impl Default for CheckedOptions {
+    /// The defaults, which are valid (a unit test checks them).
+    fn default() -> Self {
+        CheckedOptions(Options::default())
+    }
+}
+
+impl std::ops::Deref for CheckedOptions {
+    type Target = Options;
+    fn deref(&self) -> &Options {
+        &self.0
+    }
+}
+
 impl Options {
-    /// Checks ranges; errors name the option as `options.<name>` (GDC
-    /// settings as `options.gdc_options.<name>`).
-    pub fn validate(&self) -> Result<()> {
-        self.gdc_options.validate().map_err(|e| match e {
-            Error::Invalid { field, reason } => {
-                let field = match field.strip_prefix("gdc.") {
-                    Some(rest) => format!("options.gdc_options.{rest}"),
-                    None => field,
-                };
-                Error::Invalid { field, reason }
-            }
-            other => other,
-        })?;
+    /// Checks ranges; errors name the option as `options.<name>`, the GDC
+    /// settings as `<gdc_field>.<name>` (`gdc_field` is where the caller
+    /// wrote them: [`GDC_OPTIONS_FIELD`] in a REST body).
+    pub fn check(self, gdc_field: &str) -> Result<CheckedOptions> {
+        self.gdc_options.validate_at(gdc_field)?;
         if let Some(b) = self.simulate_beams {
             crate::lidar::BeamFilter::preset(b)
                 .map_err(|e| Error::invalid("options.simulate_beams", reason(&e)))?;
@@ -108,8 +124,14 @@ impl Options {
                 format!("{} is outside [0, 0.9]", self.holdout_fraction),
             ));
         }
-        let o = &self.outputs;
-        if let Some(w) = o.sparsify_width {
+        self.outputs.check()?;
+        Ok(CheckedOptions(self))
+    }
+}
+
+impl OutputOptions {
+    fn check(&self) -> Result<()> {
+        if let Some(w) = self.sparsify_width {
             if w == 0 || w > 8192 {
                 return Err(Error::invalid(
                     "options.outputs.sparsify_width",
@@ -117,20 +139,21 @@ impl Options {
                 ));
             }
         }
-        if o.max_points == Some(0) {
+        if self.max_points == Some(0) {
             return Err(Error::invalid(
                 "options.outputs.max_points",
                 "must be at least 1",
             ));
         }
-        if !(o.max_depth.is_finite() && o.max_depth > 0.0) {
+        if !(self.max_depth.is_finite() && self.max_depth > 0.0) {
             return Err(Error::invalid(
                 "options.outputs.max_depth",
-                format!("{} must be a positive number of metres", o.max_depth),
+                format!("{} must be a positive number of metres", self.max_depth),
             ));
         }
-        o.cloud_filter.validate("options.outputs.cloud_filter.")?;
-        if o.depth_format == DepthFormat::Npy {
+        self.cloud_filter
+            .validate("options.outputs.cloud_filter.")?;
+        if self.depth_format == DepthFormat::Npy {
             return Err(Error::invalid(
                 "options.outputs.depth_format",
                 "npy is an input format: use png16 or float32",
@@ -157,7 +180,14 @@ mod tests {
         let o: Options = serde_json::from_str(r#"{"simulate_beams": 4}"#).unwrap();
         assert_eq!(o.simulate_beams, Some(4));
         assert!(o.gdc && o.outputs.depth);
-        o.validate().unwrap();
+        assert_eq!(
+            o.clone().check(GDC_OPTIONS_FIELD).unwrap().simulate_beams,
+            Some(4)
+        );
+        assert_eq!(
+            *CheckedOptions::default(),
+            Options::default().check(GDC_OPTIONS_FIELD).unwrap().0
+        );
         assert!(serde_json::from_str::<Options>(r#"{"simulate_beam": 4}"#).is_err());
         for (json, field) in [
             (r#"{"simulate_beams": 3}"#, "options.simulate_beams"),
@@ -181,7 +211,7 @@ mod tests {
             ),
         ] {
             let o: Options = serde_json::from_str(json).unwrap();
-            match o.validate() {
+            match o.check(GDC_OPTIONS_FIELD) {
                 Err(Error::Invalid { field: f, .. }) => assert_eq!(f, field, "{json}"),
                 other => panic!("{json}: {other:?}"),
             }

@@ -155,15 +155,11 @@ impl StatsAccumulator {
         reference: &DepthMap,
         mask: Option<&[bool]>,
     ) -> Result<()> {
-        if (predicted.width, predicted.height) != (reference.width, reference.height) {
-            return Err(Error::invalid(
-                "reference",
-                format!(
-                    "reference depth is {}x{} but predicted is {}x{}",
-                    reference.width, reference.height, predicted.width, predicted.height
-                ),
-            ));
-        }
+        Error::check_size(
+            "reference",
+            ("reference depth", (reference.width, reference.height)),
+            ("predicted", (predicted.width, predicted.height)),
+        )?;
         if let Some(m) = mask {
             if m.len() != predicted.data.len() {
                 return Err(Error::invalid(

@@ -9,11 +9,12 @@
 //! fails the whole batch; the backend must stay usable for the next one.
 //!
 //! A backend writes two methods, [`StereoBackend::description`] and
-//! [`StereoBackend::infer_outputs`]; every other entry point (`info`,
-//! `backend`, `infer`, `infer_until`) is a provided wrapper over those two.
+//! [`StereoBackend::run_batch`]; every other entry point (`info`,
+//! `backend`, `infer`, `infer_until`, `infer_outputs`) is a provided
+//! wrapper over those two.
 //! Each wrapper calls a required method directly and no other wrapper, so
 //! none can recurse, and every entry point sees the same outputs as
-//! `infer_outputs`, confidence maps included.
+//! `run_batch`, confidence maps included.
 
 use super::contract::ModelInfo;
 use super::pad::StereoPair;
@@ -101,10 +102,10 @@ pub struct BackendDescription {
 
 /// A stereo depth backend (see the module doc for the contract).
 ///
-/// Implementors write [`Self::description`] and [`Self::infer_outputs`]
+/// Implementors write [`Self::description`] and [`Self::run_batch`]
 /// only. The provided methods are wrappers for callers and must not be
 /// overridden: the trait cannot forbid it, but an override could answer
-/// differently from `infer_outputs` and break the promise that every entry
+/// differently from `run_batch` and break the promise that every entry
 /// point gives the same maps.
 pub trait StereoBackend: Send {
     /// Required: what this backend runs (see [`BackendDescription`]).
@@ -117,11 +118,16 @@ pub trait StereoBackend: Send {
     /// (polled, every [`STOP_POLL`] or so, while the model runs): nobody
     /// waits for the batch any more. A backend that cannot stop a run runs
     /// it to the end.
+    fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>>;
+
+    /// Provided: [`Self::run_batch`] on `pairs` with `stop`.
     fn infer_outputs(
         &mut self,
         pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>>;
+        stop: Stop<'_>,
+    ) -> Result<Vec<StereoOutput>> {
+        self.run_batch(BatchRun { pairs, stop })
+    }
 
     /// Provided: the model contract ([`BackendDescription::model`]).
     fn info(&self) -> &ModelInfo {
@@ -133,26 +139,39 @@ pub trait StereoBackend: Send {
         &self.description().backend
     }
 
-    /// Provided: the depth maps of [`Self::infer_outputs`], never stopped.
+    /// Provided: the depth maps of [`Self::run_batch`], never stopped.
     fn infer(&mut self, pairs: &[StereoPair<'_>]) -> Result<Vec<DepthMap>> {
-        Ok(StereoOutput::depths(self.infer_outputs(pairs, &|| false)?))
+        let stop = &|| false;
+        Ok(StereoOutput::depths(
+            self.run_batch(BatchRun { pairs, stop })?,
+        ))
     }
 
-    /// Provided: the depth maps of [`Self::infer_outputs`] with its `stop`.
-    fn infer_until(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<DepthMap>> {
-        Ok(StereoOutput::depths(self.infer_outputs(pairs, stop)?))
+    /// Provided: the depth maps of [`Self::run_batch`] with its `stop`.
+    fn infer_until(&mut self, pairs: &[StereoPair<'_>], stop: Stop<'_>) -> Result<Vec<DepthMap>> {
+        Ok(StereoOutput::depths(
+            self.run_batch(BatchRun { pairs, stop })?,
+        ))
     }
 }
 
+/// Whether the caller has given up on a run: polled by long work (a model
+/// run, GDC's stages and CG), which then returns early.
+pub type Stop<'a> = &'a (dyn Fn() -> bool + Sync);
+
+/// One batch for [`StereoBackend::run_batch`]: the pairs, and the probe
+/// that says nobody waits for them any more.
+#[derive(Clone, Copy)]
+pub struct BatchRun<'a> {
+    pub pairs: &'a [StereoPair<'a>],
+    pub stop: Stop<'a>,
+}
+
 /// How often a running batch checks whether anyone still waits for it.
-pub const STOP_POLL: std::time::Duration = std::time::Duration::from_millis(20);
+pub(crate) const STOP_POLL: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// The error of a run stopped because nobody waits for it.
-pub fn stopped_run() -> crate::error::Error {
+pub(crate) fn stopped_run() -> crate::error::Error {
     crate::error::Error::DeadlineExceeded(
         "model run stopped: every request of the batch expired or went away".into(),
     )
@@ -220,13 +239,9 @@ pub(crate) mod tests {
             &self.description
         }
 
-        fn infer_outputs(
-            &mut self,
-            pairs: &[StereoPair<'_>],
-            stop: &(dyn Fn() -> bool + Sync),
-        ) -> Result<Vec<StereoOutput>> {
+        fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>> {
             self.runs.fetch_add(1, Ordering::AcqRel);
-            if stop() {
+            if (run.stop)() {
                 return Err(stopped_run());
             }
             let map = |p: &StereoPair<'_>, v: f32| {
@@ -236,7 +251,7 @@ pub(crate) mod tests {
                     vec![v; p.left.width * p.left.height],
                 )
             };
-            pairs
+            run.pairs
                 .iter()
                 .map(|p| {
                     Ok(StereoOutput {

@@ -9,7 +9,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 
 /// Keys every model must carry (see model/export.py, which writes them).
-pub const REQUIRED_KEYS: [&str; 13] = [
+pub(crate) const REQUIRED_KEYS: [&str; 13] = [
     "plpp.contract",
     "name",
     "version",
@@ -27,22 +27,22 @@ pub const REQUIRED_KEYS: [&str; 13] = [
 
 /// The newest contract version this code implements; every older one
 /// (from 1) is read too.
-pub const CONTRACT_VERSION: &str = "2";
+pub(crate) const CONTRACT_VERSION: &str = "2";
 
 /// Keys a contract-2 model carries besides [`REQUIRED_KEYS`]; one whose
 /// `outputs` list the mode ([`DISPARITY_MODE`], [`DEPTH_MODE`]) carries
 /// `mode_window` too.
-pub const REQUIRED_KEYS_V2: [&str; 1] = ["outputs"];
+pub(crate) const REQUIRED_KEYS_V2: [&str; 1] = ["outputs"];
 
 /// Contract 2's outputs (besides `depth` and `disparity`), computed from the
 /// distribution over disparities that the soft-argmin averages
 /// (model/confidence.py):
 /// the distribution's standard deviation, pixels at the input resolution.
-pub const DISPARITY_STD: &str = "disparity_std";
+pub(crate) const DISPARITY_STD: &str = "disparity_std";
 /// The soft-argmin within `mode_window` px of the distribution's peak.
-pub const DISPARITY_MODE: &str = "disparity_mode";
+pub(crate) const DISPARITY_MODE: &str = "disparity_mode";
 /// `DISPARITY_MODE` converted like `depth` (metres, same clamp).
-pub const DEPTH_MODE: &str = "depth_mode";
+pub(crate) const DEPTH_MODE: &str = "depth_mode";
 
 /// How the caller pads images to the model size. The only convention in
 /// use (and the one PSMNet's KITTI script uses) adds rows at the top and

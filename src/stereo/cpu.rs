@@ -59,13 +59,13 @@ impl CpuClass {
 
 /// This machine's CPU: its model name and class.
 #[derive(Clone, Debug)]
-pub struct ThisCpu {
+pub(crate) struct ThisCpu {
     pub model_name: String,
     pub class: CpuClass,
 }
 
 /// Reads /proc/cpuinfo once (the first processor's lines).
-pub fn this_cpu() -> &'static ThisCpu {
+pub(crate) fn this_cpu() -> &'static ThisCpu {
     static CPU: OnceLock<ThisCpu> = OnceLock::new();
     CPU.get_or_init(|| {
         let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();

@@ -12,9 +12,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
+use super::backend::{BackendDescription, BackendInfo, BatchRun, StereoBackend, StereoOutput};
 use super::contract::{ModelInfo, PadConvention};
-use super::pad::StereoPair;
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
@@ -93,11 +92,7 @@ impl StereoBackend for FakeBackend {
 
     /// Depth only (a contract-1 model). The delay is spent in steps that
     /// check `stop`, like a real backend that can terminate its run.
-    fn infer_outputs(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>> {
+    fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>> {
         self.settings.batches.fetch_add(1, Ordering::AcqRel);
         let until = std::time::Instant::now() + self.settings.delay;
         loop {
@@ -105,7 +100,7 @@ impl StereoBackend for FakeBackend {
             if left.is_zero() {
                 break;
             }
-            if stop() {
+            if (run.stop)() {
                 return Err(super::backend::stopped_run());
             }
             std::thread::sleep(left.min(super::backend::STOP_POLL));
@@ -119,14 +114,15 @@ impl StereoBackend for FakeBackend {
         }
         // The size check every backend makes (a fixed-size model refuses
         // larger images), so the fake refuses what a real model would.
-        let sizes: Vec<_> = pairs
+        let sizes: Vec<_> = run
+            .pairs
             .iter()
             .map(|p| (p.left.width, p.left.height))
             .collect();
         let info = &self.description.model;
         info.padded_size(&sizes)?;
         let (min, max) = (info.depth_min, info.depth_max);
-        pairs
+        run.pairs
             .iter()
             .map(|p| {
                 let (w, h) = (p.left.width, p.left.height);
@@ -143,6 +139,7 @@ impl StereoBackend for FakeBackend {
 mod tests {
     use super::*;
     use crate::rgb::RgbImage;
+    use crate::stereo::StereoPair;
 
     #[test]
     fn depth_follows_the_rule_and_faults_are_injected() {

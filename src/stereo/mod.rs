@@ -11,24 +11,24 @@
 //! * [`runtime`] - finding the ONNX Runtime library and the one environment per process;
 //! * [`pad`] - pre-processing (pad a batch to the model size) and post-processing (crop).
 
-pub mod backend;
+pub(crate) mod backend;
 pub mod cli;
-pub mod contract;
-pub mod cpu;
+pub(crate) mod contract;
+pub(crate) mod cpu;
 pub mod f32_record;
 #[cfg(feature = "testing")]
 pub mod fake;
 pub mod onnx_metadata;
-pub mod onnxruntime;
+pub(crate) mod onnxruntime;
 pub mod openvino_backend;
-pub mod pad;
+pub(crate) mod pad;
 pub mod runtime;
-pub mod select;
-pub mod variant;
+pub(crate) mod select;
+pub(crate) mod variant;
 
 use std::path::PathBuf;
 
-pub use backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
+pub use backend::{BackendDescription, BackendInfo, BatchRun, StereoBackend, StereoOutput, Stop};
 pub use contract::{ModelInfo, PadConvention};
 pub use cpu::CpuClass;
 pub use onnxruntime::OrtBackend;

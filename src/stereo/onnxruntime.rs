@@ -8,9 +8,9 @@ use ort::session::Session;
 use ort::value::Tensor;
 use tracing::{debug, info};
 
-use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
+use super::backend::{BackendDescription, BackendInfo, BatchRun, StereoBackend, StereoOutput};
 use super::contract::ModelInfo;
-use super::pad::{crop_batch, pad_batch, StereoPair};
+use super::pad::{crop_batch, pad_batch};
 use super::runtime::{environment, ExecutionProvider, SessionConfig};
 use crate::error::{Error, Result};
 
@@ -123,14 +123,10 @@ impl StereoBackend for OrtBackend {
     /// model once, crops each map back to its pair's size. The run uses
     /// ONNX Runtime's run options; a watcher thread sets their terminate
     /// flag once `stop()` turns true, and the run returns early.
-    fn infer_outputs(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>> {
+    fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
         let info = &self.description.model;
-        let batch = pad_batch(pairs, info)?;
+        let batch = pad_batch(run.pairs, info)?;
         let shape = [batch.n, 3, batch.height, batch.width];
         let err = |what: &str, e: ort::Error| model_err(&self.path, what, e);
         let left = Tensor::from_array((shape, batch.left)).map_err(|e| err("left tensor", e))?;
@@ -144,7 +140,7 @@ impl StereoBackend for OrtBackend {
         let outputs = std::thread::scope(|scope| {
             scope.spawn(|| {
                 while !done.load(std::sync::atomic::Ordering::Acquire) {
-                    if stop() {
+                    if (run.stop)() {
                         stopped.store(true, std::sync::atomic::Ordering::Release);
                         let _ = options.terminate();
                         return;

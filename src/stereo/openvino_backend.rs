@@ -14,8 +14,8 @@ use std::time::Instant;
 use openvino::{Core, DeviceType, ElementType, PartialShape, RwPropertyKey, Shape, Tensor};
 use tracing::{debug, info};
 
-use super::backend::{BackendDescription, BackendInfo, StereoBackend, StereoOutput};
-use super::pad::{crop_batch, pad_batch, StereoPair};
+use super::backend::{BackendDescription, BackendInfo, BatchRun, StereoBackend, StereoOutput};
+use super::pad::{crop_batch, pad_batch};
 use super::variant::ModelFile;
 use crate::error::{Error, Result};
 
@@ -273,15 +273,11 @@ impl StereoBackend for OpenVinoBackend {
         &self.description
     }
 
-    /// Runs to the end (`stop` is not polled: an OpenVINO run is not
-    /// stopped midway here).
-    fn infer_outputs(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>> {
+    /// Runs the pairs as batch-1 requests, in rounds of `streams`; `stop`
+    /// is checked between rounds (a round, once started, runs to its end).
+    fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>> {
         let t0 = Instant::now();
-        let batch = pad_batch(pairs, &self.description.model)?;
+        let batch = pad_batch(run.pairs, &self.description.model)?;
         // One batch-1 request a pair, `streams` of them at once. A batch-N
         // request would hold N pairs' activations (the cost volumes) at
         // once, in a model compiled for N and kept beside those compiled
@@ -305,7 +301,7 @@ impl StereoBackend for OpenVinoBackend {
         // runs at once, then the next round.
         let mut k = 0;
         while k < batch.n {
-            if k > 0 && stop() {
+            if k > 0 && (run.stop)() {
                 return Err(super::backend::stopped_run());
             }
             let round = requests.len().min(batch.n - k);

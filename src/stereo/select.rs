@@ -21,12 +21,11 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use tracing::{info, warn};
 
-use super::backend::{BackendDescription, StereoBackend, StereoOutput};
+use super::backend::{BackendDescription, BatchRun, StereoBackend, StereoOutput};
 use super::cpu::{this_cpu, CpuClass};
 use super::f32_record::{self, F32Timing};
 use super::onnxruntime::OrtBackend;
 use super::openvino_backend::{OpenVinoBackend, OpenVinoConfig, Precision};
-use super::pad::StereoPair;
 use super::runtime::{plpp_cache, ExecutionProvider, OptLevel, SessionConfig};
 use super::variant::ModelFile;
 use crate::error::Result;
@@ -276,12 +275,8 @@ impl StereoBackend for Chosen {
         &self.description
     }
 
-    fn infer_outputs(
-        &mut self,
-        pairs: &[StereoPair<'_>],
-        stop: &(dyn Fn() -> bool + Sync),
-    ) -> Result<Vec<StereoOutput>> {
-        self.inner.infer_outputs(pairs, stop)
+    fn run_batch(&mut self, run: BatchRun<'_>) -> Result<Vec<StereoOutput>> {
+        self.inner.run_batch(run)
     }
 }
 

@@ -97,7 +97,7 @@ impl ModelFile {
 }
 
 /// The last component of `path`, lossily as UTF-8.
-pub fn file_name(path: &Path) -> String {
+pub(crate) fn file_name(path: &Path) -> String {
     path.file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default()

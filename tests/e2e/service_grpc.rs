@@ -335,7 +335,7 @@ async fn bad_input_gets_invalid_argument_naming_the_field() {
         ),
         (
             // a bad setting is named as the gRPC caller wrote it
-            "options.gdc_json: k",
+            "options.gdc_json.k",
             Box::new(|r| {
                 r.options = Some(pb::Options {
                     gdc_json: r#"{"k": 0}"#.into(),

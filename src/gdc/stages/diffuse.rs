@@ -5,7 +5,7 @@
 
 use std::time::Instant;
 
-use super::{Problem, Solved};
+use super::{SolveInput, Solved};
 use crate::gdc::problem::{DiffusionSystem, FreeSet};
 use crate::gdc::solve::{self, CgSettings};
 use crate::gdc::{multigrid, sell, standby, Domain};
@@ -33,7 +33,7 @@ pub fn landmark_weight(g: f64, sigma_r: f64, sigma_d: f64, fb: f64) -> f64 {
 /// Per node: the correction in `opts.domain`; `fb` is the rig's focal
 /// length times baseline (px m); `sigma`, with a confidence map, each
 /// node's disparity noise (px; else `opts.disparity_noise` for all).
-pub(super) fn solve(p: &Problem<'_>, fb: f64, sigma: Option<&[f64]>) -> Solved {
+pub(super) fn solve(p: &SolveInput<'_>, fb: f64, sigma: Option<&[f64]>) -> Solved {
     let (nodes, graph, opts, stop) = (p.nodes, p.graph, p.opts, p.stop);
     let n = nodes.len();
     let sigma_of = |i: usize| sigma.map_or(opts.disparity_noise, |s| s[i]);

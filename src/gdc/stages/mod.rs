@@ -72,7 +72,7 @@ fn select_stage(
 
 /// What a solve stage works on: the nodes and their graph, the settings,
 /// and the stop CG polls.
-struct Problem<'a> {
+struct SolveInput<'a> {
     nodes: &'a Nodes,
     graph: &'a graph::FrameGraph,
     opts: &'a GdcOptions,
@@ -111,7 +111,7 @@ impl Solved {
     }
 }
 
-/// Runs the four stages on a validated input.
+/// Runs the stages (select, graph, solve, apply) on a validated input.
 pub(super) fn run(
     input: Input<'_>,
     opts: &GdcOptions,
@@ -136,7 +136,7 @@ pub(super) fn run(
     if stop() {
         return Err(stopped("after the graph"));
     }
-    let problem = Problem {
+    let problem = SolveInput {
         nodes: &nodes,
         graph: &graph,
         opts,

@@ -6,13 +6,13 @@
 
 use std::time::Instant;
 
-use super::{ms, Problem, Solved};
+use super::{ms, SolveInput, Solved};
 use crate::gdc::problem::{FreeSet, PaperSystem};
 use crate::gdc::solve::{self, CgSettings};
 use crate::gdc::{weights, Domain};
 
 /// Per node: the new depth minus the stereo depth.
-pub(super) fn solve(p: &Problem<'_>) -> Solved {
+pub(super) fn solve(p: &SolveInput<'_>) -> Solved {
     let (nodes, graph, opts, stop) = (p.nodes, p.graph, p.opts, p.stop);
     let n = nodes.len();
     let is_free: Vec<bool> = (0..n)
