@@ -91,6 +91,28 @@ pub fn parse_object_calib(source: &str, text: &str) -> Result<Calibration> {
     )
 }
 
+/// Parses a KITTI odometry sequence's `calib.txt` (`P2`, `P3`, and `Tr`,
+/// velodyne to rectified camera 0; `P0`, `P1` checked when present). The
+/// odometry images are rectified already and `Tr` maps into the rectified
+/// frame, so `R0_rect` is the identity (as `../shared`'s converted
+/// calibrations have it).
+pub fn parse_odometry_calib(source: &str, text: &str) -> Result<Calibration> {
+    let kv = KeyValues::parse(source, text);
+    for key in ["P0", "P1"] {
+        if kv.has(key) {
+            kv.numbers::<12>(key)?;
+        }
+    }
+    let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+    Calibration::from_matrices(
+        source,
+        &kv.numbers::<12>("P2")?,
+        &kv.numbers::<12>("P3")?,
+        &identity,
+        &kv.numbers::<12>("Tr")?,
+    )
+}
+
 /// Parses KITTI raw calibration: `calib_cam_to_cam.txt` (`P_rect_02`,
 /// `P_rect_03`, `R_rect_00`) and `calib_velo_to_cam.txt` (`R`, `T`).
 pub fn parse_raw_calib(cam_to_cam: &str, velo_to_cam: &str) -> Result<Calibration> {
@@ -223,6 +245,27 @@ fn find_image(dir: &Path, id: &str) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The odometry `calib.txt` of the bundled sequence gives the
+    /// calibration of its frame's object-format file (converted with
+    /// `R0_rect` = I and `Tr_velo_to_cam` = `Tr`).
+    #[test]
+    fn odometry_calib_is_the_converted_object_calib() {
+        let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/kitti");
+        let text = std::fs::read_to_string(data.join("sequences/05/calib.txt")).unwrap();
+        let odometry = parse_odometry_calib("calib.txt", &text).unwrap();
+        let object = read_object_calib(&data.join("calib/050004.txt")).unwrap();
+        assert_eq!(odometry, object);
+        let no_tr = text
+            .lines()
+            .filter(|l| !l.starts_with("Tr"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        match parse_odometry_calib("calib.txt", &no_tr) {
+            Err(Error::Invalid { field, .. }) => assert!(field.contains("Tr"), "{field}"),
+            other => panic!("{other:?}"),
+        }
+    }
 
     const OBJECT: &str = "P0: 7.215377e+02 0 6.095593e+02 0 0 7.215377e+02 1.72854e+02 0 0 0 1 0
 P1: 7.215377e+02 0 6.095593e+02 -3.875744e+02 0 7.215377e+02 1.72854e+02 0 0 0 1 0

@@ -111,11 +111,24 @@ impl Sequence {
         window: usize,
         beams: Option<&BeamFilter>,
     ) -> Result<Vec<Sweep>> {
+        self.sweeps_in(&self.root.join("velodyne"), i, window, beams)
+    }
+
+    /// [`Self::sweeps_around`] with the scans read from `dir/NNNNNN.bin`
+    /// (a caller's own sparse scans of the sequence) instead of
+    /// `velodyne/`.
+    pub fn sweeps_in(
+        &self,
+        dir: &Path,
+        i: usize,
+        window: usize,
+        beams: Option<&BeamFilter>,
+    ) -> Result<Vec<Sweep>> {
         let lo = i.saturating_sub(window);
         let hi = (i + window).min(self.poses.len().saturating_sub(1));
         let mut out = Vec::new();
         for j in lo..=hi {
-            let path = self.velodyne(j);
+            let path = dir.join(format!("{j:06}.bin"));
             if j == i || !path.exists() {
                 continue;
             }

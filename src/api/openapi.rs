@@ -190,6 +190,45 @@ mod tests {
         v.as_object().unwrap().keys().cloned().collect()
     }
 
+    /// Every field of each REST body, JSON and multipart, is in the served
+    /// document: the multipart form has the JSON body's fields (the JSON
+    /// `sweeps` array being the form's `sweep_points` parts with their
+    /// `sweep_poses`), and the parts the server reads are the forms'.
+    #[test]
+    fn every_rest_field_json_and_multipart_is_in_the_document() {
+        let doc = serde_json::to_value(document()).unwrap();
+        let props = |name: &str| {
+            let p = &doc["components"]["schemas"][name]["properties"];
+            assert!(
+                p.is_object(),
+                "{name}: {}",
+                doc["components"]["schemas"][name]
+            );
+            keys(p)
+        };
+        let mut parts = BTreeSet::new();
+        for (json, form) in [
+            ("EstimateJson", "EstimateForm"),
+            ("CorrectJson", "CorrectForm"),
+        ] {
+            let mut want = props(json);
+            assert!(want.remove("sweeps"), "{json}: {want:?}");
+            want.extend(["sweep_points".to_string(), "sweep_poses".to_string()]);
+            assert_eq!(props(form), want, "{form} against {json}");
+            parts.extend(props(form));
+        }
+        let read: BTreeSet<String> = super::super::rest_body::MULTIPART_PARTS
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_eq!(read, parts, "the parts read_parts accepts");
+        // the JSON bodies' nested types are in the document too
+        for name in ["SweepJson", "Options"] {
+            assert!(!props(name).is_empty(), "{name}");
+        }
+        assert!(doc["components"]["schemas"]["ImageJson"]["oneOf"].is_array());
+    }
+
     /// Every field a REST caller can send in `options` (as serde reads and
     /// writes it) is in the served document, in the schema of its type,
     /// and every serialised default is that field's `default` there.

@@ -126,6 +126,22 @@ struct Fields {
     options: Options,
 }
 
+/// The multipart parts [`read_parts`] reads (either endpoint's).
+pub(crate) const MULTIPART_PARTS: [&str; 12] = [
+    "left",
+    "right",
+    "calib",
+    "lidar",
+    "lidar_depth",
+    "ground_truth",
+    "depth",
+    "disparity_std",
+    "sweep_points",
+    "sweep_poses",
+    "options",
+    "request_id",
+];
+
 fn missing(field: &str) -> Error {
     Error::invalid(field, "missing")
 }
@@ -364,7 +380,7 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             other => {
                 return Err(Error::invalid(
                     other,
-                    "unknown part (known: left, right, calib, lidar, lidar_depth, ground_truth, depth, disparity_std, sweep_points, sweep_poses, options, request_id)",
+                    format!("unknown part (known: {})", MULTIPART_PARTS.join(", ")),
                 ))
             }
         }

@@ -16,7 +16,7 @@ use plpp::relabel::remote::{Remote, RemoteSettings};
 use plpp::relabel::{LidarSource, ModelStage, Output, OutputSet, Pipelining, Settings, Shard};
 use plpp::stereo::{resolve_model_path, BackendFlags};
 
-use super::GdcFlags;
+use super::{GdcFlags, WindowFlag};
 
 /// Exit code when some frames failed (the others were written).
 pub(super) const EXIT_FRAMES_FAILED: u8 = 3;
@@ -44,9 +44,14 @@ failures.jsonl, the others written); 2 a usage error; 1 any other error
 #[command(after_help = AFTER_HELP)]
 pub(crate) struct Args {
     /// Dataset folder in the KITTI object layout (image_2/, image_3/,
-    /// calib/, velodyne/ for simulated beams and statistics).
+    /// calib/, velodyne/ for simulated beams and statistics), or a KITTI
+    /// odometry sequence folder (image_2/, image_3/, velodyne/, calib.txt,
+    /// poses.txt, times.txt): each frame then also takes landmarks from
+    /// its neighbours' sweeps, past and future (--window).
     #[arg(long)]
     pub kitti: PathBuf,
+    #[command(flatten)]
+    pub window: WindowFlag,
     /// Output folder (created).
     #[arg(long)]
     pub out: PathBuf,
@@ -199,6 +204,7 @@ impl Args {
         }
         .options()
         .unwrap_or_else(|e| usage(format!("{e:#}")));
+        let gdc = self.window.apply(gdc);
         let cloud = CloudSettings {
             max_depth: self.max_depth,
             height_cap: self.height_cap,

@@ -51,7 +51,8 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
     let landmark_pixels = sparse.as_ref().map_or(0, DepthMap::count_valid);
     let maps = correction::FrameMaps::new(&e.stereo, &e.calib)
         .with_landmarks(sparse.as_ref())
-        .with_disparity_std(e.disparity_std.as_ref());
+        .with_disparity_std(e.disparity_std.as_ref())
+        .with_sweeps(&e.sweeps);
     let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
     let samples = match &e.full {
         Some(scan) => {

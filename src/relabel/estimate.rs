@@ -10,6 +10,7 @@ use crate::depth::DepthMap;
 use crate::error::Error;
 use crate::lidar::Scan;
 use crate::stereo::{StereoBackend, StereoPair};
+use crate::sweep::Sweep;
 
 /// A frame with its stereo depth (the images are dropped here).
 pub struct Estimated {
@@ -17,6 +18,8 @@ pub struct Estimated {
     pub calib: Calibration,
     pub full: Option<Scan>,
     pub sparse: Option<Scan>,
+    /// The frame's other sweeps, for GDC.
+    pub sweeps: Vec<Sweep>,
     pub stereo: DepthMap,
     /// The network's disparity spread (px), from a model of contract 2.
     pub disparity_std: Option<DepthMap>,
@@ -50,6 +53,7 @@ pub(crate) fn estimate(
         calib: l.calib,
         full: l.full,
         sparse: l.sparse,
+        sweeps: l.sweeps,
         stereo: out.depth,
         disparity_std: out.disparity_std,
         depth_range: Some((model.info().depth_min, model.info().depth_max)),

@@ -6,11 +6,13 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use super::failures::{FrameFailure, Stage};
+use super::sequence::SequenceSource;
 use crate::camera::Calibration;
 use crate::error::Error;
 use crate::kitti::{read_object_calib, read_scan, Dataset};
 use crate::lidar::{BeamFilter, Scan};
 use crate::rgb::RgbImage;
+use crate::sweep::Sweep;
 
 /// Where the landmarks come from.
 #[derive(Clone, Debug, PartialEq)]
@@ -51,21 +53,28 @@ pub struct Loaded {
     pub full: Option<Scan>,
     /// The landmarks' scan (`None` with `LidarSource::None`).
     pub sparse: Option<Scan>,
+    /// The frame's other sweeps (an odometry sequence's neighbours).
+    pub sweeps: Vec<Sweep>,
     pub read_ms: f64,
 }
 
 /// Reads frame `id`. A missing full scan is no error (test splits have
 /// none: the frame then has no statistics) unless beams are to be
-/// simulated from it.
+/// simulated from it. In an odometry sequence the calibration is the
+/// sequence's and the frame's neighbouring sweeps come with it.
 pub(crate) fn load(
     dataset: &Dataset,
+    sequence: Option<&SequenceSource>,
     id: &str,
     lidar: &LidarSource,
 ) -> Result<Loaded, FrameFailure> {
     let t0 = Instant::now();
     let fail = |stage, e| FrameFailure::new(id, stage, e);
     let paths = dataset.frame(id);
-    let calib = read_object_calib(&paths.calib).map_err(|e| fail(Stage::Calibration, e))?;
+    let calib = match sequence {
+        Some(s) => s.calib().clone(),
+        None => read_object_calib(&paths.calib).map_err(|e| fail(Stage::Calibration, e))?,
+    };
     let left = RgbImage::read(&paths.left).map_err(|e| fail(Stage::Image, e))?;
     let right = RgbImage::read(&paths.right).map_err(|e| fail(Stage::Image, e))?;
     crate::rgb::check_pair(&left, &right).map_err(|e| fail(Stage::Image, e))?;
@@ -93,6 +102,10 @@ pub(crate) fn load(
         }
         LidarSource::None => None,
     };
+    let sweeps = match sequence {
+        Some(s) => s.sweeps(id, lidar).map_err(|e| fail(Stage::Lidar, e))?,
+        None => Vec::new(),
+    };
     Ok(Loaded {
         id: id.to_string(),
         calib,
@@ -100,6 +113,7 @@ pub(crate) fn load(
         right,
         full,
         sparse,
+        sweeps,
         read_ms: t0.elapsed().as_secs_f64() * 1e3,
     })
 }

@@ -18,6 +18,7 @@ use super::pipeline::{self, ModelStage, Pipelining, Stages};
 use super::plot::summary_svg;
 use super::progress::{Progress, ProgressSettings};
 use super::pseudo_lidar::CloudSettings;
+use super::sequence::SequenceSource;
 use super::shard::Shard;
 use super::summary::{pool, Summary};
 use super::write::{remove_stale, WriteSettings};
@@ -28,8 +29,10 @@ use crate::kitti::Dataset;
 /// Everything a job is asked.
 #[derive(Clone, Debug)]
 pub struct Settings {
-    /// The dataset, KITTI object layout (`image_2`, `image_3`, `calib`,
-    /// optionally `velodyne`).
+    /// The dataset: KITTI object layout (`image_2`, `image_3`, `calib`,
+    /// optionally `velodyne`), or a KITTI odometry sequence folder
+    /// (`image_2`, `image_3`, `velodyne`, `calib.txt`, `poses.txt`,
+    /// `times.txt`), whose frames get their neighbours' sweeps.
     pub kitti: PathBuf,
     pub out: PathBuf,
     pub selection: Selection,
@@ -72,6 +75,9 @@ impl Report {
 struct Manifest<'a> {
     model: ModelUsed,
     lidar: String,
+    /// An odometry sequence's description (absent for the object layout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sequence: Option<String>,
     gdc: &'a GdcOptions,
     cloud: &'a CloudSettings,
 }
@@ -120,9 +126,12 @@ pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
     s.gdc.validate()?;
     let ids = job_frames(s)?;
     create_folders(&s.out, &s.outputs)?;
+    let window = s.gdc.sweeps.map_or(0, |w| w.window);
+    let sequence = SequenceSource::open(&s.kitti, window)?;
     let manifest = Manifest {
         model: model_used(&stage),
         lidar: s.lidar.describe(),
+        sequence: sequence.as_ref().map(SequenceSource::describe),
         gdc: &s.gdc,
         cloud: &s.cloud,
     };
@@ -160,6 +169,7 @@ pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
     };
     let stages = Stages {
         dataset: &dataset,
+        sequence: sequence.as_ref(),
         lidar: &s.lidar,
         gdc: &s.gdc,
         write: &write,

@@ -37,6 +37,7 @@ pub(crate) mod plot;
 pub mod progress;
 pub mod pseudo_lidar;
 pub mod remote;
+pub(crate) mod sequence;
 pub(crate) mod shard;
 pub mod summary;
 pub(crate) mod timings;

@@ -22,6 +22,7 @@ use super::estimate::estimate;
 use super::failures::FrameFailure;
 use super::inputs::{load, LidarSource};
 use super::remote::Remote;
+use super::sequence::SequenceSource;
 use super::timings::FrameTimings;
 use super::write::{write_frame, WriteSettings};
 use crate::gdc::GdcOptions;
@@ -46,6 +47,8 @@ pub enum Pipelining {
 /// What the stages need, besides the model.
 pub(crate) struct Stages<'a> {
     pub dataset: &'a Dataset,
+    /// An odometry sequence's calibration and sweeps (`None`: object layout).
+    pub sequence: Option<&'a SequenceSource>,
     pub lidar: &'a LidarSource,
     pub gdc: &'a GdcOptions,
     pub write: &'a WriteSettings,
@@ -73,7 +76,7 @@ pub(crate) fn run(
     if mode == Pipelining::Sequential {
         let mut stage = stage;
         for id in ids {
-            let r = load(st.dataset, id, st.lidar)
+            let r = load(st.dataset, st.sequence, id, st.lidar)
                 .and_then(|l| match &mut stage {
                     ModelStage::Local(model) => estimate(*model, l),
                     ModelStage::Remote(remote) => remote.estimate(l),
@@ -92,7 +95,10 @@ pub(crate) fn run(
         // then this stage stops too, and the scope re-raises the panic.
         scope.spawn(move || {
             for id in ids {
-                if to_model.send(load(st.dataset, id, st.lidar)).is_err() {
+                if to_model
+                    .send(load(st.dataset, st.sequence, id, st.lidar))
+                    .is_err()
+                {
                     break;
                 }
             }

@@ -380,6 +380,7 @@ impl Calls {
             calib: l.calib,
             full: l.full,
             sparse: l.sparse,
+            sweeps: l.sweeps,
             stereo: depth,
             // The servers' Estimate does not return the spread map.
             disparity_std: None,

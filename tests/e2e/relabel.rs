@@ -36,6 +36,11 @@ fn dataset(dir: &Path, n: usize) -> Vec<String> {
 
 /// `plpp relabel` with the tiny model on ONNX Runtime, one model thread.
 fn relabel(kitti: &Path, out: &Path) -> Command {
+    relabel_with(kitti, out, GATE)
+}
+
+/// [`relabel`] with these GDC options.
+fn relabel_with(kitti: &Path, out: &Path, gdc_options: &str) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_plpp"));
     c.arg("relabel")
         .arg("--kitti")
@@ -45,7 +50,7 @@ fn relabel(kitti: &Path, out: &Path) -> Command {
         .arg("--model")
         .arg(support::tiny_model())
         .args(["--backend", "ort", "--intra-op-threads", "1"])
-        .args(["--gdc-options", GATE])
+        .args(["--gdc-options", gdc_options])
         .env_remove("JOB_COMPLETION_INDEX")
         .env_remove("PLPP_SHARD_COUNT")
         .env_remove("PLPP_MODEL");
@@ -524,4 +529,99 @@ async fn the_remote_engine_writes_the_in_process_bytes() {
         "refused by the small server: {}",
         support::metric(&mb, r#"plpp_dropped_total{reason="queue_full"}"#)
     );
+}
+
+/// A KITTI odometry sequence folder from the bundled frame (sequence 05,
+/// frame 4) and its neighbouring sweeps: frames 4 and 5 have images (5
+/// reuses 4's pair: only its scan and its neighbours differ).
+fn sequence(dir: &Path) -> [&'static str; 2] {
+    let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/kitti");
+    let bundled = data.join("sequences/05");
+    for sub in ["image_2", "image_3", "velodyne"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+    }
+    for f in ["poses.txt", "times.txt", "calib.txt"] {
+        std::fs::copy(bundled.join(f), dir.join(f)).unwrap();
+    }
+    for e in std::fs::read_dir(bundled.join("velodyne")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.join("velodyne").join(e.file_name())).unwrap();
+    }
+    std::fs::copy(
+        data.join("velodyne/050004.bin"),
+        dir.join("velodyne/000004.bin"),
+    )
+    .unwrap();
+    for id in ["000004", "000005"] {
+        for cam in ["image_2", "image_3"] {
+            std::fs::copy(
+                data.join(format!("{cam}/050004.png")),
+                dir.join(format!("{cam}/{id}.png")),
+            )
+            .unwrap();
+        }
+    }
+    ["000004", "000005"]
+}
+
+#[test]
+fn an_odometry_sequence_relabels_with_its_neighbours_sweeps_in_any_shard() {
+    if !support::ort("an_odometry_sequence_relabels_with_its_neighbours_sweeps_in_any_shard") {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("05");
+    let ids = sequence(&seq);
+    // The tiny model's depth is far from the truth: gates wide open, so
+    // that the sweeps' landmarks reach GDC.
+    let gates =
+        r#"{"gate": 100.0, "sweeps": {"gate": 100, "consistency": null, "visibility": null}}"#;
+    let outputs = ["--outputs", "depth_npy,stats"];
+    let job = |out: &Path, extra: &[&str]| {
+        let mut c = relabel_with(&seq, out, gates);
+        c.args(outputs).args(extra);
+        let o = run(&mut c);
+        assert_eq!(code(&o), 0);
+    };
+    let whole = tmp.path().join("whole");
+    job(&whole, &[]);
+    let manifest = json(&whole.join("relabel.json"));
+    assert!(
+        manifest["sequence"]
+            .as_str()
+            .is_some_and(|s| s.starts_with("odometry sequence") && s.ends_with("window 9")),
+        "{manifest}"
+    );
+    for id in ids {
+        let stats = json(&whole.join(format!("stats/{id}.json")));
+        let added = stats["gdc"]["sweep_landmarks"].as_u64().unwrap();
+        assert!(added > 1000, "{id}: {added} sweep landmarks");
+    }
+    // Without neighbours (window 0) the corrected depth is another one.
+    let alone = tmp.path().join("alone");
+    job(&alone, &["--window", "0"]);
+    let stats = json(&alone.join(format!("stats/{}.json", ids[0])));
+    // (a zero count is left out of the diagnostics)
+    assert_eq!(stats["gdc"]["sweep_landmarks"].as_u64().unwrap_or(0), 0);
+    assert!(stats["gdc"]["landmarks_used"].as_u64().unwrap() > 0);
+    let depth =
+        |root: &Path, id: &str| std::fs::read(root.join(format!("depth/{id}.npy"))).unwrap();
+    assert_ne!(depth(&whole, ids[0]), depth(&alone, ids[0]));
+    // Each shard reads its frames' neighbours from the sequence: the
+    // frames' files are the unsharded run's.
+    let sharded = tmp.path().join("sharded");
+    job(&sharded, &["--shard-index", "0", "--shard-count", "2"]);
+    job(&sharded, &["--shard-index", "1", "--shard-count", "2"]);
+    for id in ids {
+        assert_eq!(depth(&whole, id), depth(&sharded, id), "{id}");
+        for f in [
+            format!("stats/{id}.json"),
+            format!("stats/{id}.samples.bin"),
+        ] {
+            assert!(
+                std::fs::read(whole.join(&f)).unwrap() == std::fs::read(sharded.join(&f)).unwrap(),
+                "{f}"
+            );
+        }
+    }
 }
