@@ -45,6 +45,7 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
     let size = (e.stereo.width, e.stereo.height);
     let fail = |err| FrameFailure::new(&e.id, Stage::Gdc, err);
     let sparse = e
+        .lidar
         .sparse
         .as_ref()
         .map(|scan| landmarks::landmarks(scan, None, &e.calib, size));
@@ -52,9 +53,9 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
     let maps = correction::FrameMaps::new(&e.stereo, &e.calib)
         .with_landmarks(sparse.as_ref())
         .with_disparity_std(e.disparity_std.as_ref())
-        .with_sweeps(&e.sweeps);
+        .with_sweeps(&e.lidar.sweeps);
     let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
-    let samples = match &e.full {
+    let samples = match &e.lidar.full {
         Some(scan) => {
             let full = landmarks::project(scan, &e.calib, size);
             let s =

@@ -3,23 +3,18 @@
 use std::time::Instant;
 
 use super::failures::{FrameFailure, Stage};
-use super::inputs::Loaded;
+use super::inputs::{FrameLidar, Loaded};
 use super::timings::{ms_since, FrameTimings};
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::Error;
-use crate::lidar::Scan;
 use crate::stereo::{StereoBackend, StereoPair};
-use crate::sweep::Sweep;
 
 /// A frame with its stereo depth (the images are dropped here).
 pub struct Estimated {
     pub id: String,
     pub calib: Calibration,
-    pub full: Option<Scan>,
-    pub sparse: Option<Scan>,
-    /// The frame's other sweeps, for GDC.
-    pub sweeps: Vec<Sweep>,
+    pub lidar: FrameLidar,
     pub stereo: DepthMap,
     /// The network's disparity spread (px), from a model of contract 2.
     pub disparity_std: Option<DepthMap>,
@@ -48,19 +43,37 @@ pub(crate) fn estimate(
                 .ok_or_else(|| Error::Model("the backend returned no depth map".into()))
         })
         .map_err(|e| FrameFailure::new(&l.id, Stage::Model, e))?;
-    Ok(Estimated {
-        id: l.id,
-        calib: l.calib,
-        full: l.full,
-        sparse: l.sparse,
-        sweeps: l.sweeps,
-        stereo: out.depth,
-        disparity_std: out.disparity_std,
-        depth_range: Some((model.info().depth_min, model.info().depth_max)),
-        timings: FrameTimings {
-            read_ms: l.read_ms,
-            model_ms: ms_since(t0),
-            ..FrameTimings::default()
-        },
-    })
+    let range = (model.info().depth_min, model.info().depth_max);
+    Ok(Estimated::from_loaded(
+        l,
+        out.depth,
+        out.disparity_std,
+        range,
+        t0,
+    ))
+}
+
+impl Estimated {
+    /// `l` with the model's outputs; the model stage began at `t0`.
+    pub(crate) fn from_loaded(
+        l: Loaded,
+        stereo: DepthMap,
+        disparity_std: Option<DepthMap>,
+        depth_range: (f32, f32),
+        t0: Instant,
+    ) -> Estimated {
+        Estimated {
+            id: l.id,
+            calib: l.calib,
+            lidar: l.lidar,
+            stereo,
+            disparity_std,
+            depth_range: Some(depth_range),
+            timings: FrameTimings {
+                read_ms: l.read_ms,
+                model_ms: ms_since(t0),
+                ..FrameTimings::default()
+            },
+        }
+    }
 }

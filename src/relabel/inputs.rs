@@ -43,18 +43,23 @@ impl LidarSource {
     }
 }
 
-/// A frame read from disk.
-pub struct Loaded {
-    pub id: String,
-    pub calib: Calibration,
-    pub left: RgbImage,
-    pub right: RgbImage,
+/// A frame's LiDAR as read, carried unchanged to the GDC stage.
+pub struct FrameLidar {
     /// The full scan, when the dataset has one for the frame.
     pub full: Option<Scan>,
     /// The landmarks' scan (`None` with `LidarSource::None`).
     pub sparse: Option<Scan>,
     /// The frame's other sweeps (an odometry sequence's neighbours).
     pub sweeps: Vec<Sweep>,
+}
+
+/// A frame read from disk.
+pub struct Loaded {
+    pub id: String,
+    pub calib: Calibration,
+    pub left: RgbImage,
+    pub right: RgbImage,
+    pub lidar: FrameLidar,
     pub read_ms: f64,
 }
 
@@ -111,9 +116,11 @@ pub(crate) fn load(
         calib,
         left,
         right,
-        full,
-        sparse,
-        sweeps,
+        lidar: FrameLidar {
+            full,
+            sparse,
+            sweeps,
+        },
         read_ms: t0.elapsed().as_secs_f64() * 1e3,
     })
 }

@@ -28,7 +28,6 @@ use super::estimate::Estimated;
 use super::failures::{FrameFailure, Stage};
 use super::inputs::Loaded;
 use super::manifest::ModelUsed;
-use super::timings::{ms_since, FrameTimings};
 use crate::api::client::{error_chain, Client, ClientSettings, Connector};
 use crate::api::proto as pb;
 use crate::depth::DepthMap;
@@ -375,22 +374,8 @@ impl Calls {
                 }
             }
         };
-        Ok(Estimated {
-            id: l.id,
-            calib: l.calib,
-            full: l.full,
-            sparse: l.sparse,
-            sweeps: l.sweeps,
-            stereo: depth,
-            // The servers' Estimate does not return the spread map.
-            disparity_std: None,
-            depth_range: Some(self.depth_range),
-            timings: FrameTimings {
-                read_ms: l.read_ms,
-                model_ms: ms_since(t0),
-                ..FrameTimings::default()
-            },
-        })
+        // The servers' Estimate does not return the spread map.
+        Ok(Estimated::from_loaded(l, depth, None, self.depth_range, t0))
     }
 }
 
