@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 OUT=${1:?usage: scripts/psmnet-depth.sh OUT [KITTI_DIR] [REFERENCE_DIR]}
 KITTI=${2:-../shared/kitti/odometry}
 REF=${3:-../shared/reference/psmnet_depth}
-PLPP=target/release/plpp
+PLPP=${PLPP:-target/release/plpp}
 [ -x "$PLPP" ] || { echo "psmnet-depth: build first: cargo build --release" >&2; exit 1; }
 ORT_DYLIB_PATH="${ORT_DYLIB_PATH:-$(scripts/setup-ort.sh | tail -n1)}"
 export ORT_DYLIB_PATH

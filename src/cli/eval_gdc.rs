@@ -31,6 +31,14 @@ pub(crate) struct Args {
     /// does); default: the built-in grid around the default settings.
     #[arg(long, requires = "cv_by_sequence")]
     pub candidates: Option<PathBuf>,
+    /// Instead of the tables: how well landmarks held out of GDC predict
+    /// the correction's change of error, against the full scan's truth
+    /// (rank correlations per range, pooled changes per sequence).
+    #[arg(long, conflicts_with = "cv_by_sequence")]
+    pub self_check: bool,
+    /// With --self-check: held-out points a frame's bin needs to count.
+    #[arg(long, default_value = "20", requires = "self_check")]
+    pub min_points: usize,
     #[command(flatten)]
     pub gdc: GdcFlags,
 }
@@ -38,6 +46,9 @@ pub(crate) struct Args {
 pub(super) fn run(a: Args) -> anyhow::Result<()> {
     if a.cv_by_sequence {
         return cross_validate(a);
+    }
+    if a.self_check {
+        return self_check(a);
     }
     let opts = a.frames.window.apply(a.gdc.options()?);
     let frames = frames(&a, &opts)?;
@@ -89,6 +100,31 @@ fn sequences(a: &Args, frames: &[EvalFrame]) -> anyhow::Result<Vec<String>> {
     let ids: Vec<String> = frames.iter().map(|f| f.id.clone()).collect();
     let csv = std::fs::read_to_string(a.frames.kitti.join("frames.csv")).ok();
     Ok(frames_csv::sequences_of(&ids, csv.as_deref())?)
+}
+
+fn self_check(a: Args) -> anyhow::Result<()> {
+    let opts = a.frames.window.apply(a.gdc.options()?);
+    let beams: BeamFilter = a.beams.parse()?;
+    let frames = a.frames.load(&beams, &opts)?;
+    let sequence = sequences(&a, &frames)?;
+    let dataset = plpp::kitti::Dataset::new(&a.frames.kitti);
+    let report = a.gdc.run(|| {
+        plpp::protocol::self_check::self_check(
+            &frames,
+            &sequence,
+            &dataset,
+            &beams,
+            &opts,
+            a.min_points,
+        )
+    })??;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("options: {}", serde_json::to_string(&opts)?);
+        print!("{report}");
+    }
+    Ok(())
 }
 
 fn cross_validate(a: Args) -> anyhow::Result<()> {

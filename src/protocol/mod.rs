@@ -11,6 +11,7 @@ pub mod cloud_filter;
 pub mod cv;
 pub mod frames_csv;
 pub mod sequences;
+pub mod self_check;
 pub(crate) mod split;
 
 use std::fmt;

@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 
-mod moments;
+pub(crate) mod moments;
 pub(crate) use moments::median_in_place;
 mod two_pass;
 

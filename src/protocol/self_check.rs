@@ -1,0 +1,423 @@
+//! How well a correction can judge itself without ground truth: LiDAR
+//! points held out of GDC predict the correction's change of error, and
+//! the frame's full scan says what the change really was.
+//!
+//! Per frame, GDC runs once with every landmark (the correction a caller
+//! gets) and once per hold-out without the held-out points. The true
+//! change of a range bin is the relative change of the median absolute
+//! error at the evaluated pixels (full scan); the estimated change is the
+//! same at the held-out points, with the correction that did not see them.
+//! The report gives the rank correlation of the two over frames and bins,
+//! and per sequence the pooled changes, with the flag a self-check would
+//! raise ("the correction makes this range worse").
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use serde::Serialize;
+
+use super::EvalFrame;
+use crate::correction::{self, landmarks, sweeps, OnGdcError};
+use crate::depth::DepthMap;
+use crate::error::Result;
+use crate::gdc::GdcOptions;
+use crate::kitti::{read_scan, Dataset};
+use crate::lidar::BeamFilter;
+use crate::stats::moments::median_in_place;
+
+/// The range bins the check is scored on (m).
+pub const BINS: [(f64, f64); 5] = [
+    (0.0, 10.0),
+    (10.0, 20.0),
+    (20.0, 30.0),
+    (30.0, 40.0),
+    (40.0, 50.0),
+];
+
+/// Which landmarks a hold-out keeps out of GDC.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum HoldOut {
+    /// One inner beam of the four (the third from the bottom): its points
+    /// lie between kept beams, as the scored pixels do.
+    InnerBeam,
+    /// The landmarks in every fourth block of 32 image columns.
+    ColumnBlocks,
+    /// The frame's own sweep, predicted from its neighbours' sweeps alone
+    /// (frames without other sweeps are left out).
+    OwnSweep,
+}
+
+impl HoldOut {
+    pub const ALL: [HoldOut; 3] = [HoldOut::InnerBeam, HoldOut::ColumnBlocks, HoldOut::OwnSweep];
+
+    fn name(self) -> &'static str {
+        match self {
+            HoldOut::InnerBeam => "inner beam",
+            HoldOut::ColumnBlocks => "column blocks",
+            HoldOut::OwnSweep => "own sweep from the others",
+        }
+    }
+}
+
+/// Absolute errors before (stereo) and after (corrected) at some points.
+#[derive(Clone, Debug, Default)]
+struct Errors {
+    before: Vec<f64>,
+    after: Vec<f64>,
+}
+
+impl Errors {
+    fn push(&mut self, stereo: f32, corrected: f32, truth: f32) {
+        self.before.push((stereo - truth).abs() as f64);
+        self.after.push((corrected - truth).abs() as f64);
+    }
+
+    /// The relative change of the median absolute error; `None` below
+    /// `min` points.
+    fn change(&self, min: usize) -> Option<f64> {
+        if self.before.len() < min.max(1) {
+            return None;
+        }
+        let b = median_in_place(&mut self.before.clone())?;
+        let a = median_in_place(&mut self.after.clone())?;
+        (b > 0.0).then(|| (a - b) / b)
+    }
+
+    fn extend(&mut self, o: &Errors) {
+        self.before.extend_from_slice(&o.before);
+        self.after.extend_from_slice(&o.after);
+    }
+}
+
+fn bin_of(depth: f32) -> Option<usize> {
+    let d = depth as f64;
+    BINS.iter().position(|&(lo, hi)| d >= lo && d < hi)
+}
+
+/// One frame's errors per bin: at the evaluated pixels (the truth) and,
+/// per hold-out, at the held-out points.
+struct FrameErrors {
+    sequence: String,
+    truth: Vec<Errors>,
+    held: BTreeMap<HoldOutKey, Vec<Errors>>,
+}
+
+type HoldOutKey = u8;
+
+fn key(h: HoldOut) -> HoldOutKey {
+    h as u8
+}
+
+/// The landmarks `h` keeps and those it holds out; `None` when the frame
+/// has nothing to hold out that way.
+fn split(
+    h: HoldOut,
+    f: &EvalFrame,
+    dataset: &Dataset,
+    beams: &BeamFilter,
+    opts: &GdcOptions,
+) -> Result<Option<(DepthMap, DepthMap)>> {
+    let size = (f.stereo.width, f.stereo.height);
+    match h {
+        HoldOut::InnerBeam => {
+            if beams.intervals.len() < 3 {
+                return Ok(None);
+            }
+            let scan = read_scan(&dataset.frame(&f.id).velodyne)?;
+            let held = BeamFilter {
+                intervals: vec![beams.intervals[2]],
+            };
+            let kept = BeamFilter {
+                intervals: beams
+                    .intervals
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != 2)
+                    .map(|(_, iv)| *iv)
+                    .collect(),
+            };
+            Ok(Some((
+                landmarks::landmarks(&scan, Some(&kept), &f.calib, size),
+                landmarks::landmarks(&scan, Some(&held), &f.calib, size),
+            )))
+        }
+        HoldOut::ColumnBlocks => {
+            let mut kept = f.sparse.clone();
+            let mut held = DepthMap::zeros(size.0, size.1);
+            for (i, d) in kept.data.iter_mut().enumerate() {
+                if (i % size.0 / 32) % 4 == 1 && DepthMap::valid(*d) {
+                    held.data[i] = *d;
+                    *d = 0.0;
+                }
+            }
+            Ok(Some((kept, held)))
+        }
+        HoldOut::OwnSweep => {
+            let Some(settings) = opts.sweeps.filter(|_| !f.sweeps.is_empty()) else {
+                return Ok(None);
+            };
+            // The other sweeps merged as a frame's own landmarks (GDC does
+            // not run on sweeps alone); with no own landmark the merge's
+            // consistency test has nothing to test against.
+            let empty = DepthMap::zeros(size.0, size.1);
+            let (merged, _) = sweeps::merge(&empty, &f.stereo, &f.calib, &f.sweeps, &settings);
+            Ok(Some((merged, f.sparse.clone())))
+        }
+    }
+}
+
+fn frame_errors(
+    f: &EvalFrame,
+    sequence: &str,
+    dataset: &Dataset,
+    beams: &BeamFilter,
+    opts: &GdcOptions,
+) -> Result<FrameErrors> {
+    let stop = || false;
+    let full = f.correct(opts)?;
+    let samples = f.samples(&full)?;
+    let mut truth = vec![Errors::default(); BINS.len()];
+    for [s, c, r] in &samples.rows {
+        if let Some(b) = bin_of(*r) {
+            truth[b].push(*s, *c, *r);
+        }
+    }
+    let mut held_errors = BTreeMap::new();
+    for h in HoldOut::ALL {
+        let Some((kept, held)) = split(h, f, dataset, beams, opts)? else {
+            continue;
+        };
+        let maps = match h {
+            // the sweeps are in `kept` already
+            HoldOut::OwnSweep => f.maps().with_landmarks(Some(&kept)).with_sweeps(&[]),
+            _ => f.maps().with_landmarks(Some(&kept)),
+        };
+        let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &stop)?;
+        let corrected = c.best(&f.stereo);
+        let mut per_bin = vec![Errors::default(); BINS.len()];
+        for (i, &t) in held.data.iter().enumerate() {
+            if DepthMap::valid(t) && DepthMap::valid(f.stereo.data[i]) {
+                if let Some(b) = bin_of(t) {
+                    per_bin[b].push(f.stereo.data[i], corrected.data[i], t);
+                }
+            }
+        }
+        held_errors.insert(key(h), per_bin);
+    }
+    Ok(FrameErrors {
+        sequence: sequence.to_string(),
+        truth,
+        held: held_errors,
+    })
+}
+
+/// Spearman's rank correlation (ties take their mean rank); `None` for
+/// fewer than 3 pairs or a constant side.
+pub fn spearman(pairs: &[(f64, f64)]) -> Option<f64> {
+    if pairs.len() < 3 {
+        return None;
+    }
+    let ranks = |v: Vec<f64>| -> Vec<f64> {
+        let mut idx: Vec<usize> = (0..v.len()).collect();
+        idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+        let mut r = vec![0.0; v.len()];
+        let mut i = 0;
+        while i < idx.len() {
+            let mut j = i;
+            while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
+                j += 1;
+            }
+            let mean = (i + j) as f64 / 2.0;
+            for &k in &idx[i..=j] {
+                r[k] = mean;
+            }
+            i = j + 1;
+        }
+        r
+    };
+    let x = ranks(pairs.iter().map(|p| p.0).collect());
+    let y = ranks(pairs.iter().map(|p| p.1).collect());
+    let n = x.len() as f64;
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+    for (a, b) in x.iter().zip(&y) {
+        sxy += (a - mx) * (b - my);
+        sxx += (a - mx) * (a - mx);
+        syy += (b - my) * (b - my);
+    }
+    (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// One hold-out's figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct HoldOutReport {
+    pub hold_out: HoldOut,
+    /// Per bin of [`BINS`]: the rank correlation of estimated and true
+    /// change over the frames with at least `min_points` held-out points
+    /// there, and how many frames that is.
+    pub rank_correlation: Vec<(Option<f64>, usize)>,
+    /// The same over the 20-50 m bins together.
+    pub rank_correlation_20_50: (Option<f64>, usize),
+    /// Per sequence and bin: pooled true change, pooled estimated change,
+    /// evaluated pixels, held-out points.
+    pub sequences: Vec<SequenceBin>,
+    /// Every frame and bin: (true change, estimated change), for a scatter
+    /// plot.
+    pub pairs: Vec<(usize, f64, f64)>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SequenceBin {
+    pub sequence: String,
+    pub bin: usize,
+    pub truth: Option<f64>,
+    pub estimate: Option<f64>,
+    pub pixels: usize,
+    pub points: usize,
+}
+
+/// The self-check report over a set of frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct SelfCheckReport {
+    pub min_points: usize,
+    pub hold_outs: Vec<HoldOutReport>,
+}
+
+/// Runs every hold-out on `frames` (their sequences in `sequences`).
+pub fn self_check(
+    frames: &[EvalFrame],
+    sequences: &[String],
+    dataset: &Dataset,
+    beams: &BeamFilter,
+    opts: &GdcOptions,
+    min_points: usize,
+) -> Result<SelfCheckReport> {
+    let per_frame: Vec<FrameErrors> = frames
+        .iter()
+        .zip(sequences)
+        .map(|(f, s)| frame_errors(f, s, dataset, beams, opts))
+        .collect::<Result<_>>()?;
+    let hold_outs = HoldOut::ALL
+        .iter()
+        .map(|&h| report(h, &per_frame, min_points))
+        .collect();
+    Ok(SelfCheckReport {
+        min_points,
+        hold_outs,
+    })
+}
+
+fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutReport {
+    let mut pairs = Vec::new();
+    let mut pooled: BTreeMap<(String, usize), (Errors, Errors)> = BTreeMap::new();
+    for f in frames {
+        let Some(held) = f.held.get(&key(h)) else {
+            continue;
+        };
+        for b in 0..BINS.len() {
+            let entry = pooled.entry((f.sequence.clone(), b)).or_default();
+            entry.0.extend(&f.truth[b]);
+            entry.1.extend(&held[b]);
+            if let (Some(t), Some(e)) = (f.truth[b].change(100), held[b].change(min_points)) {
+                pairs.push((b, t, e));
+            }
+        }
+    }
+    let corr = |bins: &[usize]| {
+        let p: Vec<(f64, f64)> = pairs
+            .iter()
+            .filter(|(b, ..)| bins.contains(b))
+            .map(|&(_, t, e)| (t, e))
+            .collect();
+        (spearman(&p), p.len())
+    };
+    HoldOutReport {
+        hold_out: h,
+        rank_correlation: (0..BINS.len()).map(|b| corr(&[b])).collect(),
+        rank_correlation_20_50: corr(&[2, 3, 4]),
+        sequences: pooled
+            .into_iter()
+            .map(|((sequence, bin), (t, e))| SequenceBin {
+                sequence,
+                bin,
+                truth: t.change(1000),
+                estimate: e.change(min_points),
+                pixels: t.before.len(),
+                points: e.before.len(),
+            })
+            .collect(),
+        pairs,
+    }
+}
+
+impl fmt::Display for SelfCheckReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let pct = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:+.1}%", 100.0 * v));
+        for r in &self.hold_outs {
+            writeln!(f, "hold-out: {}", r.hold_out.name())?;
+            write!(f, "  rank correlation (frames):")?;
+            for ((lo, hi), (rho, n)) in BINS.iter().zip(&r.rank_correlation) {
+                let rho = rho.map_or("-".to_string(), |v| format!("{v:+.2}"));
+                write!(f, "  {lo}-{hi} m {rho} ({n})")?;
+            }
+            let (rho, n) = r.rank_correlation_20_50;
+            let rho = rho.map_or("-".to_string(), |v| format!("{v:+.2}"));
+            writeln!(f, "  20-50 m {rho} ({n})")?;
+            writeln!(
+                f,
+                "  {:>8} {:>6} {:>9} {:>9} {:>8} {:>7}  flag",
+                "sequence", "range", "truth", "estimate", "pixels", "points"
+            )?;
+            for s in &r.sequences {
+                let (lo, hi) = BINS[s.bin];
+                let flag = match (s.truth, s.estimate) {
+                    (Some(t), Some(e)) if t > 0.01 && e > 0.0 => "harm, flagged",
+                    (Some(t), _) if t > 0.01 => "harm, MISSED",
+                    (Some(t), Some(e)) if t < -0.05 && e > 0.0 => "gain, FALSE FLAG",
+                    _ => "",
+                };
+                writeln!(
+                    f,
+                    "  {:>8} {:>6} {:>9} {:>9} {:>8} {:>7}  {flag}",
+                    s.sequence,
+                    format!("{lo}-{hi}"),
+                    pct(s.truth),
+                    pct(s.estimate),
+                    s.pixels,
+                    s.points
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spearman_is_one_for_monotone_pairs_and_handles_ties() {
+        let up: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, (i * i) as f64)).collect();
+        assert!((spearman(&up).unwrap() - 1.0).abs() < 1e-12);
+        let down: Vec<(f64, f64)> = (0..10).map(|i| (i as f64, -(i as f64).exp())).collect();
+        assert!((spearman(&down).unwrap() + 1.0).abs() < 1e-12);
+        // Pearson's r of the ranks [0, 1.5, 1.5, 3] against [0, 1, 2, 3],
+        // computed by hand: 4.5 / sqrt(4.5 * 5) = 0.9487
+        let ties = [(0.0, 0.0), (1.0, 1.0), (1.0, 2.0), (2.0, 3.0)];
+        assert!((spearman(&ties).unwrap() - 4.5 / (4.5f64 * 5.0).sqrt()).abs() < 1e-12);
+        assert_eq!(spearman(&[(1.0, 1.0), (1.0, 2.0), (1.0, 3.0)]), None);
+        assert_eq!(spearman(&up[..2]), None);
+    }
+
+    #[test]
+    fn a_change_is_relative_to_the_median_error_before() {
+        let mut e = Errors::default();
+        for (s, c) in [(11.0, 10.5), (12.0, 10.5), (13.0, 11.0)] {
+            e.push(s, c, 10.0);
+        }
+        // medians: before 2.0, after 0.5
+        assert!((e.change(3).unwrap() + 0.75).abs() < 1e-12);
+        assert_eq!(e.change(4), None);
+    }
+}
