@@ -39,6 +39,10 @@ pub(crate) struct Args {
     /// With --self-check: held-out points a frame's bin needs to count.
     #[arg(long, default_value = "20", requires = "self_check")]
     pub min_points: usize,
+    /// With --self-check: write the scatter plot of estimated against true
+    /// change (SVG) here.
+    #[arg(long, requires = "self_check")]
+    pub plot: Option<PathBuf>,
     #[command(flatten)]
     pub gdc: GdcFlags,
 }
@@ -118,6 +122,10 @@ fn self_check(a: Args) -> anyhow::Result<()> {
             a.min_points,
         )
     })??;
+    if let Some(path) = &a.plot {
+        let svg = plpp::protocol::self_check_plot::self_check_svg(&report)?;
+        std::fs::write(path, svg).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -57,6 +57,22 @@ impl BeamFilter {
         Ok(BeamFilter { intervals })
     }
 
+    /// The band the intervals span: the lowest `lo` and the highest `hi`
+    /// (degrees).
+    pub fn band(&self) -> (f64, f64) {
+        let lo = self
+            .intervals
+            .iter()
+            .map(|i| i.0)
+            .fold(f64::INFINITY, f64::min);
+        let hi = self
+            .intervals
+            .iter()
+            .map(|i| i.1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    }
+
     /// Whether an elevation (degrees) is kept.
     #[inline]
     pub fn keeps(&self, theta_deg: f64) -> bool {

@@ -10,8 +10,9 @@ pub mod candidates;
 pub mod cloud_filter;
 pub mod cv;
 pub mod frames_csv;
-pub mod sequences;
 pub mod self_check;
+pub mod self_check_plot;
+pub mod sequences;
 pub(crate) mod split;
 
 use std::fmt;

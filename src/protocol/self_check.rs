@@ -17,6 +17,7 @@ use std::fmt;
 use serde::Serialize;
 
 use super::EvalFrame;
+use crate::correction::envelope::elevation;
 use crate::correction::{self, landmarks, sweeps, OnGdcError};
 use crate::depth::DepthMap;
 use crate::error::Result;
@@ -99,6 +100,10 @@ fn bin_of(depth: f32) -> Option<usize> {
 struct FrameErrors {
     sequence: String,
     truth: Vec<Errors>,
+    /// Per bin, the share of the bin's stereo pixels inside the beams'
+    /// elevation band (by the stereo depth: no ground truth), where
+    /// [`BINS`] has at least 100 of them.
+    inside: Vec<Option<f64>>,
     held: BTreeMap<HoldOutKey, Vec<Errors>>,
 }
 
@@ -182,6 +187,7 @@ fn frame_errors(
             truth[b].push(*s, *c, *r);
         }
     }
+    let inside = band_share(f, beams);
     let mut held_errors = BTreeMap::new();
     for h in HoldOut::ALL {
         let Some((kept, held)) = split(h, f, dataset, beams, opts)? else {
@@ -207,8 +213,28 @@ fn frame_errors(
     Ok(FrameErrors {
         sequence: sequence.to_string(),
         truth,
+        inside,
         held: held_errors,
     })
+}
+
+/// Per bin, the share of the stereo pixels whose point lies inside the
+/// band of `beams`, by the stereo depth.
+fn band_share(f: &EvalFrame, beams: &BeamFilter) -> Vec<Option<f64>> {
+    let (lo, hi) = beams.band();
+    let mut counts = vec![(0usize, 0usize); BINS.len()];
+    for (i, &z) in f.stereo.data.iter().enumerate() {
+        let Some(b) = bin_of(z).filter(|_| DepthMap::valid(z)) else {
+            continue;
+        };
+        let e = elevation(&f.calib, f.stereo.width, i, f64::from(z));
+        counts[b].0 += usize::from(e >= lo && e < hi);
+        counts[b].1 += 1;
+    }
+    counts
+        .into_iter()
+        .map(|(inside, all)| (all >= 100).then(|| inside as f64 / all as f64))
+        .collect()
 }
 
 /// Spearman's rank correlation (ties take their mean rank); `None` for
@@ -281,6 +307,11 @@ pub struct SequenceBin {
 pub struct SelfCheckReport {
     pub min_points: usize,
     pub hold_outs: Vec<HoldOutReport>,
+    /// No hold-out: the share of a bin's pixels outside the beams' band as
+    /// the estimate (more outside, less gain), ranked against the truth
+    /// per bin of [`BINS`], and over 20-50 m.
+    pub band_support: Vec<(Option<f64>, usize)>,
+    pub band_support_20_50: (Option<f64>, usize),
 }
 
 /// Runs every hold-out on `frames` (their sequences in `sequences`).
@@ -301,9 +332,21 @@ pub fn self_check(
         .iter()
         .map(|&h| report(h, &per_frame, min_points))
         .collect();
+    let support = |bins: &[usize]| {
+        let p: Vec<(f64, f64)> = per_frame
+            .iter()
+            .flat_map(|f| {
+                bins.iter()
+                    .filter_map(|&b| Some((f.truth[b].change(100)?, -f.inside[b]?)))
+            })
+            .collect();
+        (spearman(&p), p.len())
+    };
     Ok(SelfCheckReport {
         min_points,
         hold_outs,
+        band_support: (0..BINS.len()).map(|b| support(&[b])).collect(),
+        band_support_20_50: support(&[2, 3, 4]),
     })
 }
 
@@ -350,19 +393,29 @@ fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutRepor
     }
 }
 
+/// One line of rank correlations: per bin of [`BINS`], then 20-50 m.
+fn write_correlations(
+    f: &mut fmt::Formatter<'_>,
+    per_bin: &[(Option<f64>, usize)],
+    pooled: (Option<f64>, usize),
+) -> fmt::Result {
+    let rho = |r: Option<f64>| r.map_or("-".to_string(), |v| format!("{v:+.2}"));
+    write!(f, " rank correlation (frames):")?;
+    for ((lo, hi), (r, n)) in BINS.iter().zip(per_bin) {
+        write!(f, "  {lo}-{hi} m {} ({n})", rho(*r))?;
+    }
+    writeln!(f, "  20-50 m {} ({})", rho(pooled.0), pooled.1)
+}
+
 impl fmt::Display for SelfCheckReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let pct = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:+.1}%", 100.0 * v));
+        write!(f, "band support:")?;
+        write_correlations(f, &self.band_support, self.band_support_20_50)?;
         for r in &self.hold_outs {
             writeln!(f, "hold-out: {}", r.hold_out.name())?;
-            write!(f, "  rank correlation (frames):")?;
-            for ((lo, hi), (rho, n)) in BINS.iter().zip(&r.rank_correlation) {
-                let rho = rho.map_or("-".to_string(), |v| format!("{v:+.2}"));
-                write!(f, "  {lo}-{hi} m {rho} ({n})")?;
-            }
-            let (rho, n) = r.rank_correlation_20_50;
-            let rho = rho.map_or("-".to_string(), |v| format!("{v:+.2}"));
-            writeln!(f, "  20-50 m {rho} ({n})")?;
+            write!(f, " ")?;
+            write_correlations(f, &r.rank_correlation, r.rank_correlation_20_50)?;
             writeln!(
                 f,
                 "  {:>8} {:>6} {:>9} {:>9} {:>8} {:>7}  flag",

@@ -91,16 +91,7 @@ pub(crate) fn groups(
     beams: &BeamFilter,
     moving: Option<&[bool]>,
 ) -> Vec<u8> {
-    let lo = beams
-        .intervals
-        .iter()
-        .map(|i| i.0)
-        .fold(f64::INFINITY, f64::min);
-    let hi = beams
-        .intervals
-        .iter()
-        .map(|i| i.1)
-        .fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = beams.band();
     mask.iter()
         .enumerate()
         .filter(|(_, m)| **m)
