@@ -2,12 +2,18 @@
 //! options' schemas are derived from the option types themselves: every
 //! field, described by its doc comment, with the default of the type's
 //! `Default` (utoipa reads `#[serde(default)]`), so that neither the
-//! fields nor the defaults have a second copy here.
+//! fields nor the defaults have a second copy here. The multipart forms are
+//! derived from the JSON bodies' schemas and the part table
+//! [`MULTIPART_PARTS`], so each REST body is described once.
 
+use utoipa::openapi::schema::{ArrayBuilder, KnownFormat, ObjectBuilder, SchemaFormat, Type};
+use utoipa::openapi::{RefOr, Schema};
 use utoipa::OpenApi;
 
 use super::error::ErrorBody;
-use super::rest_body::{CorrectJson, EstimateJson, ImageJson, SweepJson};
+use super::rest_body::{
+    CorrectJson, EstimateJson, ImageJson, PartKind, SweepJson, MULTIPART_PARTS,
+};
 use crate::service::{Options, OutputOptions};
 
 /// `{"error": {...}}`.
@@ -17,78 +23,58 @@ pub(crate) struct ErrorEnvelope {
     error: ErrorBody,
 }
 
-/// `/v1/estimate` as multipart/form-data: one part per field.
+/// `/v1/estimate` as multipart/form-data: its schema is derived from
+/// `EstimateJson`'s in [`document`] ([`form_schema`]).
 #[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
-pub(crate) struct EstimateForm {
-    /// Left (camera 2) image, PNG or JPEG.
-    #[schema(value_type = String, format = Binary)]
-    left: Vec<u8>,
-    /// Right (camera 3) image, the same size.
-    #[schema(value_type = String, format = Binary)]
-    right: Vec<u8>,
-    /// KITTI object-format calibration text, or the structured form as a
-    /// JSON object.
-    calib: String,
-    /// LiDAR scan, float32 x, y, z, r per point (KITTI .bin).
-    #[schema(value_type = Option<String>, format = Binary)]
-    lidar: Option<Vec<u8>>,
-    /// Sparse LiDAR already projected: 16-bit PNG (depth x 256) or .npy.
-    #[schema(value_type = Option<String>, format = Binary)]
-    lidar_depth: Option<Vec<u8>>,
-    /// A full scan (.bin) to measure against.
-    #[schema(value_type = Option<String>, format = Binary)]
-    ground_truth: Option<Vec<u8>>,
-    /// Other sweeps of the LiDAR: one part per sweep, KITTI .bin in the
-    /// sweep's own frame (repeat the part).
-    #[schema(value_type = Option<Vec<String>>, format = Binary)]
-    sweep_points: Option<Vec<Vec<u8>>>,
-    /// With `sweep_points`: a JSON array, one `{"transform": [16 numbers,
-    /// row-major, sweep frame -> request frame], "time_lag": s}` per part,
-    /// in order.
-    sweep_poses: Option<String>,
-    /// Options as JSON (the `Options` schema).
-    options: Option<String>,
-    request_id: Option<String>,
-}
+pub(crate) struct EstimateForm;
 
-/// `/v1/correct` as multipart/form-data: one part per field.
+/// `/v1/correct` as multipart/form-data, derived from `CorrectJson`.
 #[derive(utoipa::ToSchema)]
-#[allow(dead_code)]
-pub(crate) struct CorrectForm {
-    /// The depth map to correct: .npy (float32 m) or 16-bit PNG.
-    #[schema(value_type = String, format = Binary)]
-    depth: Vec<u8>,
-    /// KITTI object-format calibration text, or the structured form as a
-    /// JSON object.
-    calib: String,
-    /// LiDAR scan, float32 x, y, z, r per point (KITTI .bin).
-    #[schema(value_type = Option<String>, format = Binary)]
-    lidar: Option<Vec<u8>>,
-    /// Sparse LiDAR already projected: 16-bit PNG (depth x 256) or .npy.
-    #[schema(value_type = Option<String>, format = Binary)]
-    lidar_depth: Option<Vec<u8>>,
-    /// A full scan (.bin) to measure against.
-    #[schema(value_type = Option<String>, format = Binary)]
-    ground_truth: Option<Vec<u8>>,
-    /// Left image, for a coloured cloud.
-    #[schema(value_type = Option<String>, format = Binary)]
-    left: Option<Vec<u8>>,
-    /// The stereo network's disparity spread map (px; .npy or 16-bit
-    /// PNG), the depth map's size, for confidence-aware GDC.
-    #[schema(value_type = Option<String>, format = Binary)]
-    disparity_std: Option<Vec<u8>>,
-    /// Other sweeps of the LiDAR: one part per sweep, KITTI .bin in the
-    /// sweep's own frame (repeat the part).
-    #[schema(value_type = Option<Vec<String>>, format = Binary)]
-    sweep_points: Option<Vec<Vec<u8>>>,
-    /// With `sweep_points`: a JSON array, one `{"transform": [16 numbers,
-    /// row-major, sweep frame -> request frame], "time_lag": s}` per part,
-    /// in order.
-    sweep_poses: Option<String>,
-    /// Options as JSON (the `Options` schema).
-    options: Option<String>,
-    request_id: Option<String>,
+pub(crate) struct CorrectForm;
+
+/// The multipart form of a JSON body's schema: each field as the part of
+/// [`MULTIPART_PARTS`] it travels as (`sweeps` as `sweep_points` and
+/// `sweep_poses`), required where the JSON field is. A field without a
+/// part is left out, and a test fails on it.
+fn form_schema(json: &RefOr<Schema>, description: &str) -> RefOr<Schema> {
+    let mut form = ObjectBuilder::new()
+        .schema_type(Type::Object)
+        .description(Some(description));
+    let RefOr::T(Schema::Object(body)) = json else {
+        return RefOr::T(Schema::Object(form.build()));
+    };
+    for field in body.properties.keys() {
+        let parts = match field.as_str() {
+            "sweeps" => vec!["sweep_points", "sweep_poses"],
+            other => vec![other],
+        };
+        for part in parts {
+            let Some(&(name, kind, doc)) = MULTIPART_PARTS.iter().find(|p| p.0 == part) else {
+                continue;
+            };
+            let binary = || {
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .format(Some(SchemaFormat::KnownFormat(KnownFormat::Binary)))
+            };
+            let schema: RefOr<Schema> = match kind {
+                PartKind::File => binary().description(Some(doc)).into(),
+                PartKind::Files => ArrayBuilder::new()
+                    .items(binary())
+                    .description(Some(doc))
+                    .into(),
+                PartKind::Text => ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .description(Some(doc))
+                    .into(),
+            };
+            form = form.property(name, schema);
+        }
+    }
+    for field in &body.required {
+        form = form.required(field);
+    }
+    RefOr::T(Schema::Object(form.build()))
 }
 
 #[derive(OpenApi)]
@@ -123,6 +109,23 @@ struct ApiDoc;
 pub(crate) fn document() -> utoipa::openapi::OpenApi {
     let mut doc = ApiDoc::openapi();
     let components = doc.components.get_or_insert_with(Default::default);
+    for (json, form, description) in [
+        (
+            "EstimateJson",
+            "EstimateForm",
+            "`/v1/estimate` as multipart/form-data: one part per field",
+        ),
+        (
+            "CorrectJson",
+            "CorrectForm",
+            "`/v1/correct` as multipart/form-data: one part per field",
+        ),
+    ] {
+        if let Some(body) = components.schemas.get(json) {
+            let derived = form_schema(body, description);
+            components.schemas.insert(form.to_string(), derived);
+        }
+    }
     // Servers started with --auth-token-file want `authorization: Bearer`
     // on every route but the health ones (401 otherwise).
     use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
@@ -217,11 +220,25 @@ mod tests {
             assert_eq!(props(form), want, "{form} against {json}");
             parts.extend(props(form));
         }
-        let read: BTreeSet<String> = super::super::rest_body::MULTIPART_PARTS
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let read: BTreeSet<String> = MULTIPART_PARTS.iter().map(|p| p.0.to_string()).collect();
         assert_eq!(read, parts, "the parts read_parts accepts");
+        // how the parts travel, and which the forms require
+        let form = &doc["components"]["schemas"]["EstimateForm"];
+        assert_eq!(form["properties"]["left"]["format"], "binary");
+        assert_eq!(form["properties"]["sweep_points"]["type"], "array");
+        assert_eq!(
+            form["properties"]["sweep_points"]["items"]["format"],
+            "binary"
+        );
+        assert_eq!(form["properties"]["calib"]["type"], "string");
+        assert!(form["properties"]["calib"]["format"].is_null());
+        let required = |name: &str| doc["components"]["schemas"][name]["required"].clone();
+        assert_eq!(required("EstimateForm"), required("EstimateJson"));
+        assert_eq!(required("CorrectForm"), required("CorrectJson"));
+        assert_eq!(
+            required("CorrectForm"),
+            serde_json::json!(["depth", "calib"])
+        );
         // the JSON bodies' nested types are in the document too
         for name in ["SweepJson", "Options"] {
             assert!(!props(name).is_empty(), "{name}");

@@ -126,20 +126,56 @@ struct Fields {
     options: Options,
 }
 
-/// The multipart parts [`read_parts`] reads (either endpoint's).
-pub(crate) const MULTIPART_PARTS: [&str; 12] = [
-    "left",
-    "right",
-    "calib",
-    "lidar",
-    "lidar_depth",
-    "ground_truth",
-    "depth",
-    "disparity_std",
-    "sweep_points",
-    "sweep_poses",
-    "options",
-    "request_id",
+/// How a part of a multipart body travels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum PartKind {
+    /// A file (binary).
+    File,
+    /// A file, repeated: one part each.
+    Files,
+    /// Text (UTF-8).
+    Text,
+}
+
+/// The multipart form of both bodies, part by part, as [`read_parts`]
+/// reads them: the name, how it travels, what it holds. Each field of a
+/// JSON body (`EstimateJson`, `CorrectJson`) is the part of the same name,
+/// except the JSON `sweeps` array, which travels as `sweep_points` files
+/// with their `sweep_poses`; the OpenAPI forms are derived from the JSON
+/// bodies with this table (`openapi::form_schema`).
+pub(crate) const MULTIPART_PARTS: [(&str, PartKind, &str); 12] = [
+    ("left", PartKind::File, "Left (camera 2) image, PNG or JPEG."),
+    ("right", PartKind::File, "Right (camera 3) image, PNG or JPEG, the left one's size."),
+    (
+        "calib",
+        PartKind::Text,
+        "KITTI object-format calibration text, or the structured form as a JSON object.",
+    ),
+    ("lidar", PartKind::File, "LiDAR scan, float32 x, y, z, r per point (KITTI .bin)."),
+    (
+        "lidar_depth",
+        PartKind::File,
+        "Sparse LiDAR already projected: 16-bit PNG (depth x 256) or .npy.",
+    ),
+    ("ground_truth", PartKind::File, "A full scan (.bin) to measure against."),
+    ("depth", PartKind::File, "The depth map to correct: .npy (float32 m) or 16-bit PNG."),
+    (
+        "disparity_std",
+        PartKind::File,
+        "The stereo network's disparity spread map (px; .npy or 16-bit PNG), the depth map's size, for confidence-aware GDC.",
+    ),
+    (
+        "sweep_points",
+        PartKind::Files,
+        "Other sweeps of the LiDAR: one part per sweep, KITTI .bin in the sweep's own frame.",
+    ),
+    (
+        "sweep_poses",
+        PartKind::Text,
+        "With `sweep_points`: a JSON array, one `{\"transform\": [16 numbers, row-major, sweep frame -> request frame], \"time_lag\": s}` per part, in order.",
+    ),
+    ("options", PartKind::Text, "Options as JSON (the `Options` schema)."),
+    ("request_id", PartKind::Text, "The caller's id of the request, echoed in the answer and the logs."),
 ];
 
 fn missing(field: &str) -> Error {
@@ -380,7 +416,10 @@ async fn read_parts(mut mp: Multipart) -> Result<Fields> {
             other => {
                 return Err(Error::invalid(
                     other,
-                    format!("unknown part (known: {})", MULTIPART_PARTS.join(", ")),
+                    format!(
+                        "unknown part (known: {})",
+                        MULTIPART_PARTS.map(|p| p.0).join(", ")
+                    ),
                 ))
             }
         }

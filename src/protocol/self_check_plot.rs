@@ -9,6 +9,8 @@ use super::self_check::{SelfCheckReport, BINS};
 use crate::error::{Error, Result};
 
 const PANEL: (u32, u32) = (420, 420);
+/// The strip under the panels that holds the key.
+const KEY_HEIGHT: u32 = 24;
 
 /// The bins drawn, with their colours.
 const DRAWN: [(usize, RGBColor); 3] = [
@@ -28,9 +30,11 @@ type Drawn = std::result::Result<(), DrawingAreaErrorKind<std::io::Error>>;
 
 fn draw(r: &SelfCheckReport, svg: &mut String) -> Drawn {
     let n = r.hold_outs.len().max(1) as u32;
-    let root = SVGBackend::with_string(svg, (PANEL.0 * n, PANEL.1)).into_drawing_area();
+    let root =
+        SVGBackend::with_string(svg, (PANEL.0 * n, PANEL.1 + KEY_HEIGHT)).into_drawing_area();
     root.fill(&WHITE)?;
-    for (h, area) in r.hold_outs.iter().zip(root.split_evenly((1, n as usize))) {
+    let (panels, key_area) = root.split_vertically(PANEL.1);
+    for (h, area) in r.hold_outs.iter().zip(panels.split_evenly((1, n as usize))) {
         // Changes in percent, clamped to the panel so that no point is lost.
         let clamp = |v: f64| (100.0 * v).clamp(-100.0, 100.0);
         let (rho, pairs) = h.rank_correlation_20_50;
@@ -55,25 +59,25 @@ fn draw(r: &SelfCheckReport, svg: &mut String) -> Drawn {
             BLACK.mix(0.3),
         ))?;
         for (bin, colour) in DRAWN {
-            let (lo, hi) = BINS[bin];
-            chart
-                .draw_series(
-                    h.pairs
-                        .iter()
-                        .filter(|p| p.0 == bin)
-                        .map(|&(_, t, e)| Circle::new((clamp(t), clamp(e)), 3, colour.filled())),
-                )?
-                .label(format!("{lo}-{hi} m"))
-                .legend(move |(x, y)| Circle::new((x + 8, y), 3, colour.filled()));
+            chart.draw_series(
+                h.pairs
+                    .iter()
+                    .filter(|p| p.0 == bin)
+                    .map(|&(_, t, e)| Circle::new((clamp(t), clamp(e)), 3, colour.filled())),
+            )?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .label_font(("sans-serif", 12))
-            .background_style(WHITE)
-            .border_style(BLACK)
-            .draw()?;
     }
+    // The key: one line under the panels.
+    let key: String = DRAWN
+        .iter()
+        .map(|&(bin, _)| format!("{}-{} m", BINS[bin].0, BINS[bin].1))
+        .collect::<Vec<_>>()
+        .join(", ");
+    key_area.draw(&Text::new(
+        format!("blue, orange, green: {key}; grey: estimate = truth"),
+        (12, 4),
+        ("sans-serif", 12),
+    ))?;
     root.present()
 }
 
@@ -98,8 +102,9 @@ mod tests {
         };
         let a = self_check_svg(&report).unwrap();
         assert_eq!(a, self_check_svg(&report).unwrap());
-        // three points and three legend marks
-        assert_eq!(a.matches("<circle").count(), 6, "{a}");
+        // three points
+        assert_eq!(a.matches("<circle").count(), 3, "{a}");
+        assert!(a.contains("20-30 m, 30-40 m, 40-50 m"));
         assert!(a.contains("rank corr. 20-50 m +0.50"));
     }
 }
