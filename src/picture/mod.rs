@@ -133,9 +133,9 @@ fn parts(s: &Scene<'_>) -> Result<Vec<Part>> {
         .ok_or_else(|| Error::invalid("image", "data does not fill width x height x 3"))?;
     let width = size.0 + GAP + scale::KEY_WIDTH;
     let h = size.1;
-    let landmarks = s.lidar.map_or("LiDAR", |l| l.name);
+    let landmarks = landmarks_title(s.lidar.as_ref());
     let mut parts = vec![
-        ("header", header(width, landmarks)),
+        ("header", header(width, &landmarks)),
         ("left", panel(width, "left camera image", left, None)),
         (
             "depth before",
@@ -211,6 +211,16 @@ pub fn render(s: &Scene<'_>) -> Result<image::RgbImage> {
 }
 
 /// The picture's first line.
+/// What the header says GDC corrected with: the landmarks' name, and the
+/// other sweeps when they added landmarks.
+fn landmarks_title(lidar: Option<&Lidar<'_>>) -> String {
+    match lidar {
+        None => "LiDAR".to_string(),
+        Some(l) if l.sweep_landmarks.is_some() => format!("{} and other sweeps", l.name),
+        Some(l) => l.name.to_string(),
+    }
+}
+
 fn header(width: usize, landmarks: &str) -> Canvas {
     let mut img = canvas::blank(width, 40);
     canvas::fill(&mut img, 0, 38, width, 2, INK);

@@ -190,6 +190,13 @@ fn other_sweeps_landmarks_have_their_own_colour_and_legend_entry() {
         count(part(&all, "bev legend"), 0, bev::SWEEP_LANDMARK),
         swatch
     );
+    // and the header names them
+    assert_eq!(
+        landmarks_title(scene.lidar.as_ref()),
+        "4 LiDAR beams and other sweeps"
+    );
+    assert_eq!(landmarks_title(f.scene().lidar.as_ref()), "4 LiDAR beams");
+    assert_eq!(landmarks_title(None), "LiDAR");
 }
 
 #[test]
