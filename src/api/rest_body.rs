@@ -506,3 +506,75 @@ pub(crate) async fn parse(req: Request, endpoint: Endpoint) -> Result<Parsed> {
     };
     fields.into_job(endpoint)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A multipart body with these parts, in order.
+    fn multipart(parts: &[(&str, Vec<u8>)]) -> Request {
+        let boundary = "plpp-test-boundary";
+        let mut body = Vec::new();
+        for (name, data) in parts {
+            body.extend_from_slice(
+                format!("--{boundary}\r\ncontent-disposition: form-data; name=\"{name}\"\r\n\r\n")
+                    .as_bytes(),
+            );
+            body.extend_from_slice(data);
+            body.extend_from_slice(b"\r\n");
+        }
+        body.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+        Request::builder()
+            .header(
+                header::CONTENT_TYPE,
+                format!("multipart/form-data; boundary={boundary}"),
+            )
+            .body(axum::body::Body::from(body))
+            .unwrap()
+    }
+
+    async fn read(req: Request) -> Result<Fields> {
+        read_parts(Multipart::from_request(req, &()).await.unwrap()).await
+    }
+
+    /// `read_parts` reads every part of the table the OpenAPI forms are
+    /// derived from, into its field, and names a part outside it.
+    #[tokio::test]
+    async fn every_part_of_the_table_is_read_and_an_unknown_one_is_named() {
+        let calib = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/kitti/calib/050004.txt"
+        ))
+        .unwrap();
+        let parts: Vec<(&str, Vec<u8>)> = MULTIPART_PARTS
+            .iter()
+            .map(|&(name, _, _)| {
+                let data = match name {
+                    "calib" => calib.clone(),
+                    "sweep_poses" => b"[]".to_vec(),
+                    "options" => br#"{"simulate_beams": 4}"#.to_vec(),
+                    _ => b"x".to_vec(),
+                };
+                (name, data)
+            })
+            .collect();
+        let f = read(multipart(&parts)).await.unwrap();
+        assert!(f.left.is_some() && f.right.is_some() && f.calib.is_some());
+        assert!(f.lidar.is_some() && f.lidar_depth.is_some() && f.ground_truth.is_some());
+        assert!(f.depth.is_some() && f.disparity_std.is_some());
+        assert_eq!(f.sweep_points.len(), 1);
+        assert!(f.sweep_poses.is_some());
+        assert_eq!(f.options.simulate_beams, Some(4));
+        assert_eq!(f.request_id, "x");
+        match read(multipart(&[("lidar_points", b"x".to_vec())])).await {
+            Err(Error::Invalid { field, reason }) => {
+                assert_eq!(field, "lidar_points");
+                for (name, _, _) in MULTIPART_PARTS {
+                    assert!(reason.contains(name), "{reason}");
+                }
+            }
+            Err(e) => panic!("{e}"),
+            Ok(_) => panic!("an unknown part was read"),
+        }
+    }
+}
