@@ -90,22 +90,6 @@ pub struct EvalFrame {
     pub labelled: bool,
 }
 
-/// The sequence and frame number of a frame id `SSFFFF` (the odometry
-/// folder's convention).
-pub fn sequence_frame(id: &str) -> Result<(String, usize)> {
-    let bad = || {
-        Error::invalid(
-            "sweeps",
-            format!("frame id {id:?} is not SSFFFF (sequence, frame)"),
-        )
-    };
-    if id.len() != 6 || !id.is_ascii() {
-        return Err(bad());
-    }
-    let frame = id[2..].parse().map_err(|_| bad())?;
-    Ok((id[..2].to_string(), frame))
-}
-
 /// Where a frame's other sweeps come from: `sequences/SS/` folders and
 /// how many frames on each side to read.
 #[derive(Clone, Copy, Debug)]
@@ -142,7 +126,8 @@ impl EvalFrame {
         let groups = split::groups(&mask, &full, &calib, beams, moving.as_deref());
         let sweeps = match sweeps {
             Some(src) => {
-                let (seq, frame) = sequence_frame(&id)?;
+                let csv = std::fs::read_to_string(dataset.root.join("frames.csv")).ok();
+                let (seq, frame) = frames_csv::sequence_frame(&id, csv.as_deref())?;
                 Sequence::open(&src.sequences.join(&seq))?.sweeps_around(
                     frame,
                     src.window,
