@@ -29,6 +29,17 @@ impl<'a> KeyValues<'a> {
         self.entries.contains_key(key)
     }
 
+    /// Checks the 3x4 matrices of `keys` that are present: unused keys
+    /// are optional, but a damaged file is not half read.
+    fn check_optional_3x4(&self, keys: &[&str]) -> Result<()> {
+        for key in keys {
+            if self.has(key) {
+                self.numbers::<12>(key)?;
+            }
+        }
+        Ok(())
+    }
+
     fn numbers<const N: usize>(&self, key: &str) -> Result<[f64; N]> {
         let field = || format!("{}: {}", self.source, key);
         let raw = self
@@ -70,13 +81,7 @@ pub(crate) fn key_numbers<const N: usize>(source: &str, text: &str, key: &str) -
 /// names the file.
 pub fn parse_object_calib(source: &str, text: &str) -> Result<Calibration> {
     let kv = KeyValues::parse(source, text);
-    // P0, P1 and Tr_imu_to_velo are unused: optional, but checked when
-    // present, so a damaged file is not half read.
-    for key in ["P0", "P1", "Tr_imu_to_velo"] {
-        if kv.has(key) {
-            kv.numbers::<12>(key)?;
-        }
-    }
+    kv.check_optional_3x4(&["P0", "P1", "Tr_imu_to_velo"])?;
     let r0 = if kv.has("R0_rect") {
         kv.numbers::<9>("R0_rect")?
     } else {
@@ -98,11 +103,7 @@ pub fn parse_object_calib(source: &str, text: &str) -> Result<Calibration> {
 /// calibrations have it).
 pub fn parse_odometry_calib(source: &str, text: &str) -> Result<Calibration> {
     let kv = KeyValues::parse(source, text);
-    for key in ["P0", "P1"] {
-        if kv.has(key) {
-            kv.numbers::<12>(key)?;
-        }
-    }
+    kv.check_optional_3x4(&["P0", "P1"])?;
     let identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
     Calibration::from_matrices(
         source,

@@ -59,11 +59,9 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
     );
     let disparity_std = a.disparity_std.as_deref().map(DepthMap::read).transpose()?;
     let sweeps = match (&a.sequence, a.frame) {
-        (Some(dir), Some(frame)) => Sequence::open(dir)?.sweeps_around(
-            frame,
-            WindowFlag::read_window(&opts),
-            beams.as_ref(),
-        )?,
+        (Some(dir), Some(frame)) => {
+            Sequence::open(dir)?.sweeps_around(frame, opts.sweep_window(), beams.as_ref())?
+        }
         _ => Vec::new(),
     };
     let maps = FrameMaps::new(&depth, &calib)

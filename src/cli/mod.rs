@@ -175,7 +175,7 @@ impl FrameFlags {
             .as_deref()
             .map(|sequences| plpp::protocol::SweepSource {
                 sequences,
-                window: WindowFlag::read_window(opts),
+                window: opts.sweep_window(),
             });
         Ok(plpp::protocol::load_frames(&plpp::protocol::Source {
             kitti: &self.kitti,
@@ -204,10 +204,5 @@ impl WindowFlag {
             s.window = k;
         }
         opts
-    }
-
-    /// How many frames on each side to read for `opts` (0 without sweeps).
-    pub(crate) fn read_window(opts: &plpp::gdc::GdcOptions) -> usize {
-        opts.sweeps.map_or(0, |s| s.window)
     }
 }

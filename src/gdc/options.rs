@@ -196,6 +196,12 @@ pub(crate) const MIN_VOXEL: f64 = 0.01;
 pub(crate) const MAX_DEPTH: f64 = 1000.0;
 
 impl GdcOptions {
+    /// How many frames on each side a frame's other sweeps come from (0
+    /// without sweeps).
+    pub fn sweep_window(&self) -> usize {
+        self.sweeps.map_or(0, |s| s.window)
+    }
+
     /// The paper's settings (the published code's defaults): its band,
     /// full resolution, a 2 m gate.
     pub fn paper() -> Self {

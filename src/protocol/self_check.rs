@@ -25,6 +25,7 @@ use crate::gdc::GdcOptions;
 use crate::kitti::{read_scan, Dataset};
 use crate::lidar::BeamFilter;
 use crate::stats::moments::median_in_place;
+use crate::stats::{self, DEFAULT_EDGES};
 
 /// The range bins the check is scored on (m).
 pub const BINS: [(f64, f64); 5] = [
@@ -36,7 +37,7 @@ pub const BINS: [(f64, f64); 5] = [
 ];
 
 /// Which landmarks a hold-out keeps out of GDC.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 pub enum HoldOut {
     /// One inner beam of the four (the third from the bottom): its points
     /// lie between kept beams, as the scored pixels do.
@@ -90,9 +91,10 @@ impl Errors {
     }
 }
 
+/// The bin of [`BINS`] of a valid depth: the stats' binning, on the first
+/// of the default edges.
 fn bin_of(depth: f32) -> Option<usize> {
-    let d = depth as f64;
-    BINS.iter().position(|&(lo, hi)| d >= lo && d < hi)
+    stats::bin_of(&DEFAULT_EDGES[..=BINS.len()], f64::from(depth))
 }
 
 /// One frame's errors per bin: at the evaluated pixels (the truth) and,
@@ -104,13 +106,7 @@ struct FrameErrors {
     /// elevation band (by the stereo depth: no ground truth), where
     /// [`BINS`] has at least 100 of them.
     inside: Vec<Option<f64>>,
-    held: BTreeMap<HoldOutKey, Vec<Errors>>,
-}
-
-type HoldOutKey = u8;
-
-fn key(h: HoldOut) -> HoldOutKey {
-    h as u8
+    held: BTreeMap<HoldOut, Vec<Errors>>,
 }
 
 /// The landmarks `h` keeps and those it holds out; `None` when the frame
@@ -208,7 +204,7 @@ fn frame_errors(
                 }
             }
         }
-        held_errors.insert(key(h), per_bin);
+        held_errors.insert(h, per_bin);
     }
     Ok(FrameErrors {
         sequence: sequence.to_string(),
@@ -224,7 +220,7 @@ fn band_share(f: &EvalFrame, beams: &BeamFilter) -> Vec<Option<f64>> {
     let (lo, hi) = beams.band();
     let mut counts = vec![(0usize, 0usize); BINS.len()];
     for (i, &z) in f.stereo.data.iter().enumerate() {
-        let Some(b) = bin_of(z).filter(|_| DepthMap::valid(z)) else {
+        let Some(b) = Some(z).filter(|z| DepthMap::valid(*z)).and_then(bin_of) else {
             continue;
         };
         let e = elevation(&f.calib, f.stereo.width, i, f64::from(z));
@@ -354,7 +350,7 @@ fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutRepor
     let mut pairs = Vec::new();
     let mut pooled: BTreeMap<(String, usize), (Errors, Errors)> = BTreeMap::new();
     for f in frames {
-        let Some(held) = f.held.get(&key(h)) else {
+        let Some(held) = f.held.get(&h) else {
             continue;
         };
         for b in 0..BINS.len() {
@@ -461,6 +457,16 @@ mod tests {
         assert!((spearman(&ties).unwrap() - 4.5 / (4.5f64 * 5.0).sqrt()).abs() < 1e-12);
         assert_eq!(spearman(&[(1.0, 1.0), (1.0, 2.0), (1.0, 3.0)]), None);
         assert_eq!(spearman(&up[..2]), None);
+    }
+
+    #[test]
+    fn the_bins_are_the_default_edges_first_five() {
+        for (i, &(lo, hi)) in BINS.iter().enumerate() {
+            assert_eq!((lo, hi), (DEFAULT_EDGES[i], DEFAULT_EDGES[i + 1]));
+            assert_eq!(bin_of(lo as f32), Some(i));
+            assert_eq!(bin_of((hi - 0.01) as f32), Some(i));
+        }
+        assert_eq!(bin_of(50.0), None);
     }
 
     #[test]

@@ -126,8 +126,7 @@ pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
     s.gdc.validate()?;
     let ids = job_frames(s)?;
     create_folders(&s.out, &s.outputs)?;
-    let window = s.gdc.sweeps.map_or(0, |w| w.window);
-    let sequence = SequenceSource::open(&s.kitti, window)?;
+    let sequence = SequenceSource::open(&s.kitti, s.gdc.sweep_window())?;
     let manifest = Manifest {
         model: model_used(&stage),
         lidar: s.lidar.describe(),

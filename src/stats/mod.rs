@@ -69,8 +69,9 @@ fn check_edges(edges: &[f64]) -> Result<()> {
     Ok(())
 }
 
-/// The bin of reference depth `r` under `edges`, if any.
-fn bin_of(edges: &[f64], r: f64) -> Option<usize> {
+/// The bin of reference depth `r` under `edges`, if any (`r` a valid
+/// depth: not NaN).
+pub(crate) fn bin_of(edges: &[f64], r: f64) -> Option<usize> {
     if r < edges[0] || r >= *edges.last()? {
         return None;
     }
