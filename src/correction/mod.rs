@@ -23,6 +23,7 @@ mod frame;
 pub mod landmarks;
 mod maps;
 pub mod rig;
+pub mod self_check;
 pub mod sweeps;
 mod warning;
 

@@ -17,8 +17,8 @@ use std::fmt;
 use serde::Serialize;
 
 use super::EvalFrame;
-use crate::correction::envelope::elevation;
-use crate::correction::{self, landmarks, sweeps, OnGdcError};
+use crate::correction::self_check as check;
+use crate::correction::{self, landmarks, OnGdcError};
 use crate::depth::DepthMap;
 use crate::error::Result;
 use crate::gdc::GdcOptions;
@@ -142,27 +142,12 @@ fn split(
                 landmarks::landmarks(&scan, Some(&held), &f.calib, size),
             )))
         }
-        HoldOut::ColumnBlocks => {
-            let mut kept = f.sparse.clone();
-            let mut held = DepthMap::zeros(size.0, size.1);
-            for (i, d) in kept.data.iter_mut().enumerate() {
-                if (i % size.0 / 32) % 4 == 1 && DepthMap::valid(*d) {
-                    held.data[i] = *d;
-                    *d = 0.0;
-                }
-            }
-            Ok(Some((kept, held)))
-        }
-        HoldOut::OwnSweep => {
-            let Some(settings) = opts.sweeps.filter(|_| !f.sweeps.is_empty()) else {
-                return Ok(None);
+        HoldOut::ColumnBlocks | HoldOut::OwnSweep => {
+            let h = match h {
+                HoldOut::ColumnBlocks => check::HoldOut::ColumnBlocks,
+                _ => check::HoldOut::OwnSweep,
             };
-            // The other sweeps merged as a frame's own landmarks (GDC does
-            // not run on sweeps alone); with no own landmark the merge's
-            // consistency test has nothing to test against.
-            let empty = DepthMap::zeros(size.0, size.1);
-            let (merged, _) = sweeps::merge(&empty, &f.stereo, &f.calib, &f.sweeps, &settings);
-            Ok(Some((merged, f.sparse.clone())))
+            Ok(check::split(h, &f.maps(), opts))
         }
     }
 }
@@ -196,14 +181,14 @@ fn frame_errors(
         };
         let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &stop)?;
         let corrected = c.best(&f.stereo);
-        let mut per_bin = vec![Errors::default(); BINS.len()];
-        for (i, &t) in held.data.iter().enumerate() {
-            if DepthMap::valid(t) && DepthMap::valid(f.stereo.data[i]) {
-                if let Some(b) = bin_of(t) {
-                    per_bin[b].push(f.stereo.data[i], corrected.data[i], t);
-                }
-            }
-        }
+        let per_bin =
+            check::held_errors(&f.stereo, corrected, &held, &DEFAULT_EDGES[..=BINS.len()])
+                .into_iter()
+                .map(|e| Errors {
+                    before: e.before,
+                    after: e.after,
+                })
+                .collect();
         held_errors.insert(h, per_bin);
     }
     Ok(FrameErrors {
@@ -214,23 +199,33 @@ fn frame_errors(
     })
 }
 
+fn landmark_error(f: &EvalFrame) -> Vec<(Option<f64>, Option<f64>, usize)> {
+    let mut signed = vec![Vec::new(); BINS.len()];
+    for (i, &t) in f.sparse.data.iter().enumerate() {
+        let s = f.stereo.data[i];
+        if DepthMap::valid(t) && DepthMap::valid(s) {
+            if let Some(b) = bin_of(t) {
+                signed[b].push(f64::from(s - t));
+            }
+        }
+    }
+    signed
+        .into_iter()
+        .map(|mut v| {
+            let n = v.len();
+            let med = median_in_place(&mut v.clone());
+            let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
+            v.clear();
+            (med, median_in_place(&mut a), n)
+        })
+        .collect()
+}
+
 /// Per bin, the share of the stereo pixels whose point lies inside the
 /// band of `beams`, by the stereo depth.
 fn band_share(f: &EvalFrame, beams: &BeamFilter) -> Vec<Option<f64>> {
     let (lo, hi) = beams.band();
-    let mut counts = vec![(0usize, 0usize); BINS.len()];
-    for (i, &z) in f.stereo.data.iter().enumerate() {
-        let Some(b) = Some(z).filter(|z| DepthMap::valid(*z)).and_then(bin_of) else {
-            continue;
-        };
-        let e = elevation(&f.calib, f.stereo.width, i, f64::from(z));
-        counts[b].0 += usize::from(e >= lo && e < hi);
-        counts[b].1 += 1;
-    }
-    counts
-        .into_iter()
-        .map(|(inside, all)| (all >= 100).then(|| inside as f64 / all as f64))
-        .collect()
+    check::band_shares(&f.maps(), [lo, hi], &DEFAULT_EDGES[..=BINS.len()])
 }
 
 /// Spearman's rank correlation (ties take their mean rank); `None` for
@@ -308,6 +303,24 @@ pub struct SelfCheckReport {
     /// per bin of [`BINS`], and over 20-50 m.
     pub band_support: Vec<(Option<f64>, usize)>,
     pub band_support_20_50: (Option<f64>, usize),
+    /// Every frame's figures, for analyses beyond the report's.
+    pub frames: Vec<FrameFigures>,
+}
+
+/// One frame's figures per bin of [`BINS`]: the true change (at least 100
+/// evaluated pixels), the band share, and per hold-out the estimated change
+/// (at least `min_points` held-out points) with its point count.
+#[derive(Clone, Debug, Serialize)]
+pub struct FrameFigures {
+    pub id: String,
+    pub sequence: String,
+    pub truth: Vec<Option<f64>>,
+    pub pixels: Vec<usize>,
+    pub band_share: Vec<Option<f64>>,
+    /// Per bin (by the LiDAR depth) at the frame's own landmarks: the
+    /// stereo's median signed and median absolute error, and the count.
+    pub landmark_error: Vec<(Option<f64>, Option<f64>, usize)>,
+    pub hold_outs: BTreeMap<HoldOut, Vec<(Option<f64>, usize)>>,
 }
 
 /// Runs every hold-out on `frames` (their sequences in `sequences`).
@@ -324,6 +337,29 @@ pub fn self_check(
         .zip(sequences)
         .map(|(f, s)| frame_errors(f, s, dataset, beams, opts))
         .collect::<Result<_>>()?;
+    let figures = frames
+        .iter()
+        .zip(&per_frame)
+        .map(|(f, e)| FrameFigures {
+            id: f.id.clone(),
+            sequence: e.sequence.clone(),
+            truth: e.truth.iter().map(|t| t.change(100)).collect(),
+            pixels: e.truth.iter().map(|t| t.before.len()).collect(),
+            band_share: e.inside.clone(),
+            landmark_error: landmark_error(f),
+            hold_outs: e
+                .held
+                .iter()
+                .map(|(h, bins)| {
+                    let v = bins
+                        .iter()
+                        .map(|b| (b.change(min_points), b.before.len()))
+                        .collect();
+                    (*h, v)
+                })
+                .collect(),
+        })
+        .collect();
     let hold_outs = HoldOut::ALL
         .iter()
         .map(|&h| report(h, &per_frame, min_points))
@@ -343,6 +379,7 @@ pub fn self_check(
         hold_outs,
         band_support: (0..BINS.len()).map(|b| support(&[b])).collect(),
         band_support_20_50: support(&[2, 3, 4]),
+        frames: figures,
     })
 }
 

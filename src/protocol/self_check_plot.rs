@@ -90,6 +90,7 @@ mod tests {
     fn draws_one_point_per_pair_and_is_deterministic() {
         let report = SelfCheckReport {
             min_points: 20,
+            frames: vec![],
             hold_outs: vec![HoldOutReport {
                 hold_out: HoldOut::InnerBeam,
                 rank_correlation: vec![(None, 0); BINS.len()],
