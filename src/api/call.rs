@@ -21,6 +21,7 @@ use super::response_budget::{Charge, ResponseBudget};
 use super::State;
 use crate::error::{Error, Result};
 use crate::service::engine::{blocking, Admitted};
+use crate::service::self_check_gauges::CLIENT_HEADER;
 use crate::service::{Job, Outcome};
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
@@ -86,18 +87,40 @@ pub(crate) struct Parsed {
     pub job: Job,
 }
 
+/// What a call's headers (gRPC metadata) say of it: its `x-request-id`
+/// and its `x-plpp-client` tag ("" when absent).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct CallHeaders {
+    pub id: String,
+    pub client: String,
+}
+
+impl CallHeaders {
+    /// From a header lookup (REST headers or gRPC metadata).
+    pub(crate) fn read<'a>(get: impl Fn(&str) -> Option<&'a str>) -> Self {
+        let text = |k: &str| get(k).unwrap_or("").to_string();
+        CallHeaders {
+            id: text("x-request-id"),
+            client: text(CLIENT_HEADER),
+        }
+    }
+}
+
 /// One call of `method` that arrived at `started`.
 pub(crate) struct Call {
     pub method: &'static str,
     pub header_id: String,
+    /// The caller's tag for the self-check's averages.
+    pub client: String,
     pub started: Instant,
 }
 
 impl Call {
-    pub(crate) fn new(method: &'static str, header_id: String) -> Self {
+    pub(crate) fn new(method: &'static str, headers: CallHeaders) -> Self {
         Call {
             method,
-            header_id,
+            header_id: headers.id,
+            client: headers.client,
             started: Instant::now(),
         }
     }
@@ -164,6 +187,11 @@ impl Call {
         let secs = self.started.elapsed().as_secs_f64();
         let status = result.as_ref().map_or_else(status_label, |_| "OK");
         state.metrics.request(method, status, secs);
+        if let Ok((outcome, _)) = &result {
+            if let Some(c) = &outcome.self_check {
+                state.metrics.self_check(c, &self.client);
+            }
+        }
         span.in_scope(|| match &result {
             Ok(_) => info!(status, ms = secs * 1e3, "done"),
             Err(e) => info!(status, ms = secs * 1e3, error = %e, "failed"),

@@ -7,7 +7,7 @@ use futures_util::{Stream, StreamExt};
 use tonic::{Request, Response, Status};
 
 use super::admission;
-use super::call::{charge_response, Call, Parsed};
+use super::call::{charge_response, Call, CallHeaders, Parsed};
 use super::error::grpc_status;
 use super::grpc_convert::{
     correct_job, correct_response, estimate_job, estimate_response, model_info,
@@ -47,14 +47,11 @@ fn deadline<T>(req: &Request<T>) -> Option<Instant> {
     Some(d - margin)
 }
 
-/// The `x-request-id` metadata of a call ("" when absent); it wins over the
-/// request's own `request_id` field (see [`super::call`]).
-fn metadata_id<T>(req: &Request<T>) -> String {
-    req.metadata()
-        .get("x-request-id")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_string()
+/// The `x-request-id` metadata of a call ("" when absent), which wins over
+/// the request's own `request_id` field (see [`super::call`]), and its
+/// client tag.
+fn call_headers<T>(req: &Request<T>) -> CallHeaders {
+    CallHeaders::read(|k| req.metadata().get(k).and_then(|v| v.to_str().ok()))
 }
 
 #[derive(Clone)]
@@ -72,7 +69,7 @@ impl PlppService {
     async fn run<R, T>(
         &self,
         method: &'static str,
-        header_id: String,
+        headers: CallHeaders,
         deadline: Option<Instant>,
         message: R,
         admitted: Admitted,
@@ -81,7 +78,7 @@ impl PlppService {
     ) -> (String, Result<(T, Charge)>) {
         let limit = self.state.settings.max_message_bytes;
         let budget = self.state.budget.clone();
-        Call::new(method, header_id)
+        Call::new(method, headers)
             .run(
                 &self.state,
                 self.state.budget.admit().map(|()| deadline),
@@ -106,14 +103,14 @@ impl PlppService {
         respond: fn(&str, Outcome, Encoded) -> T,
     ) -> std::result::Result<Response<T>, Status> {
         let deadline = deadline(&request);
-        let header_id = metadata_id(&request);
+        let headers = call_headers(&request);
         let lease = admission::grpc_lease(&request);
         // The message is decoded: what its body charged moves to the job.
         let raw = admission::grpc_slot(&request).map(|s| s.take());
         let admitted = admission::admitted(lease.as_ref(), raw);
         self.run(
             method,
-            header_id,
+            headers,
             deadline,
             request.into_inner(),
             admitted,
@@ -153,7 +150,7 @@ impl pb::plpp_server::Plpp for PlppService {
         request: Request<tonic::Streaming<pb::EstimateRequest>>,
     ) -> std::result::Result<Response<ResponseStream>, Status> {
         let deadline = deadline(&request);
-        let header_id = metadata_id(&request);
+        let headers = call_headers(&request);
         let slot = admission::grpc_slot(&request);
         let window = self.state.settings.stream_window;
         let svc = self.clone();
@@ -176,7 +173,7 @@ impl pb::plpp_server::Plpp for PlppService {
             .take_until(Box::pin(draining))
             .map(move |msg| {
                 let svc = svc.clone();
-                let header_id = header_id.clone();
+                let headers = headers.clone();
                 let prepared = msg.map(|mut r| {
                     let attached = history.attach(&mut r);
                     (r, attached)
@@ -190,7 +187,7 @@ impl pb::plpp_server::Plpp for PlppService {
                             let (id, res) = svc
                                 .run(
                                     "EstimateStream",
-                                    header_id,
+                                    headers,
                                     deadline,
                                     r,
                                     admission::admitted(None, raw),

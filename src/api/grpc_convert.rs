@@ -8,6 +8,7 @@ use crate::camera::StructuredCalibration;
 use crate::cloud::Frame;
 use crate::cloud_filter::CloudFilter;
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
 use crate::service::decode::{
@@ -93,6 +94,7 @@ fn options(o: Option<pb::Options>) -> Result<CheckedOptions> {
         holdout_fraction,
         holdout_seed,
         outputs,
+        self_check,
     }) = o
     else {
         return Ok(CheckedOptions::default());
@@ -112,6 +114,7 @@ fn options(o: Option<pb::Options>) -> Result<CheckedOptions> {
             Some(p) => output_options(p)?,
             None => OutputOptions::default(),
         },
+        self_check: self_check.unwrap_or(true),
     }
     .check(GDC_JSON)
 }
@@ -332,6 +335,30 @@ fn pb_timings(o: &Outcome) -> pb::Timings {
         encode_ms: t.encode_ms,
         total_ms: t.total_ms,
         batch_size: t.batch_size as u32,
+        self_check_ms: t.self_check_ms,
+    }
+}
+
+fn pb_self_check(c: &SelfCheck) -> pb::SelfCheck {
+    let v = |x: Option<f64>| x.unwrap_or(f64::NAN);
+    pb::SelfCheck {
+        hold_out: c.hold_out.name().to_string(),
+        bins: c
+            .bins
+            .iter()
+            .map(|b| pb::SelfCheckBin {
+                lo: b.lo,
+                hi: b.hi,
+                points: b.points as u64,
+                stereo_median: v(b.stereo_median),
+                corrected_median: v(b.corrected_median),
+                change: v(b.change),
+                change_low: v(b.change_low),
+                change_high: v(b.change_high),
+                band_share: v(b.band_share),
+                harm: b.harm,
+            })
+            .collect(),
     }
 }
 
@@ -364,6 +391,7 @@ pub(crate) fn estimate_response(id: &str, o: Outcome, e: Encoded) -> pb::Estimat
         timings: Some(pb_timings(&o)),
         gdc_diagnostics_json: diag_json(&o),
         rig: o.rig.as_ref().map(pb_rig),
+        self_check: o.self_check.as_ref().map(pb_self_check),
         request_id: id.to_string(),
         model_name,
         model_version,
@@ -384,6 +412,7 @@ pub(crate) fn correct_response(id: &str, o: Outcome, e: Encoded) -> pb::CorrectR
         timings: r.timings,
         gdc_diagnostics_json: r.gdc_diagnostics_json,
         rig: r.rig,
+        self_check: r.self_check,
         request_id: r.request_id,
         corrected_depth: r.corrected_depth,
         points: r.points,
@@ -437,6 +466,7 @@ mod tests {
             simulate_beams: 2,
             holdout_fraction: 0.25,
             holdout_seed: 7,
+            self_check: Some(false),
             outputs: Some(pb::OutputOptions {
                 depth: Some(false),
                 corrected_depth: Some(false),
@@ -465,6 +495,7 @@ mod tests {
             simulate_beams: Some(2),
             holdout_fraction: 0.25,
             holdout_seed: 7,
+            self_check: false,
             outputs: OutputOptions {
                 depth: false,
                 corrected_depth: false,

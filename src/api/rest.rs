@@ -21,7 +21,7 @@ use serde::Deserialize;
 
 use super::admission;
 use super::artefact::ArtefactKind;
-use super::call::{charge_response, Call};
+use super::call::{charge_response, Call, CallHeaders};
 use super::error::ApiError;
 use super::model_info::ModelDescription;
 use super::request_budget::{self, Counted, Drain};
@@ -50,14 +50,6 @@ fn deadline(headers: &HeaderMap, now: Instant) -> Result<Option<Instant>> {
         .and_then(|s| s.trim().parse().ok())
         .ok_or_else(|| Error::invalid(TIMEOUT_HEADER, "not a whole number of milliseconds"))?;
     Ok(now.checked_add(Duration::from_millis(ms)))
-}
-
-fn header_id(headers: &HeaderMap) -> String {
-    headers
-        .get("x-request-id")
-        .and_then(|v| v.to_str().ok())
-        .unwrap_or("")
-        .to_string()
 }
 
 /// What a run's payload is: the JSON body's encoded maps, or one artefact.
@@ -103,7 +95,10 @@ fn respond(id: &str, outcome: &crate::service::Outcome, payload: Payload) -> Res
 /// Runs an estimate or correct request through the shared wrapper.
 async fn run(state: State, req: Request, endpoint: Endpoint, method: &'static str) -> Response {
     let headers = req.headers().clone();
-    let call = Call::new(method, header_id(&headers));
+    let call = Call::new(
+        method,
+        CallHeaders::read(|k| headers.get(k).and_then(|v| v.to_str().ok())),
+    );
     let limit = state.settings.max_message_bytes;
     let query = Query::<OutputQuery>::try_from_uri(req.uri())
         .map(|q| q.0)

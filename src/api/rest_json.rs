@@ -5,6 +5,7 @@ use serde::{Serialize, Serializer};
 
 use crate::cloud::Frame;
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::gdc::Diagnostics;
 use crate::service::decode::DepthFormat;
 use crate::service::encode::{Encoded, EncodedCloud, EncodedDepth};
@@ -63,6 +64,8 @@ pub(crate) struct ResponseJson<'a> {
     gdc_diagnostics: Option<&'a Diagnostics>,
     #[serde(skip_serializing_if = "Option::is_none")]
     rig: Option<&'a RigEstimate>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    self_check: Option<&'a SelfCheck>,
 }
 
 fn depth_json(d: &EncodedDepth) -> DepthJson<'_> {
@@ -101,6 +104,7 @@ impl<'a> ResponseJson<'a> {
             warnings: &o.warnings,
             gdc_diagnostics: o.diagnostics.as_ref(),
             rig: o.rig.as_ref(),
+            self_check: o.self_check.as_ref(),
         }
     }
 }

@@ -1,6 +1,6 @@
 use std::path::PathBuf;
 
-use plpp::correction::{correct_frame, FrameMaps, OnGdcError};
+use plpp::correction::{correct_frame, self_check, FrameMaps, OnGdcError};
 use plpp::depth::DepthMap;
 use plpp::kitti::{read_object_calib, read_scan};
 use plpp::kitti_sequence::Sequence;
@@ -30,6 +30,11 @@ pub(crate) struct Args {
     pub frame: Option<usize>,
     #[command(flatten)]
     pub window: WindowFlag,
+    /// Also estimate the correction's error without ground truth (one more
+    /// GDC run with some landmarks held out; the service's
+    /// `options.self_check`), printed under `self_check` in the report.
+    #[arg(long)]
+    pub self_check: bool,
     /// Corrected depth: .png or .npy.
     #[arg(long)]
     pub out: PathBuf,
@@ -73,10 +78,15 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         .run(|| correct_frame(maps, &opts, OnGdcError::Fail, &|| false))??;
     let corrected = out.best(&depth);
     corrected.write(&a.out)?;
+    let check = match (a.self_check, &out.corrected) {
+        (true, Some(_)) => self_check::self_check(maps, &opts, &|| false)?.0,
+        _ => None,
+    };
     let report = serde_json::json!({
         "diagnostics": out.diagnostics,
         "rig": out.rig,
         "sweeps": out.sweeps,
+        "self_check": check,
         "warnings": out.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
     });
     eprintln!("{}", serde_json::to_string_pretty(&report)?);

@@ -18,7 +18,7 @@
 
 use std::time::{Duration, Instant};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::envelope::{elevation, envelope};
 use super::frame::{correct_frame, OnGdcError};
@@ -47,7 +47,9 @@ const INTERVAL: (f64, f64) = (0.05, 0.95);
 const BAND_TRIM: f64 = 0.005;
 
 /// Which landmarks the self-check held out.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, utoipa::ToSchema)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, utoipa::ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum HoldOut {
     /// The frame's own sweep, predicted from the other sweeps alone.
@@ -67,7 +69,7 @@ impl HoldOut {
 
 /// One range bin's estimate. The medians and changes are absent below
 /// [`MIN_POINTS`] held-out points.
-#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SelfCheckBin {
     /// The bin [lo, hi) in metres, by the held-out point's LiDAR depth.
     pub lo: f64,
@@ -93,7 +95,7 @@ pub struct SelfCheckBin {
 }
 
 /// A frame's self-check.
-#[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct SelfCheck {
     pub hold_out: HoldOut,
     /// One per 10 m bin of the default edges (0-80 m).

@@ -15,6 +15,8 @@ pub enum Warning {
     /// GDC failed for a reason that is not the caller's; the stereo depth
     /// is returned uncorrected.
     GdcFailed(String),
+    /// The self-check's GDC run failed; the correction stands without it.
+    SelfCheckFailed(String),
 }
 
 impl fmt::Display for Warning {
@@ -26,6 +28,7 @@ impl fmt::Display for Warning {
             }
             Warning::NoLandmarkInRange => f.write_str("GDC: no landmark in range: depth unchanged"),
             Warning::GdcFailed(e) => write!(f, "GDC skipped: {e}"),
+            Warning::SelfCheckFailed(e) => write!(f, "self-check left out: {e}"),
         }
     }
 }

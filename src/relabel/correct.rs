@@ -8,6 +8,7 @@ use super::estimate::Estimated;
 use super::failures::{FrameFailure, Stage};
 use super::timings::{ms_since, FrameTimings};
 use crate::camera::Calibration;
+use crate::correction::self_check::{self, SelfCheck};
 use crate::correction::{self, landmarks, FrameCorrection, OnGdcError, Samples};
 use crate::depth::DepthMap;
 use crate::gdc::GdcOptions;
@@ -23,6 +24,9 @@ pub(crate) struct CorrectedFrame {
     pub disparity_std: Option<DepthMap>,
     pub depth_range: Option<(f32, f32)>,
     pub correction: FrameCorrection,
+    /// The correction's estimate of its own error, when GDC ran
+    /// ([`correction::self_check`]).
+    pub self_check: Option<SelfCheck>,
     /// The evaluated pixels, when the frame has a full scan.
     pub samples: Option<Samples>,
     /// Pixels with a landmark depth.
@@ -55,6 +59,14 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
         .with_disparity_std(e.disparity_std.as_ref())
         .with_sweeps(&e.lidar.sweeps);
     let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
+    let self_check = match c.corrected {
+        Some(_) => {
+            self_check::self_check(maps, opts, &|| false)
+                .map_err(fail)?
+                .0
+        }
+        None => None,
+    };
     let samples = match &e.lidar.full {
         Some(scan) => {
             let full = landmarks::project(scan, &e.calib, size);
@@ -71,6 +83,7 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
         disparity_std: e.disparity_std,
         depth_range: e.depth_range,
         correction: c,
+        self_check,
         samples,
         landmark_pixels,
         timings: FrameTimings {

@@ -13,7 +13,8 @@
 //!   or not at all, and the settings it was made with;
 //! * [`pseudo_lidar`] - the cloud by the published convention;
 //! * [`summary`], [`plot`] - pooled tables (from the evaluated pixels of
-//!   [`crate::correction::Samples`]), the plot;
+//!   [`crate::correction::Samples`]), the plot; [`summary_self_check`] -
+//!   the frames' self-checks pooled;
 //! * [`failures`], [`progress`], [`timings`] - what went wrong, how far, how long.
 //!
 //! Resuming: every file is renamed into place whole, a frame is complete
@@ -40,6 +41,7 @@ pub mod remote;
 pub(crate) mod sequence;
 pub(crate) mod shard;
 pub mod summary;
+pub mod summary_self_check;
 pub(crate) mod timings;
 pub(crate) mod write;
 

@@ -128,6 +128,7 @@ mod tests {
             before: before.finish(),
             after: after.finish(),
             rig: None,
+            self_check: None,
         }
     }
 

@@ -11,7 +11,9 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::outputs::Output;
+use super::summary_self_check::{self, SelfCheckPooled};
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::correction::Samples;
 use crate::error::{Error, Result};
 use crate::protocol::EvalReport;
@@ -34,6 +36,9 @@ pub struct Summary {
     /// The frames' rig estimates pooled (`None`: no frame had one).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rig: Option<RigPooled>,
+    /// The frames' self-checks pooled (`None`: no frame had one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub self_check: Option<SelfCheckPooled>,
 }
 
 /// The rig estimates of a job's frames: their medians and spreads (the
@@ -54,13 +59,21 @@ fn median_spread(mut v: Vec<f64>) -> (f64, f64) {
     (m, 1.4826 * median_in_place(&mut dev).unwrap_or(f64::NAN))
 }
 
-/// The `rig` objects of the frames' `stats/ID.json` files, pooled.
-fn pool_rig(out: &Path, ids: &[String]) -> Result<Option<RigPooled>> {
-    #[derive(serde::Deserialize)]
-    struct FrameRig {
-        rig: Option<RigEstimate>,
-    }
-    let (mut offsets, mut scales) = (Vec::new(), Vec::new());
+/// What the summary reads of a frame's `stats/ID.json`.
+#[derive(serde::Deserialize)]
+struct FrameFigures {
+    rig: Option<RigEstimate>,
+    #[serde(default)]
+    self_check: Option<SelfCheck>,
+}
+
+/// The `rig` and `self_check` objects of the frames' `stats/ID.json`
+/// files, pooled.
+fn pool_figures(
+    out: &Path,
+    ids: &[String],
+) -> Result<(Option<RigPooled>, Option<SelfCheckPooled>)> {
+    let (mut offsets, mut scales, mut checks) = (Vec::new(), Vec::new(), Vec::new());
     for id in ids {
         let path = out.join(&Output::Stats.files(id)[0]);
         let bytes = match std::fs::read(&path) {
@@ -68,27 +81,30 @@ fn pool_rig(out: &Path, ids: &[String]) -> Result<Option<RigPooled>> {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
             Err(e) => return Err(Error::io(&path, e)),
         };
-        let f: FrameRig = serde_json::from_slice(&bytes).map_err(|e| {
+        let f: FrameFigures = serde_json::from_slice(&bytes).map_err(|e| {
             Error::Internal(format!("{}: not a frame's statistics: {e}", path.display()))
         })?;
         if let Some(r) = f.rig {
             offsets.push(r.offset_px);
             scales.push(r.fb_scale);
         }
+        checks.extend(f.self_check);
     }
+    let checks = summary_self_check::pool(&checks);
     if offsets.is_empty() {
-        return Ok(None);
+        return Ok((None, checks));
     }
     let frames = offsets.len();
     let (offset_px, offset_spread_px) = median_spread(offsets);
     let (fb_scale, fb_scale_spread) = median_spread(scales);
-    Ok(Some(RigPooled {
+    let rig = RigPooled {
         frames,
         offset_px,
         offset_spread_px,
         fb_scale,
         fb_scale_spread,
-    }))
+    };
+    Ok((Some(rig), checks))
 }
 
 /// Pools the samples of `ids` found under `out`: exact medians over the
@@ -117,6 +133,7 @@ pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
         samples.add_to(&mut before, &mut after);
     }
     let changed_any = |_| changed(out, "some frame");
+    let (rig, self_check) = pool_figures(out, ids)?;
     Ok(Summary {
         frames: ids.len(),
         frames_with_stats: with_stats.len(),
@@ -124,7 +141,8 @@ pub fn pool(out: &Path, ids: &[String]) -> Result<Summary> {
         frames_missing: missing.into_iter().map(|(id, _)| id.clone()).collect(),
         before: before.finish().map_err(changed_any)?,
         after: after.finish().map_err(changed_any)?,
-        rig: pool_rig(out, ids)?,
+        rig,
+        self_check,
     })
 }
 
@@ -171,6 +189,21 @@ impl Summary {
             frames: Vec::new(),
         }
         .to_string();
+        if let Some(c) = &self.self_check {
+            let _ = write!(
+                t,
+                "self-check over {} frames (median estimated change; advisory):",
+                c.frames
+            );
+            for b in c.bins.iter().filter(|b| b.median_change.is_some()) {
+                let m = b.median_change.unwrap_or_default();
+                let _ = write!(t, " {}-{} m {:+.1}%", b.lo, b.hi, 100.0 * m);
+                if b.harmed_frames > 0 {
+                    let _ = write!(t, " ({} frames harmed)", b.harmed_frames);
+                }
+            }
+            let _ = writeln!(t);
+        }
         if let Some(r) = &self.rig {
             let _ = writeln!(
                 t,

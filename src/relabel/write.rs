@@ -14,6 +14,7 @@ use super::pseudo_lidar::{pseudo_lidar, sparsified_64, CloudSettings};
 use super::timings::{ms_since, FrameTimings};
 use crate::cloud_filter::Context;
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::error::{Error, Result};
 use crate::kitti::encode_scan;
 use crate::stats::RangeStats;
@@ -44,6 +45,8 @@ struct FrameStats<'a> {
     gdc: Option<serde_json::Value>,
     /// The rig estimate from the frame's landmarks (`correction::rig`).
     rig: Option<RigEstimate>,
+    /// The correction's estimate of its own error (`correction::self_check`).
+    self_check: Option<&'a SelfCheck>,
     warnings: Vec<String>,
 }
 
@@ -81,6 +84,7 @@ fn stats_json(c: &CorrectedFrame, s: &WriteSettings) -> Result<Vec<u8>> {
         after,
         gdc: diagnostics_without_timings(c)?,
         rig: c.correction.rig,
+        self_check: c.self_check.as_ref(),
         warnings: c
             .correction
             .warnings

@@ -444,6 +444,7 @@ impl Engine {
             self.metrics.rig(r);
         }
         timings.gdc_ms = ms(measured.gdc);
+        timings.self_check_ms = ms(measured.self_check_time);
         timings.total_ms = ms(t_start.elapsed());
         warnings.extend(measured.warnings);
         Ok(Outcome {
@@ -456,6 +457,7 @@ impl Engine {
             stats: measured.stats,
             diagnostics: measured.diagnostics,
             rig: measured.rig,
+            self_check: measured.self_check,
             warnings,
             timings,
             outputs: options.outputs.clone(),

@@ -7,7 +7,9 @@ use std::sync::Mutex;
 use metrics::{Counter, Gauge, Histogram, Key, Label, Level, Metadata, Recorder};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusRecorder};
 
+use super::self_check_gauges::ClientAverages;
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::stats::RangeStats;
 
 const META: Metadata<'static> = Metadata::new("plpp", Level::INFO, Some("plpp::service"));
@@ -21,6 +23,7 @@ pub struct Metrics {
     bias_ewma: Mutex<Vec<Option<f64>>>,
     /// Moving averages of the rig estimate: (offset px, fb scale).
     rig_ewma: Mutex<Option<(f64, f64)>>,
+    self_check: Mutex<ClientAverages>,
 }
 
 impl Default for Metrics {
@@ -50,6 +53,7 @@ impl Metrics {
             recorder,
             bias_ewma: Mutex::new(Vec::new()),
             rig_ewma: Mutex::new(None),
+            self_check: Mutex::new(ClientAverages::default()),
         }
     }
 
@@ -273,6 +277,32 @@ impl Metrics {
         self.gauge("plpp_rig_fb_scale", &[]).set(r.fb_scale);
         self.gauge("plpp_rig_disparity_offset_px_ewma", &[]).set(o);
         self.gauge("plpp_rig_fb_scale_ewma", &[]).set(s);
+    }
+
+    /// A request's self-check: per range, `plpp_self_check_change{range}`
+    /// (the last request's estimated change of the median error),
+    /// `plpp_self_check_change_ewma{range,client}` (its moving average per
+    /// client tag, `super::self_check_gauges`), and
+    /// `plpp_self_check_harm_total{range,client}` (requests whose interval
+    /// said the correction made the range worse).
+    pub fn self_check(&self, check: &SelfCheck, client: &str) {
+        let mut avgs = self.self_check.lock().unwrap_or_else(|p| p.into_inner());
+        let (tag, updated) = avgs.update(check, client);
+        drop(avgs);
+        for (range, last, avg) in updated {
+            self.gauge("plpp_self_check_change", &[("range", range.clone())])
+                .set(last);
+            let labels = [("range", range), ("client", tag.clone())];
+            self.gauge("plpp_self_check_change_ewma", &labels).set(avg);
+        }
+        for b in check.harmed() {
+            let labels = [
+                ("range", format!("{}-{}", b.lo, b.hi)),
+                ("client", tag.clone()),
+            ];
+            self.counter("plpp_self_check_harm_total", &labels)
+                .increment(1);
+        }
     }
 
     /// Prometheus text exposition.

@@ -7,7 +7,8 @@
 //! * [`batcher`] - the bounded queue and the model thread that owns the backend;
 //! * [`pool`] - the GDC workers; [`measure`] - what they run (GDC and statistics);
 //! * [`outcome`] - what a run produces, typed; [`encode`] - its payloads as bytes;
-//! * [`holdout`] - the seeded LiDAR hold-out; [`metrics`] - Prometheus.
+//! * [`holdout`] - the seeded LiDAR hold-out; [`metrics`] - Prometheus;
+//!   [`self_check_gauges`] - the self-check's averages per client tag.
 
 pub(crate) mod batcher;
 pub(crate) mod decode;
@@ -20,6 +21,7 @@ pub(crate) mod metrics;
 pub(crate) mod options;
 pub(crate) mod outcome;
 pub(crate) mod pool;
+pub(crate) mod self_check_gauges;
 
 pub use engine::Engine;
 pub use job::{Job, StereoSource};

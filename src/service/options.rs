@@ -69,6 +69,10 @@ pub struct Options {
     pub holdout_fraction: f64,
     pub holdout_seed: u64,
     pub outputs: OutputOptions,
+    /// With GDC and landmarks, estimate the correction's error without
+    /// ground truth: one more GDC run with some landmarks held out
+    /// (`plpp::correction::self_check`; advisory).
+    pub self_check: bool,
 }
 
 impl Default for Options {
@@ -80,6 +84,7 @@ impl Default for Options {
             holdout_fraction: 0.0,
             holdout_seed: 0,
             outputs: OutputOptions::default(),
+            self_check: true,
         }
     }
 }

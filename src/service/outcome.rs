@@ -8,6 +8,7 @@ use serde::Serialize;
 use super::options::OutputOptions;
 use crate::camera::Calibration;
 use crate::correction::rig::RigEstimate;
+use crate::correction::self_check::SelfCheck;
 use crate::depth::DepthMap;
 use crate::gdc::Diagnostics;
 use crate::rgb::RgbImage;
@@ -44,6 +45,8 @@ pub struct Timings {
     pub total_ms: f64,
     /// Size of the model batch this request ran in (0: no model run).
     pub batch_size: usize,
+    /// The self-check's GDC run, part of `gdc_ms`.
+    pub self_check_ms: f64,
 }
 
 /// The model that produced a depth map.
@@ -75,6 +78,8 @@ pub struct Outcome {
     /// The rig's disparity offset and focal-baseline scale from the
     /// landmarks (`correction::rig`).
     pub rig: Option<RigEstimate>,
+    /// The correction's estimate of its own error (`options.self_check`).
+    pub self_check: Option<SelfCheck>,
     pub warnings: Vec<String>,
     pub timings: Timings,
     /// What the caller asked to get back (the job's output options).

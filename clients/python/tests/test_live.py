@@ -57,6 +57,28 @@ def test_estimate_and_correct_equal_the_cli(client, frame_files, tmp_path):
     assert c.cloud.dtype == np.float32 and c.cloud.shape[1] == 3 and len(c.cloud) > 10_000
     assert c.cloud_frame == "lidar"
 
+    # the self-check: the one `plpp correct --self-check` reports
+    report = run_cli(
+        "correct", "--depth", str(cli_depth), "--lidar", str(f["lidar"]), "--calib", str(f["calib"]),
+        "--beams", "4", "--out", str(cli_corr), "--self-check",
+    ).stderr
+    lines = report.splitlines()
+    want_check = json.loads("\n".join(lines[lines.index("{"):]))["self_check"]
+    got_check = c.self_check
+    assert got_check is not None and got_check.hold_out == want_check["hold_out"] == "column_blocks"
+    assert len(got_check.bins) == len(want_check["bins"]) == 8
+    for b, w in zip(got_check.bins, want_check["bins"]):
+        assert (b.lo, b.hi, b.points, b.harm) == (w["lo"], w["hi"], w["points"], w["harm"])
+        for k in ("stereo_median", "corrected_median", "change", "change_low", "change_high", "band_share"):
+            assert (getattr(b, k) is None) == (w[k] is None), (b.label, k)
+            if w[k] is not None:
+                assert getattr(b, k) == pytest.approx(w[k], rel=1e-12), (b.label, k)
+    assert sum(b.change is not None for b in got_check.bins) >= 2
+    assert c.timings.self_check_ms > 0
+    off = client.correct(want, f["calib"], f["lidar"], simulate_beams=4, self_check=False)
+    assert off.self_check is None and off.timings.self_check_ms == 0
+    np.testing.assert_array_equal(off.corrected_depth, c.corrected_depth)
+
     # the per-range statistics: those `plpp stats` prints for the same maps
     stats = json.loads(
         run_cli("stats", "--depth", str(cli_depth), "--lidar", str(f["lidar"]), "--calib", str(f["calib"]), "--json").stdout

@@ -11,7 +11,17 @@ See clients/python/README.md.
 from .client import DEFAULT_TIMEOUT_S, Client, RetryEvent
 from .errors import PlppError
 from .inputs import Frame, Options, Sweep, kitti_ids
-from .results import Bin, CorrectResult, EstimateResult, ModelInfo, RangeStats, Statistics, Timings
+from .results import (
+    Bin,
+    CorrectResult,
+    EstimateResult,
+    ModelInfo,
+    RangeStats,
+    SelfCheck,
+    SelfCheckBin,
+    Statistics,
+    Timings,
+)
 from .retry import NO_RETRY, RetryPolicy
 
 __all__ = [
@@ -28,6 +38,8 @@ __all__ = [
     "RangeStats",
     "RetryEvent",
     "RetryPolicy",
+    "SelfCheck",
+    "SelfCheckBin",
     "Statistics",
     "Sweep",
     "Timings",

@@ -141,7 +141,9 @@ class Options:
     pixels kept out of GDC to measure it; depth/corrected_depth: return the
     maps; cloud: return the point cloud, in `cloud_frame` ("lidar" or
     "camera"), with colours (`cloud_colour`), `sparsify_width`, `max_points`,
-    `max_depth` (m)."""
+    `max_depth` (m); self_check: with GDC and landmarks, estimate the
+    correction's own error without ground truth (server default: yes;
+    see `SelfCheck`)."""
 
     gdc: Optional[bool] = None
     gdc_options: Union[None, str, Mapping[str, Any]] = None
@@ -156,6 +158,7 @@ class Options:
     sparsify_width: int = 0
     max_points: int = 0
     max_depth: Optional[float] = None
+    self_check: Optional[bool] = None
 
     def message(self) -> pb.Options:
         if self.cloud_frame not in ("lidar", "camera"):
@@ -184,6 +187,8 @@ class Options:
         )
         if self.gdc is not None:
             o.gdc = self.gdc
+        if self.self_check is not None:
+            o.self_check = self.self_check
         return o
 
 

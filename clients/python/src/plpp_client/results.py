@@ -89,6 +89,68 @@ class Statistics:
 
 
 @dataclass(frozen=True)
+class SelfCheckBin:
+    """The self-check of one range bin [lo, hi) m, by the held-out points'
+    LiDAR depth: the median absolute error of the stereo and of the
+    correction that did not see those points, the relative `change`
+    (negative: a gain) with its 90% interval, and the share of the bin's
+    stereo pixels inside the landmarks' elevation band. None below 20
+    points (band_share: below 100 pixels). `harm`: the whole interval is
+    above zero."""
+
+    lo: float
+    hi: float
+    points: int
+    stereo_median: Optional[float]
+    corrected_median: Optional[float]
+    change: Optional[float]
+    change_low: Optional[float]
+    change_high: Optional[float]
+    band_share: Optional[float]
+    harm: bool
+
+    @classmethod
+    def _from(cls, b) -> "SelfCheckBin":
+        return cls(
+            lo=b.lo,
+            hi=b.hi,
+            points=int(b.points),
+            harm=bool(b.harm),
+            **{
+                f: _num(getattr(b, f))
+                for f in ("stereo_median", "corrected_median", "change", "change_low", "change_high", "band_share")
+            },
+        )
+
+    @property
+    def label(self) -> str:
+        return f"{self.lo:g}-{self.hi:g}"
+
+
+@dataclass(frozen=True)
+class SelfCheck:
+    """The correction's estimate of its own error, without ground truth:
+    GDC run again with some landmarks held out (`hold_out`: "own_sweep" or
+    "column_blocks") and scored at them. Advisory: it ranks ranges and
+    frames only in part as the truth does, and its gains are optimistic."""
+
+    hold_out: str
+    bins: Tuple[SelfCheckBin, ...]
+
+    @classmethod
+    def _from(cls, c) -> "SelfCheck":
+        return cls(hold_out=c.hold_out, bins=tuple(SelfCheckBin._from(b) for b in c.bins))
+
+    def by_range(self) -> Dict[str, SelfCheckBin]:
+        return {b.label: b for b in self.bins}
+
+    @property
+    def harmed(self) -> List[str]:
+        """The ranges where the held-out points say the correction did harm."""
+        return [b.label for b in self.bins if b.harm]
+
+
+@dataclass(frozen=True)
 class Timings:
     """Server-side time per stage (ms) and the model batch the request ran in."""
 
@@ -99,6 +161,7 @@ class Timings:
     encode_ms: float = 0.0
     total_ms: float = 0.0
     batch_size: int = 0
+    self_check_ms: float = 0.0
 
     @classmethod
     def _from(cls, t) -> "Timings":
@@ -184,6 +247,8 @@ class CorrectResult:
     timings: Timings
     warnings: List[str]
     gdc_diagnostics: Optional[dict]
+    # with GDC, landmarks and the self_check option (the default)
+    self_check: Optional[SelfCheck]
 
     @classmethod
     def _from(cls, r) -> "CorrectResult":
@@ -198,6 +263,7 @@ class CorrectResult:
             timings=Timings._from(r.timings),
             warnings=list(r.warnings),
             gdc_diagnostics=_diagnostics(r.gdc_diagnostics_json),
+            self_check=SelfCheck._from(r.self_check) if r.HasField("self_check") else None,
         )
 
 
