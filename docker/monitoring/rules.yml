@@ -92,6 +92,24 @@ groups:
           summary: 'plpp {{ $labels.instance }} rig estimate moved by {{ $value | printf "%.3f" }}'
           description: "The stereo rig's disparity offset (bound 0.3 px) or focal-baseline scale (bound 0.01) estimated from the landmarks has moved against the day before, for 30 minutes: check the rig's calibration."
 
+      # The self-check (options.self_check, on by default): each request
+      # with GDC and landmarks runs GDC again with some landmarks held out
+      # and scores it at them; plpp_self_check_change_ewma is the moving
+      # average of the estimated change of the median error, over about
+      # the last 20 requests of one client tag (the x-plpp-client header).
+      # Positive means the correction made that range worse at the held-out
+      # points. The estimate is advisory and optimistic (it reads gains
+      # larger than they are; docs/accuracy.md, Self-check), so a positive
+      # average is a strong sign; 0-50 m only, where the check has points.
+      - alert: PlppCorrectionHarms
+        expr: plpp_self_check_change_ewma{range=~"0-10|10-20|20-30|30-40|40-50"} > 0.01
+        for: 15m
+        labels:
+          severity: warning
+        annotations:
+          summary: 'plpp {{ $labels.instance }}: the correction makes {{ $labels.range }} m worse for client {{ $labels.client }} ({{ $value | humanizePercentage }})'
+          description: "For 15 minutes the self-check's moving average for client {{ $labels.client }} says GDC raises the median depth error at {{ $labels.range }} m: check that client's LiDAR (extrinsics, timing, beams) or send its requests with gdc=false for that range's users. Advisory: the self-check ranks ranges only in part as the truth does."
+
   - name: plpp-records
     rules:
       # The last hour's bias against the 24 hours before it (m, signed).

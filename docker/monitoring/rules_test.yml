@@ -163,3 +163,29 @@ tests:
             exp_annotations:
               summary: "plpp a:8080 rig estimate moved by 0.479"
               description: "The stereo rig's disparity offset (bound 0.3 px) or focal-baseline scale (bound 0.01) estimated from the landmarks has moved against the day before, for 30 minutes: check the rig's calibration."
+
+  # PlppCorrectionHarms: client a's 30-40 m average sits at +5% for 30
+  # minutes (fires after 15); b's gains (-30%) do not; c is at +5% for 10
+  # minutes only (under `for`); a's 60-70 m bin is outside the ranges
+  # the rule watches.
+  - interval: 1m
+    input_series:
+      - series: 'plpp_self_check_change_ewma{job="plpp", instance="a:8080", range="30-40", client="drive-a"}'
+        values: "-0.2x4 0.05x30"
+      - series: 'plpp_self_check_change_ewma{job="plpp", instance="a:8080", range="60-70", client="drive-a"}'
+        values: "0.2x34"
+      - series: 'plpp_self_check_change_ewma{job="plpp", instance="a:8080", range="30-40", client="drive-b"}'
+        values: "-0.3x34"
+      - series: 'plpp_self_check_change_ewma{job="plpp", instance="a:8080", range="20-30", client="drive-c"}'
+        values: "0.05x10 -0.2x24"
+    alert_rule_test:
+      - eval_time: 12m
+        alertname: PlppCorrectionHarms
+        exp_alerts: []
+      - eval_time: 25m
+        alertname: PlppCorrectionHarms
+        exp_alerts:
+          - exp_labels: {severity: warning, job: plpp, instance: "a:8080", range: "30-40", client: drive-a}
+            exp_annotations:
+              summary: "plpp a:8080: the correction makes 30-40 m worse for client drive-a (5%)"
+              description: "For 15 minutes the self-check's moving average for client drive-a says GDC raises the median depth error at 30-40 m: check that client's LiDAR (extrinsics, timing, beams) or send its requests with gdc=false for that range's users. Advisory: the self-check ranks ranges only in part as the truth does."

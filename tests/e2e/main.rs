@@ -21,4 +21,5 @@ mod service_grpc_raw;
 mod service_limits;
 mod service_rest;
 mod service_security;
+mod service_self_check;
 mod service_sweeps;
