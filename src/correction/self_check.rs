@@ -45,6 +45,8 @@ const INTERVAL: (f64, f64) = (0.05, 0.95);
 /// The landmarks' elevation band leaves this share out at each end (stray
 /// points must not widen it).
 const BAND_TRIM: f64 = 0.005;
+/// The band share samples every this many rows and columns.
+pub const BAND_STRIDE: usize = 4;
 
 /// Which landmarks the self-check held out.
 #[derive(
@@ -87,7 +89,8 @@ pub struct SelfCheckBin {
     pub change_low: Option<f64>,
     pub change_high: Option<f64>,
     /// Share of the bin's stereo pixels (by stereo depth) whose point lies
-    /// inside the landmarks' elevation band; absent below 100 pixels.
+    /// inside the landmarks' elevation band, over a grid of every 4th row
+    /// and column; absent below 100 pixels of that grid.
     pub band_share: Option<f64>,
     /// The whole interval lies above zero: the held-out points say the
     /// correction made this range worse.
@@ -234,20 +237,26 @@ fn interval(e: &HeldErrors, seed: u64) -> Option<(f64, f64)> {
 }
 
 /// Per bin of `edges`, the share of the stereo pixels inside `band`
-/// (elevation, degrees); `None` below 100 pixels.
+/// (elevation, degrees), over every [`BAND_STRIDE`]th row and column (a
+/// share needs no more, and every pixel's elevation would cost a third of
+/// a GDC run); `None` below 100 pixels sampled.
 pub(crate) fn band_shares(maps: &FrameMaps<'_>, band: [f64; 2], edges: &[f64]) -> Vec<Option<f64>> {
     let stereo = maps.stereo;
     let mut counts = vec![(0usize, 0usize); edges.len() - 1];
-    for (i, &z) in stereo.data.iter().enumerate() {
-        if !DepthMap::valid(z) {
-            continue;
+    for v in (0..stereo.height).step_by(BAND_STRIDE) {
+        for u in (0..stereo.width).step_by(BAND_STRIDE) {
+            let i = v * stereo.width + u;
+            let z = stereo.data[i];
+            if !DepthMap::valid(z) {
+                continue;
+            }
+            let Some(b) = bin_of(edges, f64::from(z)) else {
+                continue;
+            };
+            let e = elevation(maps.calib, stereo.width, i, f64::from(z));
+            counts[b].0 += usize::from(e >= band[0] && e < band[1]);
+            counts[b].1 += 1;
         }
-        let Some(b) = bin_of(edges, f64::from(z)) else {
-            continue;
-        };
-        let e = elevation(maps.calib, stereo.width, i, f64::from(z));
-        counts[b].0 += usize::from(e >= band[0] && e < band[1]);
-        counts[b].1 += 1;
     }
     counts
         .into_iter()

@@ -1,0 +1,108 @@
+//! The self-check's cost against the correction it checks, on the
+//! reference frames: per frame the median of three timed corrections
+//! (`correct_frame`, the path every front end takes) and of three timed
+//! self-checks (`correction::self_check`, one more GDC run with some
+//! landmarks held out), with the frame's own sweep only (column blocks
+//! held out) and with the default window of neighbouring sweeps (the own
+//! sweep held out). The target: at most 1x the correction's time.
+//! Run: `cargo bench --bench self_check` (frames from `PLPP_KITTI` or
+//! `../shared/kitti`, depth maps from `PLPP_REFERENCE` or
+//! `../shared/reference`).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use plpp::correction::self_check::self_check;
+use plpp::gdc::GdcOptions;
+use plpp::lidar::BeamFilter;
+use plpp::protocol::{load_frames, EvalFrame, Source, SweepSource};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn ms_of(f: impl FnMut()) -> f64 {
+    let mut f = f;
+    let runs: Vec<f64> = (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    median(runs)
+}
+
+/// Medians over frames: correction ms, self-check ms, and the per-frame
+/// ratio of the two.
+fn time(frames: &[EvalFrame], opts: &GdcOptions) -> (f64, f64, f64, f64) {
+    let (mut gdc, mut check, mut ratio) = (Vec::new(), Vec::new(), Vec::new());
+    for f in frames {
+        let g = ms_of(|| {
+            f.correct(opts).expect("the reference frames correct");
+        });
+        let c = ms_of(|| {
+            self_check(f.maps(), opts, &|| false).expect("the self-check runs");
+        });
+        gdc.push(g);
+        check.push(c);
+        ratio.push(c / g);
+    }
+    let worst = ratio.iter().copied().fold(f64::NAN, f64::max);
+    (median(gdc), median(check), median(ratio), worst)
+}
+
+fn main() {
+    let root = std::env::var("PLPP_KITTI")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from("../shared/kitti"));
+    let refs = std::env::var("PLPP_REFERENCE")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| PathBuf::from("../shared/reference"));
+    let (kitti, sequences) = (root.join("odometry"), root.join("sequences"));
+    let depth_dir = refs.join("psmnet_depth");
+    if !(kitti.is_dir() && sequences.is_dir() && depth_dir.is_dir()) {
+        println!(
+            "SKIPPED: {}, {} or {} not found (set PLPP_KITTI / PLPP_REFERENCE)",
+            kitti.display(),
+            sequences.display(),
+            depth_dir.display()
+        );
+        return;
+    }
+    let beams = BeamFilter::four_beam();
+    let defaults = GdcOptions::default();
+    let window = defaults.sweep_window();
+    let frames = load_frames(&Source {
+        kitti: &kitti,
+        depth_dir: &depth_dir,
+        std_dir: None,
+        beams: &beams,
+        sweeps: Some(SweepSource {
+            sequences: &sequences,
+            window,
+        }),
+    })
+    .expect("the reference frames load");
+    println!(
+        "{} frames, {} threads; medians over frames (each the median of 3 runs)",
+        frames.len(),
+        rayon::current_num_threads()
+    );
+    println!(
+        "{:<28} {:>12} {:>14} {:>14} {:>12}",
+        "landmarks", "correct ms", "self-check ms", "ratio median", "ratio max"
+    );
+    let single = GdcOptions {
+        sweeps: None,
+        ..GdcOptions::default()
+    };
+    for (name, opts) in [
+        ("own sweep only", &single),
+        ("default window of sweeps", &defaults),
+    ] {
+        let (g, c, r, worst) = time(&frames, opts);
+        println!("{name:<28} {g:>12.1} {c:>14.1} {r:>14.2} {worst:>12.2}");
+    }
+}
