@@ -228,32 +228,34 @@ fn band_share(f: &EvalFrame, beams: &BeamFilter) -> Vec<Option<f64>> {
     check::band_shares(&f.maps(), [lo, hi], &DEFAULT_EDGES[..=BINS.len()])
 }
 
+/// The ranks of `v` from 0, ties taking their mean rank.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut r = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < idx.len() {
+        let mut j = i;
+        while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
+            j += 1;
+        }
+        let mean = (i + j) as f64 / 2.0;
+        for &k in &idx[i..=j] {
+            r[k] = mean;
+        }
+        i = j + 1;
+    }
+    r
+}
+
 /// Spearman's rank correlation (ties take their mean rank); `None` for
 /// fewer than 3 pairs or a constant side.
 pub fn spearman(pairs: &[(f64, f64)]) -> Option<f64> {
     if pairs.len() < 3 {
         return None;
     }
-    let ranks = |v: Vec<f64>| -> Vec<f64> {
-        let mut idx: Vec<usize> = (0..v.len()).collect();
-        idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-        let mut r = vec![0.0; v.len()];
-        let mut i = 0;
-        while i < idx.len() {
-            let mut j = i;
-            while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
-                j += 1;
-            }
-            let mean = (i + j) as f64 / 2.0;
-            for &k in &idx[i..=j] {
-                r[k] = mean;
-            }
-            i = j + 1;
-        }
-        r
-    };
-    let x = ranks(pairs.iter().map(|p| p.0).collect());
-    let y = ranks(pairs.iter().map(|p| p.1).collect());
+    let x = ranks(&pairs.iter().map(|p| p.0).collect::<Vec<_>>());
+    let y = ranks(&pairs.iter().map(|p| p.1).collect::<Vec<_>>());
     let n = x.len() as f64;
     let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
     let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
@@ -281,6 +283,12 @@ pub struct HoldOutReport {
     /// Every frame and bin: (true change, estimated change), for a scatter
     /// plot.
     pub pairs: Vec<(usize, f64, f64)>,
+    /// At 20-50 m, two signals derived from the hold-out (no ground
+    /// truth): each frame's bin given the median estimate of its drive's
+    /// frames there, and the mean of the estimate's rank and the band
+    /// share's (less share, higher rank).
+    pub drive_pooled_20_50: (Option<f64>, usize),
+    pub with_band_share_20_50: (Option<f64>, usize),
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -337,7 +345,7 @@ pub fn self_check(
         .zip(sequences)
         .map(|(f, s)| frame_errors(f, s, dataset, beams, opts))
         .collect::<Result<_>>()?;
-    let figures = frames
+    let figures: Vec<FrameFigures> = frames
         .iter()
         .zip(&per_frame)
         .map(|(f, e)| FrameFigures {
@@ -362,7 +370,11 @@ pub fn self_check(
         .collect();
     let hold_outs = HoldOut::ALL
         .iter()
-        .map(|&h| report(h, &per_frame, min_points))
+        .map(|&h| {
+            let mut r = report(h, &per_frame, min_points);
+            (r.drive_pooled_20_50, r.with_band_share_20_50) = derived(h, &figures);
+            r
+        })
         .collect();
     let support = |bins: &[usize]| {
         let p: Vec<(f64, f64)> = per_frame
@@ -381,6 +393,45 @@ pub fn self_check(
         band_support_20_50: support(&[2, 3, 4]),
         frames: figures,
     })
+}
+
+/// The hold-out's derived signals at 20-50 m (see [`HoldOutReport`]).
+fn derived(h: HoldOut, frames: &[FrameFigures]) -> ((Option<f64>, usize), (Option<f64>, usize)) {
+    let est = |f: &FrameFigures, b: usize| f.hold_outs.get(&h).and_then(|v| v[b].0);
+    let mut drive: BTreeMap<(&str, usize), Vec<f64>> = BTreeMap::new();
+    for f in frames {
+        for b in 2..BINS.len() {
+            drive.entry((&f.sequence, b)).or_default().extend(est(f, b));
+        }
+    }
+    let drive: BTreeMap<_, _> = drive
+        .into_iter()
+        .filter_map(|(k, mut v)| Some((k, median_in_place(&mut v)?)))
+        .collect();
+    let mut pooled = Vec::new();
+    let mut joint = Vec::new();
+    for f in frames {
+        for b in 2..BINS.len() {
+            let Some(t) = f.truth[b] else { continue };
+            if let Some(&d) = drive.get(&(f.sequence.as_str(), b)) {
+                pooled.push((t, d));
+            }
+            if let (Some(e), Some(s)) = (est(f, b), f.band_share[b]) {
+                joint.push((t, e, -s));
+            }
+        }
+    }
+    let re = ranks(&joint.iter().map(|j| j.1).collect::<Vec<_>>());
+    let rs = ranks(&joint.iter().map(|j| j.2).collect::<Vec<_>>());
+    let mixed: Vec<(f64, f64)> = joint
+        .iter()
+        .zip(re.iter().zip(&rs))
+        .map(|(j, (a, b))| (j.0, (a + b) / 2.0))
+        .collect();
+    (
+        (spearman(&pooled), pooled.len()),
+        (spearman(&mixed), mixed.len()),
+    )
 }
 
 fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutReport {
@@ -423,6 +474,8 @@ fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutRepor
             })
             .collect(),
         pairs,
+        drive_pooled_20_50: (None, 0),
+        with_band_share_20_50: (None, 0),
     }
 }
 
@@ -449,6 +502,15 @@ impl fmt::Display for SelfCheckReport {
             writeln!(f, "hold-out: {}", r.hold_out.name())?;
             write!(f, " ")?;
             write_correlations(f, &r.rank_correlation, r.rank_correlation_20_50)?;
+            let rho = |r: (Option<f64>, usize)| {
+                r.0.map_or("-".to_string(), |v| format!("{v:+.2} ({})", r.1))
+            };
+            writeln!(
+                f,
+                "  20-50 m: pooled over the drive {}, with the band share {}",
+                rho(r.drive_pooled_20_50),
+                rho(r.with_band_share_20_50)
+            )?;
             writeln!(
                 f,
                 "  {:>8} {:>6} {:>9} {:>9} {:>8} {:>7}  flag",

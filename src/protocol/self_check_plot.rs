@@ -97,6 +97,8 @@ mod tests {
                 rank_correlation_20_50: (Some(0.5), 3),
                 sequences: Vec::new(),
                 pairs: vec![(2, -0.1, -0.2), (3, 0.05, 0.1), (4, -0.3, 2.0)],
+                drive_pooled_20_50: (None, 0),
+                with_band_share_20_50: (None, 0),
             }],
             band_support: vec![(None, 0); BINS.len()],
             band_support_20_50: (None, 0),
