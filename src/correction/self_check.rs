@@ -457,9 +457,12 @@ mod tests {
             // exact landmarks of a 0.5 px bias: a large gain, and no harm
             assert!(change < -0.3 && !b.harm, "{b:?}");
             assert!(b.change_low.unwrap() <= change && change <= b.change_high.unwrap());
-            let share = b.band_share.unwrap();
-            assert!((0.0..=1.0).contains(&share));
+            // a 320x160 frame samples few pixels per bin for the share
+            if let Some(share) = b.band_share {
+                assert!((0.0..=1.0).contains(&share));
+            }
         }
+        assert!(check.bins.iter().any(|b| b.band_share.is_some()), "{check:?}");
         assert!(estimated >= 2, "{check:?}");
         assert_eq!(check.harmed().count(), 0);
         // no landmark, no self-check
