@@ -462,7 +462,10 @@ mod tests {
                 assert!((0.0..=1.0).contains(&share));
             }
         }
-        assert!(check.bins.iter().any(|b| b.band_share.is_some()), "{check:?}");
+        assert!(
+            check.bins.iter().any(|b| b.band_share.is_some()),
+            "{check:?}"
+        );
         assert!(estimated >= 2, "{check:?}");
         assert_eq!(check.harmed().count(), 0);
         // no landmark, no self-check

@@ -57,7 +57,7 @@ async fn grpc_and_rest_carry_the_same_self_check_and_the_metrics_follow_the_clie
         assert!((b.change - want).abs() < 1e-9, "{b:?}");
         assert_eq!(b.harm, b.change_low > 0.0);
     }
-    let t = g.timings.clone().unwrap();
+    let t = g.timings.unwrap();
     assert!(t.self_check_ms > 0.0 && t.self_check_ms < t.gdc_ms, "{t:?}");
 
     // REST JSON: the same figures, NaN written as null

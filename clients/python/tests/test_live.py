@@ -32,7 +32,7 @@ def test_model_info_and_health(client):
     assert client.health(service="") == "SERVING"
 
 
-def test_estimate_and_correct_equal_the_cli(client, frame_files, tmp_path):
+def test_estimate_and_correct_equal_the_cli(client, server, frame_files, tmp_path):
     f = frame_files
     cli_depth = tmp_path / "depth.npy"
     run_cli(
@@ -75,6 +75,9 @@ def test_estimate_and_correct_equal_the_cli(client, frame_files, tmp_path):
                 assert getattr(b, k) == pytest.approx(w[k], rel=1e-12), (b.label, k)
     assert sum(b.change is not None for b in got_check.bins) >= 2
     assert c.timings.self_check_ms > 0
+    with Client(client.target, client_tag="py-drive-1") as tagged:
+        tagged.correct(want, f["calib"], f["lidar"], simulate_beams=4)
+    assert 'client="py-drive-1"' in server.metrics()
     off = client.correct(want, f["calib"], f["lidar"], simulate_beams=4, self_check=False)
     assert off.self_check is None and off.timings.self_check_ms == 0
     np.testing.assert_array_equal(off.corrected_depth, c.corrected_depth)

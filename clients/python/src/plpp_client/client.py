@@ -86,6 +86,8 @@ class Client:
     own `timeout=` overrides it); a stream's is per answer.
     retry: a RetryPolicy (RetryPolicy(max_attempts=1) turns retries off).
     on_retry: called with a RetryEvent before each wait (logging, counts).
+    client_tag: sent as `x-plpp-client` with every call: the server's
+    self-check averages and alert follow it (a drive, vehicle or pipeline).
 
     Thread-safe: one Client may serve many threads. Close it (or use
     `with Client(...) as c:`) to close the channel.
@@ -102,6 +104,7 @@ class Client:
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         tls_server_name: Optional[str] = None,
         rng: Optional[random.Random] = None,
+        client_tag: Optional[str] = None,
     ):
         if timeout is None or timeout <= 0:
             raise ValueError("Client: timeout must be a positive number of seconds (every call has a deadline)")
@@ -122,6 +125,8 @@ class Client:
             if not token:
                 raise ValueError("Client: token is empty")
             self._metadata = (("authorization", f"Bearer {token}"),)
+        if client_tag:
+            self._metadata += (("x-plpp-client", client_tag),)
         options: List[Tuple[str, object]] = [
             ("grpc.max_send_message_length", max_message_bytes),
             ("grpc.max_receive_message_length", max_message_bytes),
