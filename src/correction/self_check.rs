@@ -8,6 +8,10 @@
 //!   others' do not, as the scored pixels do);
 //! - without them, the landmarks of every fourth **block of columns**.
 //!
+//! The held-out run cuts GDC's elevation band to the kept landmarks'
+//! envelope and a margin, where the held-out points are, which makes it
+//! cheaper than the correction's own run.
+//!
 //! Per range bin (by the held-out point's LiDAR depth) it reports the
 //! median absolute error of the stereo and of the held-out correction, the
 //! relative change with a bootstrap interval, the number of points, and the
@@ -24,6 +28,7 @@ use super::envelope::{elevation, envelope};
 use super::frame::{correct_frame, OnGdcError};
 use super::maps::FrameMaps;
 use super::sweeps;
+use crate::camera::Calibration;
 use crate::depth::DepthMap;
 use crate::error::Result;
 use crate::gdc::GdcOptions;
@@ -45,6 +50,9 @@ const INTERVAL: (f64, f64) = (0.05, 0.95);
 /// The landmarks' elevation band leaves this share out at each end (stray
 /// points must not widen it).
 const BAND_TRIM: f64 = 0.005;
+/// Degrees the held-out run's band reaches past the kept landmarks'
+/// elevation envelope ([`held_out_options`]).
+pub const HELD_OUT_BAND_MARGIN: f64 = 2.0;
 /// The band share samples every this many rows and columns.
 pub const BAND_STRIDE: usize = 4;
 
@@ -153,6 +161,28 @@ pub fn hold_out_for(maps: &FrameMaps<'_>, opts: &GdcOptions) -> HoldOut {
     }
 }
 
+/// The held-out run's settings: the caller's, with GDC's elevation band
+/// cut to the kept landmarks' envelope widened by [`HELD_OUT_BAND_MARGIN`].
+/// The held-out points lie inside that envelope (the same beams, or the
+/// other sweeps' beams around them), and the pixels far above or below it
+/// change their correction there little, but they are most of the
+/// graph's nodes: the cut makes the run cheaper than the correction's own
+/// (docs/measurements.md#self-check has both, and what the cut changes).
+fn held_out_options(opts: &GdcOptions, kept: &DepthMap, calib: &Calibration) -> GdcOptions {
+    let mut o = opts.clone();
+    if let Some(env) = envelope(kept, calib, BAND_TRIM) {
+        let [lo, hi] = opts.band.unwrap_or([-90.0, 90.0]);
+        let (lo, hi) = (
+            lo.max(env[0] - HELD_OUT_BAND_MARGIN),
+            hi.min(env[1] + HELD_OUT_BAND_MARGIN),
+        );
+        if lo < hi {
+            o.band = Some([lo, hi]);
+        }
+    }
+    o
+}
+
 /// The correction of `maps` with `kept` as its landmarks (and, for
 /// [`HoldOut::OwnSweep`], no other sweeps: they are in `kept`).
 pub fn correct_without(
@@ -166,7 +196,8 @@ pub fn correct_without(
         HoldOut::OwnSweep => maps.with_landmarks(Some(kept)).with_sweeps(&[]),
         HoldOut::ColumnBlocks => maps.with_landmarks(Some(kept)),
     };
-    Ok(correct_frame(maps, opts, OnGdcError::Fail, stop)?.corrected)
+    let opts = held_out_options(opts, kept, maps.calib);
+    Ok(correct_frame(maps, &opts, OnGdcError::Fail, stop)?.corrected)
 }
 
 /// Absolute errors of the stereo and the held-out correction at the
@@ -400,6 +431,31 @@ mod tests {
     }
 
     #[test]
+    fn the_held_out_run_cuts_the_band_to_the_landmarks_envelope() {
+        let (_, calib, sparse) = frame();
+        let opts = GdcOptions::default();
+        let env = envelope(&sparse, &calib, BAND_TRIM).unwrap();
+        let cut = held_out_options(&opts, &sparse, &calib);
+        let [lo, hi] = cut.band.unwrap();
+        let [olo, ohi] = opts.band.unwrap();
+        assert_eq!(lo, olo.max(env[0] - HELD_OUT_BAND_MARGIN));
+        assert_eq!(hi, ohi.min(env[1] + HELD_OUT_BAND_MARGIN));
+        // 4 beams span under 3 degrees: the cut is narrower than the band
+        assert!(hi - lo < ohi - olo, "{lo} {hi}");
+        // only the band changes
+        assert_eq!(
+            GdcOptions {
+                band: opts.band,
+                ..cut
+            },
+            opts
+        );
+        // without landmarks there is nothing to cut to
+        let empty = DepthMap::zeros(sparse.width, sparse.height);
+        assert_eq!(held_out_options(&opts, &empty, &calib), opts);
+    }
+
+    #[test]
     fn column_blocks_hold_out_every_fourth_block_and_keep_the_rest() {
         let (stereo, calib, _) = frame();
         let (w, h) = (stereo.width, stereo.height);
@@ -433,7 +489,8 @@ mod tests {
         assert_eq!(check.bins.len(), DEFAULT_EDGES.len() - 1);
         // The same figures from GDC itself on the kept landmarks, in f64.
         let (kept, held) = split(HoldOut::ColumnBlocks, &maps, &opts).unwrap();
-        let direct = crate::gdc::correct(&stereo, &calib, &kept, &opts)
+        let cut = held_out_options(&opts, &kept, &calib);
+        let direct = crate::gdc::correct(&stereo, &calib, &kept, &cut)
             .unwrap()
             .depth;
         let mut estimated = 0;

@@ -174,13 +174,20 @@ fn frame_errors(
         let Some((kept, held)) = split(h, f, dataset, beams, opts)? else {
             continue;
         };
-        let maps = match h {
-            // the sweeps are in `kept` already
-            HoldOut::OwnSweep => f.maps().with_landmarks(Some(&kept)).with_sweeps(&[]),
-            _ => f.maps().with_landmarks(Some(&kept)),
+        // The run a response's self-check makes, for the hold-outs it has.
+        let served = match h {
+            HoldOut::ColumnBlocks => Some(check::HoldOut::ColumnBlocks),
+            HoldOut::OwnSweep => Some(check::HoldOut::OwnSweep),
+            HoldOut::InnerBeam => None,
         };
-        let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &stop)?;
-        let corrected = c.best(&f.stereo);
+        let corrected = match served {
+            Some(s) => check::correct_without(s, &f.maps(), &kept, opts, &stop)?,
+            None => {
+                let maps = f.maps().with_landmarks(Some(&kept));
+                correction::correct_frame(maps, opts, OnGdcError::Fail, &stop)?.corrected
+            }
+        };
+        let corrected = corrected.as_ref().unwrap_or(&f.stereo);
         let per_bin =
             check::held_errors(&f.stereo, corrected, &held, &DEFAULT_EDGES[..=BINS.len()])
                 .into_iter()
