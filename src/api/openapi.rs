@@ -14,6 +14,7 @@ use super::error::ErrorBody;
 use super::rest_body::{
     CorrectJson, EstimateJson, ImageJson, PartKind, SweepJson, MULTIPART_PARTS,
 };
+use crate::correction::self_check::SelfCheck;
 use crate::service::{Options, OutputOptions};
 
 /// `{"error": {...}}`.
@@ -101,7 +102,8 @@ fn form_schema(json: &RefOr<Schema>, description: &str) -> RefOr<Schema> {
         ErrorBody,
         ErrorEnvelope,
         Options,
-        OutputOptions
+        OutputOptions,
+        SelfCheck
     ))
 )]
 struct ApiDoc;
@@ -275,6 +277,22 @@ mod tests {
                 serde_json::to_value(ElevationBound::default()).unwrap(),
             ),
             ("Region", serde_json::to_value(Region::default()).unwrap()),
+            (
+                "SelfCheckBin",
+                serde_json::to_value(crate::correction::self_check::SelfCheckBin {
+                    lo: 0.0,
+                    hi: 10.0,
+                    points: 0,
+                    stereo_median: None,
+                    corrected_median: None,
+                    change: None,
+                    change_low: None,
+                    change_high: None,
+                    band_share: None,
+                    harm: false,
+                })
+                .unwrap(),
+            ),
         ] {
             let props = schema(name);
             assert!(
