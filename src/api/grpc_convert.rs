@@ -356,6 +356,7 @@ fn pb_self_check(c: &SelfCheck) -> pb::SelfCheck {
                 change_low: v(b.change_low),
                 change_high: v(b.change_high),
                 band_share: v(b.band_share),
+                pixel_change: v(b.pixel_change),
                 harm: b.harm,
             })
             .collect(),

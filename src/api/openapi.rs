@@ -289,6 +289,7 @@ mod tests {
                     change_low: None,
                     change_high: None,
                     band_share: None,
+                    pixel_change: None,
                     harm: false,
                 })
                 .unwrap(),

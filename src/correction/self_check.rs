@@ -100,6 +100,11 @@ pub struct SelfCheckBin {
     /// inside the landmarks' elevation band, over a grid of every 4th row
     /// and column; absent below 100 pixels of that grid.
     pub band_share: Option<f64>,
+    /// `change` spread over the bin's pixels: `change * band_share`, the
+    /// pixels outside the band counted as unchanged. It ranks frames and
+    /// bins better than `change` and is nearer the true size of a gain,
+    /// though smaller (docs/accuracy.md, Self-check).
+    pub pixel_change: Option<f64>,
     /// The whole interval lies above zero: the held-out points say the
     /// correction made this range worse.
     pub harm: bool,
@@ -308,6 +313,7 @@ fn bins(errors: Vec<HeldErrors>, shares: &[Option<f64>], edges: &[f64]) -> Vec<S
             let medians = (points >= MIN_POINTS)
                 .then(|| change_of(&mut e.before, &mut e.after))
                 .flatten();
+            let band_share = shares.get(k).copied().flatten();
             SelfCheckBin {
                 lo: edges[k],
                 hi: edges[k + 1],
@@ -317,7 +323,8 @@ fn bins(errors: Vec<HeldErrors>, shares: &[Option<f64>], edges: &[f64]) -> Vec<S
                 change: medians.map(|m| m.2),
                 change_low: ci.map(|c| c.0),
                 change_high: ci.map(|c| c.1),
-                band_share: shares.get(k).copied().flatten(),
+                band_share,
+                pixel_change: medians.zip(band_share).map(|(m, s)| m.2 * s),
                 harm: medians.is_some() && ci.is_some_and(|c| c.0 > 0.0),
             }
         })
@@ -380,6 +387,7 @@ mod tests {
         assert!((b.change_high.unwrap() + 0.5).abs() < 1e-12);
         assert!(!b.harm);
         assert_eq!(b.band_share, Some(0.5));
+        assert!((b.pixel_change.unwrap() + 0.25).abs() < 1e-12);
     }
 
     #[test]

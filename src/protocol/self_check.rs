@@ -107,6 +107,8 @@ struct FrameErrors {
     /// [`BINS`] has at least 100 of them.
     inside: Vec<Option<f64>>,
     held: BTreeMap<HoldOut, Vec<Errors>>,
+    /// What a response would carry for the frame.
+    served: Option<check::SelfCheck>,
 }
 
 /// The landmarks `h` keeps and those it holds out; `None` when the frame
@@ -198,11 +200,13 @@ fn frame_errors(
                 .collect();
         held_errors.insert(h, per_bin);
     }
+    let (served, _) = check::self_check(f.maps(), opts, &stop)?;
     Ok(FrameErrors {
         sequence: sequence.to_string(),
         truth,
         inside,
         held: held_errors,
+        served,
     })
 }
 
@@ -318,8 +322,44 @@ pub struct SelfCheckReport {
     /// per bin of [`BINS`], and over 20-50 m.
     pub band_support: Vec<(Option<f64>, usize)>,
     pub band_support_20_50: (Option<f64>, usize),
+    /// The self-check a response carries (`correction::self_check`), its
+    /// `change` and its `pixel_change` ranked against the truth.
+    pub served: Vec<ServedSignal>,
     /// Every frame's figures, for analyses beyond the report's.
     pub frames: Vec<FrameFigures>,
+}
+
+/// One field of the served self-check against the truth: per bin of
+/// [`BINS`] and over 20-50 m, the rank correlation and the frames.
+#[derive(Clone, Debug, Serialize)]
+pub struct ServedSignal {
+    pub field: &'static str,
+    pub rank_correlation: Vec<(Option<f64>, usize)>,
+    pub rank_correlation_20_50: (Option<f64>, usize),
+}
+
+fn served_signal(
+    field: &'static str,
+    frames: &[FrameErrors],
+    get: impl Fn(&check::SelfCheckBin) -> Option<f64>,
+) -> ServedSignal {
+    let corr = |bins: &[usize]| {
+        let p: Vec<(f64, f64)> = frames
+            .iter()
+            .flat_map(|f| {
+                bins.iter().filter_map(|&b| {
+                    let served = f.served.as_ref()?.bins.get(b)?;
+                    Some((f.truth[b].change(100)?, get(served)?))
+                })
+            })
+            .collect();
+        (spearman(&p), p.len())
+    };
+    ServedSignal {
+        field,
+        rank_correlation: (0..BINS.len()).map(|b| corr(&[b])).collect(),
+        rank_correlation_20_50: corr(&[2, 3, 4]),
+    }
 }
 
 /// One frame's figures per bin of [`BINS`]: the true change (at least 100
@@ -398,6 +438,10 @@ pub fn self_check(
         hold_outs,
         band_support: (0..BINS.len()).map(|b| support(&[b])).collect(),
         band_support_20_50: support(&[2, 3, 4]),
+        served: vec![
+            served_signal("change", &per_frame, |b| b.change),
+            served_signal("pixel_change", &per_frame, |b| b.pixel_change),
+        ],
         frames: figures,
     })
 }
@@ -505,6 +549,10 @@ impl fmt::Display for SelfCheckReport {
         let pct = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:+.1}%", 100.0 * v));
         write!(f, "band support:")?;
         write_correlations(f, &self.band_support, self.band_support_20_50)?;
+        for s in &self.served {
+            write!(f, "served {}:", s.field)?;
+            write_correlations(f, &s.rank_correlation, s.rank_correlation_20_50)?;
+        }
         for r in &self.hold_outs {
             writeln!(f, "hold-out: {}", r.hold_out.name())?;
             write!(f, " ")?;

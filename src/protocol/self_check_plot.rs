@@ -91,6 +91,7 @@ mod tests {
         let report = SelfCheckReport {
             min_points: 20,
             frames: vec![],
+            served: vec![],
             hold_outs: vec![HoldOutReport {
                 hold_out: HoldOut::InnerBeam,
                 rank_correlation: vec![(None, 0); BINS.len()],

@@ -100,6 +100,7 @@ mod tests {
                     change_low: None,
                     change_high: None,
                     band_share: None,
+                    pixel_change: None,
                     harm: false,
                 })
                 .collect(),

@@ -56,6 +56,12 @@ async fn grpc_and_rest_carry_the_same_self_check_and_the_metrics_follow_the_clie
         let want = b.corrected_median / b.stereo_median - 1.0;
         assert!((b.change - want).abs() < 1e-9, "{b:?}");
         assert_eq!(b.harm, b.change_low > 0.0);
+        if !b.band_share.is_nan() {
+            assert!(
+                (b.pixel_change - b.change * b.band_share).abs() < 1e-12,
+                "{b:?}"
+            );
+        }
     }
     let t = g.timings.unwrap();
     assert!(t.self_check_ms > 0.0 && t.self_check_ms < t.gdc_ms, "{t:?}");
@@ -90,6 +96,7 @@ async fn grpc_and_rest_carry_the_same_self_check_and_the_metrics_follow_the_clie
             ("change_low", b.change_low),
             ("change_high", b.change_high),
             ("band_share", b.band_share),
+            ("pixel_change", b.pixel_change),
         ] {
             // serde_json's parser may miss the last bit of a float
             match (w[k].as_f64(), num(v).as_f64()) {

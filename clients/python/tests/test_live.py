@@ -69,7 +69,7 @@ def test_estimate_and_correct_equal_the_cli(client, server, frame_files, tmp_pat
     assert len(got_check.bins) == len(want_check["bins"]) == 8
     for b, w in zip(got_check.bins, want_check["bins"]):
         assert (b.lo, b.hi, b.points, b.harm) == (w["lo"], w["hi"], w["points"], w["harm"])
-        for k in ("stereo_median", "corrected_median", "change", "change_low", "change_high", "band_share"):
+        for k in ("stereo_median", "corrected_median", "change", "change_low", "change_high", "band_share", "pixel_change"):
             assert (getattr(b, k) is None) == (w[k] is None), (b.label, k)
             if w[k] is not None:
                 assert getattr(b, k) == pytest.approx(w[k], rel=1e-12), (b.label, k)

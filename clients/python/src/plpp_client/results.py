@@ -94,8 +94,10 @@ class SelfCheckBin:
     LiDAR depth: the median absolute error of the stereo and of the
     correction that did not see those points, the relative `change`
     (negative: a gain) with its 90% interval, and the share of the bin's
-    stereo pixels inside the landmarks' elevation band. None below 20
-    points (band_share: below 100 pixels). `harm`: the whole interval is
+    stereo pixels inside the landmarks' elevation band, and `pixel_change`
+    (change * band_share: spread over the bin's pixels, the ones outside the
+    band counted as unchanged; it ranks better than `change`). None below
+    20 points (band_share: below 100 pixels). `harm`: the whole interval is
     above zero."""
 
     lo: float
@@ -107,6 +109,7 @@ class SelfCheckBin:
     change_low: Optional[float]
     change_high: Optional[float]
     band_share: Optional[float]
+    pixel_change: Optional[float]
     harm: bool
 
     @classmethod
@@ -118,7 +121,15 @@ class SelfCheckBin:
             harm=bool(b.harm),
             **{
                 f: _num(getattr(b, f))
-                for f in ("stereo_median", "corrected_median", "change", "change_low", "change_high", "band_share")
+                for f in (
+                    "stereo_median",
+                    "corrected_median",
+                    "change",
+                    "change_low",
+                    "change_high",
+                    "band_share",
+                    "pixel_change",
+                )
             },
         )
 
