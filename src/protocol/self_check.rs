@@ -376,6 +376,8 @@ pub struct FrameFigures {
     /// stereo's median signed and median absolute error, and the count.
     pub landmark_error: Vec<(Option<f64>, Option<f64>, usize)>,
     pub hold_outs: BTreeMap<HoldOut, Vec<(Option<f64>, usize)>>,
+    /// The self-check a response would carry.
+    pub served: Option<check::SelfCheck>,
 }
 
 /// Runs every hold-out on `frames` (their sequences in `sequences`).
@@ -402,6 +404,7 @@ pub fn self_check(
             pixels: e.truth.iter().map(|t| t.before.len()).collect(),
             band_share: e.inside.clone(),
             landmark_error: landmark_error(f),
+            served: e.served.clone(),
             hold_outs: e
                 .held
                 .iter()
