@@ -198,8 +198,12 @@ impl Summary {
             for b in c.bins.iter().filter(|b| b.median_change.is_some()) {
                 let m = b.median_change.unwrap_or_default();
                 let _ = write!(t, " {}-{} m {:+.1}%", b.lo, b.hi, 100.0 * m);
-                if b.harmed_frames > 0 {
-                    let _ = write!(t, " ({} frames harmed)", b.harmed_frames);
+                match b.harmed_frames {
+                    0 => {}
+                    1 => t.push_str(" (1 frame harmed)"),
+                    n => {
+                        let _ = write!(t, " ({n} frames harmed)");
+                    }
                 }
             }
             let _ = writeln!(t);

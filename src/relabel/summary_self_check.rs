@@ -17,8 +17,10 @@ pub struct PooledBin {
     /// Frames with an estimate in the bin, and their held-out points.
     pub frames: usize,
     pub points: usize,
-    /// The median of those frames' estimated changes.
+    /// The median of those frames' estimated changes, and of their
+    /// changes spread over the pixels (`pixel_change`).
     pub median_change: Option<f64>,
+    pub median_pixel_change: Option<f64>,
     /// Frames whose interval lay above zero.
     pub harmed_frames: usize,
 }
@@ -41,6 +43,7 @@ pub fn pool(checks: &[SelfCheck]) -> Option<SelfCheckPooled> {
         .map(|(k, b0)| {
             let in_bin = || checks.iter().filter_map(|c| c.bins.get(k));
             let mut changes: Vec<f64> = in_bin().filter_map(|b| b.change).collect();
+            let mut spread: Vec<f64> = in_bin().filter_map(|b| b.pixel_change).collect();
             PooledBin {
                 lo: b0.lo,
                 hi: b0.hi,
@@ -50,6 +53,7 @@ pub fn pool(checks: &[SelfCheck]) -> Option<SelfCheckPooled> {
                     .map(|b| b.points)
                     .sum(),
                 median_change: median_in_place(&mut changes),
+                median_pixel_change: median_in_place(&mut spread),
                 harmed_frames: in_bin().filter(|b| b.harm).count(),
             }
         })
@@ -66,6 +70,7 @@ mod tests {
     use crate::correction::self_check::{HoldOut, SelfCheckBin};
 
     fn check(change: Option<f64>, harm: bool) -> SelfCheck {
+        let pixel_change = change.map(|c| c / 2.0);
         SelfCheck {
             hold_out: HoldOut::OwnSweep,
             bins: vec![SelfCheckBin {
@@ -77,8 +82,8 @@ mod tests {
                 change,
                 change_low: None,
                 change_high: None,
-                band_share: None,
-                pixel_change: None,
+                band_share: change.map(|_| 0.5),
+                pixel_change,
                 harm,
             }],
         }
@@ -98,5 +103,6 @@ mod tests {
         let b = &p.bins[0];
         assert_eq!((b.frames, b.points, b.harmed_frames), (3, 120, 1));
         assert_eq!(b.median_change, Some(-0.1));
+        assert_eq!(b.median_pixel_change, Some(-0.05));
     }
 }
