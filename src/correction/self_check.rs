@@ -16,9 +16,11 @@
 //! median absolute error of the stereo and of the held-out correction, the
 //! relative change with a bootstrap interval, the number of points, and the
 //! share of the bin's stereo pixels inside the landmarks' elevation band
-//! (outside it GDC extrapolates). The estimate is advisory: its ranking of
-//! frames and bins agrees only in part with the truth, and its size is
-//! optimistic (docs/accuracy.md, "Self-check").
+//! (outside it GDC extrapolates), and the change spread over the bin's
+//! pixels (those outside the band counted as unchanged). The estimate is
+//! advisory: its ranking of frames and bins agrees only in part with the
+//! truth, the held-out change reads gains too large and the spread one too
+//! small (docs/accuracy.md, "Self-check").
 
 use std::time::{Duration, Instant};
 
@@ -145,9 +147,10 @@ pub fn split(h: HoldOut, maps: &FrameMaps<'_>, opts: &GdcOptions) -> Option<(Dep
         }
         HoldOut::OwnSweep => {
             let settings = opts.sweeps.filter(|_| !maps.sweeps.is_empty())?;
-            // The other sweeps merged as a frame's own landmarks are merged
-            // (GDC does not run on sweeps alone); with no own landmark the
-            // merge's consistency test has nothing to test against.
+            // The other sweeps become the landmark map on their own, merged
+            // into an empty map as they are merged beside an own sweep; with
+            // no own landmark, the merge's consistency test has nothing to
+            // test against.
             let empty = DepthMap::zeros(own.width, own.height);
             let (merged, _) =
                 sweeps::merge(&empty, maps.stereo, maps.calib, maps.sweeps, &settings);

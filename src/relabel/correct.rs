@@ -9,7 +9,7 @@ use super::failures::{FrameFailure, Stage};
 use super::timings::{ms_since, FrameTimings};
 use crate::camera::Calibration;
 use crate::correction::self_check::{self, SelfCheck};
-use crate::correction::{self, landmarks, FrameCorrection, OnGdcError, Samples};
+use crate::correction::{self, landmarks, FrameCorrection, OnGdcError, Samples, Warning};
 use crate::depth::DepthMap;
 use crate::gdc::GdcOptions;
 
@@ -41,9 +41,9 @@ impl CorrectedFrame {
     }
 }
 
-/// Corrects and evaluates one frame. A GDC error fails the frame: a
-/// relabelled dataset must not mix corrected and uncorrected frames
-/// silently.
+/// Corrects and evaluates one frame, and estimates the correction's error
+/// ([`correction::self_check`]). A GDC error fails the frame: a relabelled
+/// dataset must not mix corrected and uncorrected frames silently.
 pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameFailure> {
     let t0 = Instant::now();
     let size = (e.stereo.width, e.stereo.height);
@@ -58,13 +58,17 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
         .with_landmarks(sparse.as_ref())
         .with_disparity_std(e.disparity_std.as_ref())
         .with_sweeps(&e.lidar.sweeps);
-    let c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
+    let mut c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
+    // Advisory, as in a service response: a failed self-check leaves the
+    // frame's correction standing, with a warning in its statistics.
     let self_check = match c.corrected {
-        Some(_) => {
-            self_check::self_check(maps, opts, &|| false)
-                .map_err(fail)?
-                .0
-        }
+        Some(_) => match self_check::self_check(maps, opts, &|| false) {
+            Ok((check, _)) => check,
+            Err(err) => {
+                c.warnings.push(Warning::SelfCheckFailed(err.to_string()));
+                None
+            }
+        },
         None => None,
     };
     let samples = match &e.lidar.full {
