@@ -37,9 +37,11 @@ $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences" --j
 t=$EPOCHREALTIME
 $plpp eval-gdc --kitti "$k" --depth-dir "$out/depth" --sweeps "$k/sequences"
 t_sweeps=$(since "$t")
+echo "== the correction's own estimate of its error, without the 64-beam scan (as every"
+echo "   service answer carries it): GDC again without the frame's own sweep, scored there"
 $plpp correct --depth "$out/depth/$id.npy" --lidar "$k/velodyne/$id.bin" --beams 4 \
-    --sequence "$k/sequences/05" --frame 4 \
-    --calib "$k/calib/$id.txt" --out "$out/corrected.npy" > /dev/null 2>&1
+    --sequence "$k/sequences/05" --frame 4 --self-check \
+    --calib "$k/calib/$id.txt" --out "$out/corrected.npy" 2> /dev/null | grep -v '^corrected depth'
 t=$EPOCHREALTIME
 $plpp picture --left "$k/image_2/$id.png" --depth "$out/depth/$id.npy" \
     --corrected "$out/corrected.npy" --report "$out/report.json" \

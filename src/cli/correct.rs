@@ -32,7 +32,8 @@ pub(crate) struct Args {
     pub window: WindowFlag,
     /// Also estimate the correction's error without ground truth (one more
     /// GDC run with some landmarks held out; the service's
-    /// `options.self_check`), printed under `self_check` in the report.
+    /// `options.self_check`): a table on stdout, and `self_check` in the
+    /// report on stderr.
     #[arg(long)]
     pub self_check: bool,
     /// Corrected depth: .png or .npy.
@@ -90,6 +91,10 @@ pub(super) fn run(a: Args) -> anyhow::Result<()> {
         "warnings": out.warnings.iter().map(|w| w.to_string()).collect::<Vec<_>>(),
     });
     eprintln!("{}", serde_json::to_string_pretty(&report)?);
+    if let Some(c) = &check {
+        println!("self-check (no ground truth; advisory): median absolute error (m) at the held-out LiDAR points");
+        print!("{c}");
+    }
     println!("corrected depth -> {}", a.out.display());
     Ok(())
 }

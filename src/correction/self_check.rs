@@ -127,6 +127,41 @@ impl SelfCheck {
     }
 }
 
+/// A table of the bins with an estimate, for people.
+impl std::fmt::Display for SelfCheck {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let pct = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{:+.1}%", 100.0 * v));
+        writeln!(
+            f,
+            "{:>8} {:>7} {:>8} {:>9} {:>8} {:>18} {:>8}  held out: {}",
+            "range",
+            "points",
+            "stereo",
+            "corrected",
+            "change",
+            "90% interval",
+            "pixels",
+            self.hold_out.name()
+        )?;
+        for b in self.bins.iter().filter(|b| b.change.is_some()) {
+            let m = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.3}"));
+            writeln!(
+                f,
+                "{:>8} {:>7} {:>8} {:>9} {:>8} {:>18} {:>8}{}",
+                format!("{}-{}", b.lo, b.hi),
+                b.points,
+                m(b.stereo_median),
+                m(b.corrected_median),
+                pct(b.change),
+                format!("{} .. {}", pct(b.change_low), pct(b.change_high)),
+                pct(b.pixel_change),
+                if b.harm { "  harm" } else { "" }
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// The landmarks kept and those held out by `h`; `None` when the frame
 /// has nothing to hold out that way (no landmark, or no other sweep for
 /// [`HoldOut::OwnSweep`]).
@@ -536,6 +571,15 @@ mod tests {
         );
         assert!(estimated >= 2, "{check:?}");
         assert_eq!(check.harmed().count(), 0);
+        // the table: a header and one line per bin with an estimate
+        let table = check.to_string();
+        assert_eq!(table.lines().count(), 1 + estimated, "{table}");
+        assert!(table
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with("held out: column_blocks"));
+        assert!(!table.contains("harm\n"), "{table}");
         // no landmark, no self-check
         let bare = FrameMaps::new(&stereo, &calib);
         assert!(self_check(bare, &opts, &|| false).unwrap().0.is_none());
