@@ -433,6 +433,11 @@ impl Engine {
             .correction_stage(frame, options.clone(), run_gdc, deadline)
             .await?;
         self.metrics.stage("gdc", measured.gdc.as_secs_f64());
+        if measured.self_check.is_some() {
+            // part of the gdc stage's time, counted on its own as well
+            self.metrics
+                .stage("self_check", measured.self_check_time.as_secs_f64());
+        }
         if model.is_some() {
             if let Some(b) = &measured.stats.stereo_vs_lidar {
                 self.metrics.range_bias(b);

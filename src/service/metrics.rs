@@ -97,7 +97,8 @@ impl Metrics {
             .record(seconds);
     }
 
-    /// `plpp_stage_seconds{stage}`: decode, queue, model, gdc, encode.
+    /// `plpp_stage_seconds{stage}`: decode, queue, model, gdc (the
+    /// self-check included), self_check, encode.
     pub fn stage(&self, stage: &'static str, seconds: f64) {
         self.histogram("plpp_stage_seconds", &[("stage", stage.to_string())])
             .record(seconds);

@@ -150,4 +150,10 @@ async fn grpc_and_rest_carry_the_same_self_check_and_the_metrics_follow_the_clie
         assert!(m.contains(&series), "{series} missing:\n{m}");
     }
     assert!(m.contains(&format!(r#"plpp_self_check_change{{range="{range}"}}"#)));
+    // the held-out run's time, on its own beside the gdc stage's: three
+    // of the five answers above had a self-check (not "off", not "bare")
+    assert!(
+        m.contains(r#"plpp_stage_seconds_count{stage="self_check"} 3"#),
+        "{m}"
+    );
 }
