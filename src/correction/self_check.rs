@@ -104,8 +104,8 @@ pub struct SelfCheckBin {
     pub band_share: Option<f64>,
     /// `change` spread over the bin's pixels: `change * band_share`, the
     /// pixels outside the band counted as unchanged. It ranks frames and
-    /// bins better than `change` and is nearer the true size of a gain,
-    /// though smaller (docs/accuracy.md, Self-check).
+    /// bins better than `change`; it reads a gain too small where `change`
+    /// reads it too large (docs/accuracy.md, Self-check).
     pub pixel_change: Option<f64>,
     /// The whole interval lies above zero: the held-out points say the
     /// correction made this range worse.
