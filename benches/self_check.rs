@@ -9,18 +9,15 @@
 //! `../shared/kitti`, depth maps from `PLPP_REFERENCE` or
 //! `../shared/reference`).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use plpp::correction::self_check::self_check;
 use plpp::gdc::GdcOptions;
-use plpp::lidar::BeamFilter;
-use plpp::protocol::{load_frames, EvalFrame, Source, SweepSource};
+use plpp::protocol::EvalFrame;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}
+#[path = "support/reference_frames.rs"]
+mod reference_frames;
+use reference_frames::median;
 
 fn ms_of(f: impl FnMut()) -> f64 {
     let mut f = f;
@@ -54,37 +51,10 @@ fn time(frames: &[EvalFrame], opts: &GdcOptions) -> (f64, f64, f64, f64) {
 }
 
 fn main() {
-    let root = std::env::var("PLPP_KITTI")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/kitti"));
-    let refs = std::env::var("PLPP_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/reference"));
-    let (kitti, sequences) = (root.join("odometry"), root.join("sequences"));
-    let depth_dir = refs.join("psmnet_depth");
-    if !(kitti.is_dir() && sequences.is_dir() && depth_dir.is_dir()) {
-        println!(
-            "SKIPPED: {}, {} or {} not found (set PLPP_KITTI / PLPP_REFERENCE)",
-            kitti.display(),
-            sequences.display(),
-            depth_dir.display()
-        );
-        return;
-    }
-    let beams = BeamFilter::four_beam();
     let defaults = GdcOptions::default();
-    let window = defaults.sweep_window();
-    let frames = load_frames(&Source {
-        kitti: &kitti,
-        depth_dir: &depth_dir,
-        std_dir: None,
-        beams: &beams,
-        sweeps: Some(SweepSource {
-            sequences: &sequences,
-            window,
-        }),
-    })
-    .expect("the reference frames load");
+    let Some(frames) = reference_frames::load(defaults.sweep_window()) else {
+        return;
+    };
     println!(
         "{} frames, {} threads; medians over frames (each the median of 3 runs)",
         frames.len(),

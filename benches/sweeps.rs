@@ -7,18 +7,15 @@
 //! `../shared/kitti`, depth maps from `PLPP_REFERENCE` or
 //! `../shared/reference`).
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use plpp::correction::sweeps::SweepSettings;
 use plpp::gdc::GdcOptions;
-use plpp::lidar::BeamFilter;
-use plpp::protocol::{load_frames, EvalFrame, Source, SweepSource};
+use plpp::protocol::EvalFrame;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}
+#[path = "support/reference_frames.rs"]
+mod reference_frames;
+use reference_frames::median;
 
 /// Per frame the median of three timed corrections (ms), and the median
 /// number of landmarks the sweeps added.
@@ -42,36 +39,10 @@ fn time(frames: &[EvalFrame], opts: &GdcOptions) -> (f64, f64) {
 }
 
 fn main() {
-    let root = std::env::var("PLPP_KITTI")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/kitti"));
-    let refs = std::env::var("PLPP_REFERENCE")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| PathBuf::from("../shared/reference"));
-    let (kitti, sequences) = (root.join("odometry"), root.join("sequences"));
-    let depth_dir = refs.join("psmnet_depth");
-    if !(kitti.is_dir() && sequences.is_dir() && depth_dir.is_dir()) {
-        println!(
-            "SKIPPED: {}, {} or {} not found (set PLPP_KITTI / PLPP_REFERENCE)",
-            kitti.display(),
-            sequences.display(),
-            depth_dir.display()
-        );
-        return;
-    }
-    let beams = BeamFilter::four_beam();
     let widest = 9;
-    let frames = load_frames(&Source {
-        kitti: &kitti,
-        depth_dir: &depth_dir,
-        std_dir: None,
-        beams: &beams,
-        sweeps: Some(SweepSource {
-            sequences: &sequences,
-            window: widest,
-        }),
-    })
-    .expect("the reference frames load");
+    let Some(frames) = reference_frames::load(widest) else {
+        return;
+    };
     println!(
         "correct_frame on {} frames, {} threads; medians over frames (each the median of 3 runs)",
         frames.len(),
