@@ -256,6 +256,20 @@ impl HeldErrors {
         self.before.push(f64::from((stereo - truth).abs()));
         self.after.push(f64::from((corrected - truth).abs()));
     }
+
+    pub(crate) fn extend(&mut self, o: &HeldErrors) {
+        self.before.extend_from_slice(&o.before);
+        self.after.extend_from_slice(&o.after);
+    }
+
+    /// The relative change of the median absolute error; `None` below
+    /// `min` points (and at least one).
+    pub(crate) fn change(&self, min: usize) -> Option<f64> {
+        if self.before.len() < min.max(1) {
+            return None;
+        }
+        change_of(&mut self.before.clone(), &mut self.after.clone()).map(|m| m.2)
+    }
 }
 
 /// Per bin of `edges`, the errors at the held-out points (by their depth).
@@ -345,12 +359,14 @@ fn bins(errors: Vec<HeldErrors>, shares: &[Option<f64>], edges: &[f64]) -> Vec<S
         .enumerate()
         .map(|(k, mut e)| {
             let points = e.before.len();
-            let ci = (points >= MIN_POINTS)
-                .then(|| interval(&e, k as u64 + 1))
-                .flatten();
-            let medians = (points >= MIN_POINTS)
-                .then(|| change_of(&mut e.before, &mut e.after))
-                .flatten();
+            // The interval first: the medians reorder the errors in place,
+            // which would unpair them.
+            let (ci, medians) = if points >= MIN_POINTS {
+                let ci = interval(&e, k as u64 + 1);
+                (ci, change_of(&mut e.before, &mut e.after))
+            } else {
+                (None, None)
+            };
             let band_share = shares.get(k).copied().flatten();
             SelfCheckBin {
                 lo: edges[k],
@@ -383,23 +399,32 @@ pub fn self_check(
     let Some((kept, held)) = split(h, &maps, opts) else {
         return Ok((None, t0.elapsed()));
     };
-    let Some(corrected) = correct_without(h, &maps, &kept, opts, stop)? else {
-        return Ok((None, t0.elapsed()));
-    };
+    let check = correct_without(h, &maps, &kept, opts, stop)?
+        .map(|corrected| estimate(h, &maps, &corrected, &held));
+    Ok((check, t0.elapsed()))
+}
+
+/// What `corrected`, made without the `held` landmarks by hold-out `h`,
+/// says of the correction of `maps`.
+pub(crate) fn estimate(
+    h: HoldOut,
+    maps: &FrameMaps<'_>,
+    corrected: &DepthMap,
+    held: &DepthMap,
+) -> SelfCheck {
     let edges = &DEFAULT_EDGES[..];
-    let errors = held_errors(maps.stereo, &corrected, &held, edges);
+    let errors = held_errors(maps.stereo, corrected, held, edges);
     let band = maps
         .landmarks
         .and_then(|l| envelope(l, maps.calib, BAND_TRIM));
     let shares = band.map_or_else(
         || vec![None; edges.len() - 1],
-        |b| band_shares(&maps, b, edges),
+        |b| band_shares(maps, b, edges),
     );
-    let check = SelfCheck {
+    SelfCheck {
         hold_out: h,
         bins: bins(errors, &shares, edges),
-    };
-    Ok((Some(check), t0.elapsed()))
+    }
 }
 
 #[cfg(test)]

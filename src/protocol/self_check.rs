@@ -36,6 +36,9 @@ pub const BINS: [(f64, f64); 5] = [
     (40.0, 50.0),
 ];
 
+/// The bins of [`BINS`] pooled as "20-50 m".
+const FAR: [usize; 3] = [2, 3, 4];
+
 /// Which landmarks a hold-out keeps out of GDC.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize)]
 pub enum HoldOut {
@@ -52,6 +55,15 @@ pub enum HoldOut {
 impl HoldOut {
     pub const ALL: [HoldOut; 3] = [HoldOut::InnerBeam, HoldOut::ColumnBlocks, HoldOut::OwnSweep];
 
+    /// The same hold-out of a response's self-check, when it has it.
+    fn served(self) -> Option<check::HoldOut> {
+        match self {
+            HoldOut::InnerBeam => None,
+            HoldOut::ColumnBlocks => Some(check::HoldOut::ColumnBlocks),
+            HoldOut::OwnSweep => Some(check::HoldOut::OwnSweep),
+        }
+    }
+
     fn name(self) -> &'static str {
         match self {
             HoldOut::InnerBeam => "inner beam",
@@ -62,34 +74,7 @@ impl HoldOut {
 }
 
 /// Absolute errors before (stereo) and after (corrected) at some points.
-#[derive(Clone, Debug, Default)]
-struct Errors {
-    before: Vec<f64>,
-    after: Vec<f64>,
-}
-
-impl Errors {
-    fn push(&mut self, stereo: f32, corrected: f32, truth: f32) {
-        self.before.push((stereo - truth).abs() as f64);
-        self.after.push((corrected - truth).abs() as f64);
-    }
-
-    /// The relative change of the median absolute error; `None` below
-    /// `min` points.
-    fn change(&self, min: usize) -> Option<f64> {
-        if self.before.len() < min.max(1) {
-            return None;
-        }
-        let b = median_in_place(&mut self.before.clone())?;
-        let a = median_in_place(&mut self.after.clone())?;
-        (b > 0.0).then(|| (a - b) / b)
-    }
-
-    fn extend(&mut self, o: &Errors) {
-        self.before.extend_from_slice(&o.before);
-        self.after.extend_from_slice(&o.after);
-    }
-}
+type Errors = check::HeldErrors;
 
 /// The bin of [`BINS`] of a valid depth: the stats' binning, on the first
 /// of the default edges.
@@ -145,11 +130,7 @@ fn split(
             )))
         }
         HoldOut::ColumnBlocks | HoldOut::OwnSweep => {
-            let h = match h {
-                HoldOut::ColumnBlocks => check::HoldOut::ColumnBlocks,
-                _ => check::HoldOut::OwnSweep,
-            };
-            Ok(check::split(h, &f.maps(), opts))
+            Ok(h.served().and_then(|h| check::split(h, &f.maps(), opts)))
         }
     }
 }
@@ -171,36 +152,29 @@ fn frame_errors(
         }
     }
     let inside = band_share(f, beams);
+    let maps = f.maps();
+    // The hold-out a response would use; its run below is the response's.
+    let answered = check::hold_out_for(&maps, opts);
+    let mut served = None;
     let mut held_errors = BTreeMap::new();
     for h in HoldOut::ALL {
         let Some((kept, held)) = split(h, f, dataset, beams, opts)? else {
             continue;
         };
-        // The run a response's self-check makes, for the hold-outs it has.
-        let served = match h {
-            HoldOut::ColumnBlocks => Some(check::HoldOut::ColumnBlocks),
-            HoldOut::OwnSweep => Some(check::HoldOut::OwnSweep),
-            HoldOut::InnerBeam => None,
-        };
-        let corrected = match served {
-            Some(s) => check::correct_without(s, &f.maps(), &kept, opts, &stop)?,
+        let corrected = match h.served() {
+            Some(s) => check::correct_without(s, &maps, &kept, opts, &stop)?,
             None => {
-                let maps = f.maps().with_landmarks(Some(&kept));
+                let maps = maps.with_landmarks(Some(&kept));
                 correction::correct_frame(maps, opts, OnGdcError::Fail, &stop)?.corrected
             }
         };
+        if let (Some(c), true) = (&corrected, h.served() == Some(answered)) {
+            served = Some(check::estimate(answered, &maps, c, &held));
+        }
         let corrected = corrected.as_ref().unwrap_or(&f.stereo);
-        let per_bin =
-            check::held_errors(&f.stereo, corrected, &held, &DEFAULT_EDGES[..=BINS.len()])
-                .into_iter()
-                .map(|e| Errors {
-                    before: e.before,
-                    after: e.after,
-                })
-                .collect();
-        held_errors.insert(h, per_bin);
+        let edges = &DEFAULT_EDGES[..=BINS.len()];
+        held_errors.insert(h, check::held_errors(&f.stereo, corrected, &held, edges));
     }
-    let (served, _) = check::self_check(f.maps(), opts, &stop)?;
     Ok(FrameErrors {
         sequence: sequence.to_string(),
         truth,
@@ -208,28 +182,6 @@ fn frame_errors(
         held: held_errors,
         served,
     })
-}
-
-fn landmark_error(f: &EvalFrame) -> Vec<(Option<f64>, Option<f64>, usize)> {
-    let mut signed = vec![Vec::new(); BINS.len()];
-    for (i, &t) in f.sparse.data.iter().enumerate() {
-        let s = f.stereo.data[i];
-        if DepthMap::valid(t) && DepthMap::valid(s) {
-            if let Some(b) = bin_of(t) {
-                signed[b].push(f64::from(s - t));
-            }
-        }
-    }
-    signed
-        .into_iter()
-        .map(|mut v| {
-            let n = v.len();
-            let med = median_in_place(&mut v.clone());
-            let mut a: Vec<f64> = v.iter().map(|x| x.abs()).collect();
-            v.clear();
-            (med, median_in_place(&mut a), n)
-        })
-        .collect()
 }
 
 /// Per bin, the share of the stereo pixels whose point lies inside the
@@ -276,6 +228,19 @@ pub fn spearman(pairs: &[(f64, f64)]) -> Option<f64> {
         syy += (b - my) * (b - my);
     }
     (sxx > 0.0 && syy > 0.0).then(|| sxy / (sxx * syy).sqrt())
+}
+
+/// Rank correlations, per bin of [`BINS`] and over 20-50 m, of the
+/// (true, estimated) pairs `pairs_in(bins)` gives for those bins, each with
+/// its number of pairs.
+type Correlations = (Vec<(Option<f64>, usize)>, (Option<f64>, usize));
+
+fn correlations(pairs_in: impl Fn(&[usize]) -> Vec<(f64, f64)>) -> Correlations {
+    let corr = |bins: &[usize]| {
+        let p = pairs_in(bins);
+        (spearman(&p), p.len())
+    };
+    ((0..BINS.len()).map(|b| corr(&[b])).collect(), corr(&FAR))
 }
 
 /// One hold-out's figures.
@@ -343,8 +308,8 @@ fn served_signal(
     frames: &[FrameErrors],
     get: impl Fn(&check::SelfCheckBin) -> Option<f64>,
 ) -> ServedSignal {
-    let corr = |bins: &[usize]| {
-        let p: Vec<(f64, f64)> = frames
+    let (rank_correlation, rank_correlation_20_50) = correlations(|bins| {
+        frames
             .iter()
             .flat_map(|f| {
                 bins.iter().filter_map(|&b| {
@@ -352,13 +317,12 @@ fn served_signal(
                     Some((f.truth[b].change(100)?, get(served)?))
                 })
             })
-            .collect();
-        (spearman(&p), p.len())
-    };
+            .collect()
+    });
     ServedSignal {
         field,
-        rank_correlation: (0..BINS.len()).map(|b| corr(&[b])).collect(),
-        rank_correlation_20_50: corr(&[2, 3, 4]),
+        rank_correlation,
+        rank_correlation_20_50,
     }
 }
 
@@ -372,9 +336,6 @@ pub struct FrameFigures {
     pub truth: Vec<Option<f64>>,
     pub pixels: Vec<usize>,
     pub band_share: Vec<Option<f64>>,
-    /// Per bin (by the LiDAR depth) at the frame's own landmarks: the
-    /// stereo's median signed and median absolute error, and the count.
-    pub landmark_error: Vec<(Option<f64>, Option<f64>, usize)>,
     pub hold_outs: BTreeMap<HoldOut, Vec<(Option<f64>, usize)>>,
     /// The self-check a response would carry.
     pub served: Option<check::SelfCheck>,
@@ -403,7 +364,6 @@ pub fn self_check(
             truth: e.truth.iter().map(|t| t.change(100)).collect(),
             pixels: e.truth.iter().map(|t| t.before.len()).collect(),
             band_share: e.inside.clone(),
-            landmark_error: landmark_error(f),
             served: e.served.clone(),
             hold_outs: e
                 .held
@@ -420,27 +380,22 @@ pub fn self_check(
         .collect();
     let hold_outs = HoldOut::ALL
         .iter()
-        .map(|&h| {
-            let mut r = report(h, &per_frame, min_points);
-            (r.drive_pooled_20_50, r.with_band_share_20_50) = derived(h, &figures);
-            r
-        })
+        .map(|&h| report(h, &per_frame, &figures, min_points))
         .collect();
-    let support = |bins: &[usize]| {
-        let p: Vec<(f64, f64)> = per_frame
+    let (band_support, band_support_20_50) = correlations(|bins| {
+        per_frame
             .iter()
             .flat_map(|f| {
                 bins.iter()
                     .filter_map(|&b| Some((f.truth[b].change(100)?, -f.inside[b]?)))
             })
-            .collect();
-        (spearman(&p), p.len())
-    };
+            .collect()
+    });
     Ok(SelfCheckReport {
         min_points,
         hold_outs,
-        band_support: (0..BINS.len()).map(|b| support(&[b])).collect(),
-        band_support_20_50: support(&[2, 3, 4]),
+        band_support,
+        band_support_20_50,
         served: vec![
             served_signal("change", &per_frame, |b| b.change),
             served_signal("pixel_change", &per_frame, |b| b.pixel_change),
@@ -454,7 +409,7 @@ fn derived(h: HoldOut, frames: &[FrameFigures]) -> ((Option<f64>, usize), (Optio
     let est = |f: &FrameFigures, b: usize| f.hold_outs.get(&h).and_then(|v| v[b].0);
     let mut drive: BTreeMap<(&str, usize), Vec<f64>> = BTreeMap::new();
     for f in frames {
-        for b in 2..BINS.len() {
+        for b in FAR {
             drive.entry((&f.sequence, b)).or_default().extend(est(f, b));
         }
     }
@@ -465,7 +420,7 @@ fn derived(h: HoldOut, frames: &[FrameFigures]) -> ((Option<f64>, usize), (Optio
     let mut pooled = Vec::new();
     let mut joint = Vec::new();
     for f in frames {
-        for b in 2..BINS.len() {
+        for b in FAR {
             let Some(t) = f.truth[b] else { continue };
             if let Some(&d) = drive.get(&(f.sequence.as_str(), b)) {
                 pooled.push((t, d));
@@ -488,7 +443,12 @@ fn derived(h: HoldOut, frames: &[FrameFigures]) -> ((Option<f64>, usize), (Optio
     )
 }
 
-fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutReport {
+fn report(
+    h: HoldOut,
+    frames: &[FrameErrors],
+    figures: &[FrameFigures],
+    min_points: usize,
+) -> HoldOutReport {
     let mut pairs = Vec::new();
     let mut pooled: BTreeMap<(String, usize), (Errors, Errors)> = BTreeMap::new();
     for f in frames {
@@ -504,18 +464,18 @@ fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutRepor
             }
         }
     }
-    let corr = |bins: &[usize]| {
-        let p: Vec<(f64, f64)> = pairs
+    let (rank_correlation, rank_correlation_20_50) = correlations(|bins| {
+        pairs
             .iter()
             .filter(|(b, ..)| bins.contains(b))
             .map(|&(_, t, e)| (t, e))
-            .collect();
-        (spearman(&p), p.len())
-    };
+            .collect()
+    });
+    let (drive_pooled_20_50, with_band_share_20_50) = derived(h, figures);
     HoldOutReport {
         hold_out: h,
-        rank_correlation: (0..BINS.len()).map(|b| corr(&[b])).collect(),
-        rank_correlation_20_50: corr(&[2, 3, 4]),
+        rank_correlation,
+        rank_correlation_20_50,
         sequences: pooled
             .into_iter()
             .map(|((sequence, bin), (t, e))| SequenceBin {
@@ -528,8 +488,8 @@ fn report(h: HoldOut, frames: &[FrameErrors], min_points: usize) -> HoldOutRepor
             })
             .collect(),
         pairs,
-        drive_pooled_20_50: (None, 0),
-        with_band_share_20_50: (None, 0),
+        drive_pooled_20_50,
+        with_band_share_20_50,
     }
 }
 
