@@ -30,9 +30,10 @@ use super::envelope::{elevation, envelope};
 use super::frame::{correct_frame, OnGdcError};
 use super::maps::FrameMaps;
 use super::sweeps;
+use super::warning::Warning;
 use crate::camera::Calibration;
 use crate::depth::DepthMap;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gdc::GdcOptions;
 use crate::stats::moments::median_in_place;
 use crate::stats::{bin_of, DEFAULT_EDGES};
@@ -402,6 +403,31 @@ pub fn self_check(
     let check = correct_without(h, &maps, &kept, opts, stop)?
         .map(|corrected| estimate(h, &maps, &corrected, &held));
     Ok((check, t0.elapsed()))
+}
+
+/// [`self_check`] as a front end takes it: advisory, so a failure other
+/// than a passed deadline leaves it out, with a warning in `warnings`, and
+/// the correction stands. Nothing to check when GDC did not run
+/// (`corrected` false).
+pub fn advisory(
+    maps: FrameMaps<'_>,
+    opts: &GdcOptions,
+    corrected: bool,
+    stop: &(dyn Fn() -> bool + Sync),
+    warnings: &mut Vec<Warning>,
+) -> Result<(Option<SelfCheck>, Duration)> {
+    if !corrected {
+        return Ok((None, Duration::ZERO));
+    }
+    match self_check(maps, opts, stop) {
+        Ok(c) => Ok(c),
+        Err(e @ Error::DeadlineExceeded(_)) => Err(e),
+        Err(e) => {
+            tracing::warn!(error = %e, "self-check failed; left out");
+            warnings.push(Warning::SelfCheckFailed(e.to_string()));
+            Ok((None, Duration::ZERO))
+        }
+    }
 }
 
 /// What `corrected`, made without the `held` landmarks by hold-out `h`,

@@ -9,7 +9,7 @@ use super::failures::{FrameFailure, Stage};
 use super::timings::{ms_since, FrameTimings};
 use crate::camera::Calibration;
 use crate::correction::self_check::{self, SelfCheck};
-use crate::correction::{self, landmarks, FrameCorrection, OnGdcError, Samples, Warning};
+use crate::correction::{self, landmarks, FrameCorrection, OnGdcError, Samples};
 use crate::depth::DepthMap;
 use crate::gdc::GdcOptions;
 
@@ -61,16 +61,9 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
     let mut c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
     // Advisory, as in a service response: a failed self-check leaves the
     // frame's correction standing, with a warning in its statistics.
-    let self_check = match c.corrected {
-        Some(_) => match self_check::self_check(maps, opts, &|| false) {
-            Ok((check, _)) => check,
-            Err(err) => {
-                c.warnings.push(Warning::SelfCheckFailed(err.to_string()));
-                None
-            }
-        },
-        None => None,
-    };
+    let ran = c.corrected.is_some();
+    let (self_check, _) =
+        self_check::advisory(maps, opts, ran, &|| false, &mut c.warnings).map_err(fail)?;
     let samples = match &e.lidar.full {
         Some(scan) => {
             let full = landmarks::project(scan, &e.calib, size);

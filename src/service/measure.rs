@@ -11,7 +11,7 @@ use crate::correction::rig::{self, RigEstimate, RigSettings};
 use crate::correction::self_check::{self, SelfCheck};
 use crate::correction::{self, FrameMaps, OnGdcError, Samples, Warning};
 use crate::depth::DepthMap;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::gdc::Diagnostics;
 use crate::stats::RangeStats;
 
@@ -42,26 +42,6 @@ fn evaluate(
     let samples = Samples::of(stereo, corrected.unwrap_or(stereo), landmarks, reference)?;
     let (before, after) = samples.stats();
     Ok((before, corrected.map(|_| after)))
-}
-
-/// The self-check of a corrected frame. It is advisory: a failure other
-/// than a passed deadline leaves it out, with a warning, and the
-/// correction stands.
-fn self_check_of(
-    maps: FrameMaps<'_>,
-    options: &Options,
-    stop: &(dyn Fn() -> bool + Sync),
-    warnings: &mut Vec<Warning>,
-) -> Result<(Option<SelfCheck>, Duration)> {
-    match self_check::self_check(maps, &options.gdc_options, stop) {
-        Ok(c) => Ok(c),
-        Err(e @ Error::DeadlineExceeded(_)) => Err(e),
-        Err(e) => {
-            tracing::warn!(error = %e, "self-check failed; left out");
-            warnings.push(Warning::SelfCheckFailed(e.to_string()));
-            Ok((None, Duration::ZERO))
-        }
-    }
 }
 
 /// A run's maps after decoding and the model: the frame's maps (its
@@ -119,9 +99,11 @@ pub(crate) fn correct_and_measure(
         rig::estimate(depth, l, calib.fb(), disparity_std, &RigSettings::default())
     });
     let corrected = c.corrected.as_ref();
-    let (self_check, self_check_time) = match corrected {
-        Some(_) if options.self_check => self_check_of(to_correct, options, stop, &mut warnings)?,
-        _ => (None, Duration::ZERO),
+    let (self_check, self_check_time) = if options.self_check {
+        let ran = corrected.is_some();
+        self_check::advisory(to_correct, &options.gdc_options, ran, stop, &mut warnings)?
+    } else {
+        (None, Duration::ZERO)
     };
     if let Some((keep, held)) = &split {
         if options.holdout_fraction > 0.0 && held.count_valid() > 0 {
