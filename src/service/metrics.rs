@@ -7,6 +7,7 @@ use std::sync::Mutex;
 use metrics::{Counter, Gauge, Histogram, Key, Label, Level, Metadata, Recorder};
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusRecorder};
 
+use super::moving_average::{self, BinAverages};
 use super::self_check_gauges::ClientAverages;
 use crate::correction::rig::RigEstimate;
 use crate::correction::self_check::SelfCheck;
@@ -14,15 +15,11 @@ use crate::stats::RangeStats;
 
 const META: Metadata<'static> = Metadata::new("plpp", Level::INFO, Some("plpp::service"));
 
-/// Weight of a new request in the bias moving averages: about the last 20
-/// requests count, enough to smooth one bad frame, short enough to see drift.
-const BIAS_EWMA_ALPHA: f64 = 0.05;
-
 pub struct Metrics {
     recorder: PrometheusRecorder,
-    bias_ewma: Mutex<Vec<Option<f64>>>,
+    bias_ewma: Mutex<BinAverages>,
     /// Moving averages of the rig estimate: (offset px, fb scale).
-    rig_ewma: Mutex<Option<(f64, f64)>>,
+    rig_ewma: Mutex<(Option<f64>, Option<f64>)>,
     self_check: Mutex<ClientAverages>,
 }
 
@@ -51,8 +48,8 @@ impl Metrics {
             .build_recorder();
         Metrics {
             recorder,
-            bias_ewma: Mutex::new(Vec::new()),
-            rig_ewma: Mutex::new(None),
+            bias_ewma: Mutex::new(BinAverages::default()),
+            rig_ewma: Mutex::new((None, None)),
             self_check: Mutex::new(ClientAverages::default()),
         }
     }
@@ -238,20 +235,19 @@ impl Metrics {
     /// `plpp_stereo_lidar_bias_ewma_metres{range}` (moving average). A rig
     /// whose calibration drifts shows a growing bias, mostly at range.
     pub fn range_bias(&self, stats: &RangeStats) {
-        let mut ewma = self.bias_ewma.lock().unwrap_or_else(|p| p.into_inner());
-        if ewma.len() != stats.bins.len() {
-            *ewma = vec![None; stats.bins.len()];
-        }
-        for (bin, avg) in stats.bins.iter().zip(ewma.iter_mut()) {
-            let Some(b) = bin.bias else { continue };
+        let biases: Vec<Option<f64>> = stats.bins.iter().map(|b| b.bias).collect();
+        let avgs = self
+            .bias_ewma
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .update(&biases);
+        for (bin, avg) in stats.bins.iter().zip(avgs) {
+            let (Some(b), Some(next)) = (bin.bias, avg) else {
+                continue;
+            };
             let range = format!("{}-{}", bin.lo, bin.hi);
             self.gauge("plpp_stereo_lidar_bias_metres", &[("range", range.clone())])
                 .set(b);
-            let next = match *avg {
-                None => b,
-                Some(a) => a + BIAS_EWMA_ALPHA * (b - a),
-            };
-            *avg = Some(next);
             self.gauge("plpp_stereo_lidar_bias_ewma_metres", &[("range", range)])
                 .set(next);
         }
@@ -262,15 +258,13 @@ impl Metrics {
     /// `plpp_rig_fb_scale`, each also `_ewma`, and the last offset's
     /// uncertainty `plpp_rig_disparity_offset_sigma_px`.
     pub fn rig(&self, r: &RigEstimate) {
-        let mut ewma = self.rig_ewma.lock().unwrap_or_else(|p| p.into_inner());
-        let (o, s) = match *ewma {
-            None => (r.offset_px, r.fb_scale),
-            Some((o, s)) => (
-                o + BIAS_EWMA_ALPHA * (r.offset_px - o),
-                s + BIAS_EWMA_ALPHA * (r.fb_scale - s),
-            ),
+        let (o, s) = {
+            let mut ewma = self.rig_ewma.lock().unwrap_or_else(|p| p.into_inner());
+            (
+                moving_average::step(&mut ewma.0, r.offset_px),
+                moving_average::step(&mut ewma.1, r.fb_scale),
+            )
         };
-        *ewma = Some((o, s));
         self.gauge("plpp_rig_disparity_offset_px", &[])
             .set(r.offset_px);
         self.gauge("plpp_rig_disparity_offset_sigma_px", &[])

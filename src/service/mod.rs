@@ -8,7 +8,8 @@
 //! * [`pool`] - the GDC workers; [`measure`] - what they run (GDC and statistics);
 //! * [`outcome`] - what a run produces, typed; [`encode`] - its payloads as bytes;
 //! * [`holdout`] - the seeded LiDAR hold-out; [`metrics`] - Prometheus;
-//!   [`self_check_gauges`] - the self-check's averages per client tag.
+//!   [`self_check_gauges`] - the self-check's averages per client tag;
+//!   [`moving_average`] - the averages the metrics keep.
 
 pub(crate) mod batcher;
 pub(crate) mod decode;
@@ -18,6 +19,7 @@ pub(crate) mod holdout;
 pub(crate) mod job;
 pub(crate) mod measure;
 pub(crate) mod metrics;
+pub(crate) mod moving_average;
 pub(crate) mod options;
 pub(crate) mod outcome;
 pub(crate) mod pool;

@@ -9,15 +9,13 @@
 
 use std::collections::BTreeMap;
 
+use super::moving_average::BinAverages;
 use crate::correction::self_check::SelfCheck;
 
 /// The header (gRPC metadata key) that carries a caller's tag.
 pub(crate) const CLIENT_HEADER: &str = "x-plpp-client";
 pub(crate) const MAX_TAGS: usize = 32;
 pub(crate) const MAX_TAG_CHARS: usize = 64;
-/// Weight of a new request in the averages: about the last 20 requests of
-/// a tag count.
-pub(crate) const EWMA_ALPHA: f64 = 0.05;
 
 /// The label value of a raw tag, before the bound on distinct tags.
 pub(crate) fn sanitize(raw: &str) -> String {
@@ -43,7 +41,7 @@ pub(crate) fn sanitize(raw: &str) -> String {
 /// Per tag, per range bin, the moving average of the estimated change.
 #[derive(Debug, Default)]
 pub(crate) struct ClientAverages {
-    tags: BTreeMap<String, Vec<Option<f64>>>,
+    tags: BTreeMap<String, BinAverages>,
 }
 
 /// One bin's figures after a request: (range label, last change, average).
@@ -64,17 +62,14 @@ impl ClientAverages {
     /// bins that had an estimate, with the tag's label.
     pub(crate) fn update(&mut self, check: &SelfCheck, raw_tag: &str) -> (String, Updated) {
         let tag = self.label(raw_tag);
-        let avgs = self.tags.entry(tag.clone()).or_default();
-        if avgs.len() != check.bins.len() {
-            *avgs = vec![None; check.bins.len()];
-        }
-        let mut out = Vec::new();
-        for (bin, avg) in check.bins.iter().zip(avgs.iter_mut()) {
-            let Some(c) = bin.change else { continue };
-            let next = avg.map_or(c, |a| a + EWMA_ALPHA * (c - a));
-            *avg = Some(next);
-            out.push((format!("{}-{}", bin.lo, bin.hi), c, next));
-        }
+        let changes: Vec<Option<f64>> = check.bins.iter().map(|b| b.change).collect();
+        let avgs = self.tags.entry(tag.clone()).or_default().update(&changes);
+        let out = check
+            .bins
+            .iter()
+            .zip(avgs)
+            .filter_map(|(bin, avg)| Some((format!("{}-{}", bin.lo, bin.hi), bin.change?, avg?)))
+            .collect();
         (tag, out)
     }
 }
@@ -131,7 +126,7 @@ mod tests {
         let (_, first) = a.update(&check(&[Some(-0.4), None]), "a");
         assert_eq!(first, vec![("0-10".to_string(), -0.4, -0.4)]);
         let (_, second) = a.update(&check(&[Some(0.6), Some(0.1)]), "a");
-        let want = -0.4 + EWMA_ALPHA * (0.6 + 0.4);
+        let want = -0.4 + crate::service::moving_average::ALPHA * (0.6 + 0.4);
         assert!((second[0].2 - want).abs() < 1e-12);
         assert_eq!(second[1], ("10-20".to_string(), 0.1, 0.1));
         // another tag starts afresh
