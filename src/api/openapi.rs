@@ -153,6 +153,7 @@ mod tests {
 
     use super::*;
     use crate::cloud_filter::CloudFilter;
+    use crate::correction::column_carry::ColumnCarry;
     use crate::correction::envelope::ElevationBound;
     use crate::gdc::confidence::Confidence;
     use crate::gdc::visibility::Visibility;
@@ -176,6 +177,7 @@ mod tests {
                 }),
                 self_calibrate: true,
                 extrapolation: Some(ElevationBound::default()),
+                column_carry: Some(ColumnCarry::default()),
                 ..d.gdc_options
             },
             outputs: OutputOptions {
@@ -275,6 +277,10 @@ mod tests {
             (
                 "ElevationBound",
                 serde_json::to_value(ElevationBound::default()).unwrap(),
+            ),
+            (
+                "ColumnCarry",
+                serde_json::to_value(ColumnCarry::default()).unwrap(),
             ),
             ("Region", serde_json::to_value(Region::default()).unwrap()),
             (

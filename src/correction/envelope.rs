@@ -32,11 +32,11 @@ pub struct ElevationBound {
 
 impl Default for ElevationBound {
     /// Chosen by leave-one-sequence-out cross-validation with the other
-    /// sweeps' settings (docs/accuracy.md#multi-sweep).
+    /// sweeps' settings and the column carry (docs/accuracy.md#column-carry).
     fn default() -> Self {
         ElevationBound {
-            margin: 0.5,
-            ramp: 1.0,
+            margin: 1.0,
+            ramp: 2.0,
             trim: 0.005,
         }
     }

@@ -3,11 +3,11 @@
 
 use std::time::{Duration, Instant};
 
-use super::envelope;
 use super::maps::FrameMaps;
 use super::rig::{self, RigEstimate, RigSettings};
 use super::sweeps::{self, SweepLandmarks};
 use super::Warning;
+use super::{column_carry, envelope};
 use crate::depth::DepthMap;
 use crate::error::{Error, Result};
 use crate::gdc::{self, Diagnostics, GdcOptions};
@@ -38,7 +38,7 @@ pub struct FrameCorrection {
     pub sweeps: Option<SweepLandmarks>,
     pub warnings: Vec<Warning>,
     /// Time spent correcting the frame: the rig estimate, the other
-    /// sweeps' landmarks, GDC and the elevation bound.
+    /// sweeps' landmarks, GDC, the elevation bound and the column carry.
     pub elapsed: Duration,
 }
 
@@ -123,6 +123,10 @@ pub fn correct_frame(
             if let Some(b) = &bound {
                 c.diagnostics.damped_pixels =
                     envelope::bound(stereo, &mut c.depth, landmarks, calib, b);
+            }
+            if let Some(carry) = &opts.column_carry {
+                c.diagnostics.carried_pixels =
+                    column_carry::carry(stereo, &mut c.depth, landmarks, calib, carry);
             }
             c.diagnostics.sweep_landmarks = out.sweeps.as_ref().map_or(0, |s| s.added);
             out.diagnostics = Some(c.diagnostics);

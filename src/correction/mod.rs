@@ -7,6 +7,7 @@
 //! other sweeps --[sweeps]--> more landmarks, gated against the stereo
 //! stereo + landmarks --[correct_frame]--> corrected depth, diagnostics, warnings
 //!                    --[envelope]--> the correction bounded in elevation
+//!                    --[column_carry]--> carried up vertical surfaces
 //! stereo, corrected, landmarks, reference --[evaluation]--> evaluated pixels, statistics
 //! ```
 //!
@@ -17,6 +18,7 @@
 //!
 //! Everything that changes how a frame is corrected enters here, once.
 
+pub mod column_carry;
 pub(crate) mod envelope;
 pub(crate) mod evaluation;
 mod frame;

@@ -127,6 +127,10 @@ pub struct Diagnostics {
     /// `correction::correct_frame`; not serialised when 0).
     #[serde(skip_serializing_if = "is_zero")]
     pub damped_pixels: usize,
+    /// Pixels that took a correction carried up their column (set by
+    /// `correction::correct_frame`; not serialised when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub carried_pixels: usize,
     pub components: usize,
     /// Nodes in components without a landmark (left unchanged).
     pub points_without_landmark: usize,

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use super::confidence::Confidence;
 use super::visibility::Visibility;
+use crate::correction::column_carry::ColumnCarry;
 use crate::correction::envelope::ElevationBound;
 use crate::correction::sweeps::SweepSettings;
 use crate::error::{Error, Result};
@@ -144,6 +145,10 @@ pub struct GdcOptions {
     /// at 10-20 m and gains it nothing: docs/accuracy.md#multi-sweep).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub extrapolation: Option<ElevationBound>,
+    /// Carries the correction up image columns into the pixels it left
+    /// unchanged, along surfaces whose stereo depth stays constant (see
+    /// `correction::column_carry`); `None` leaves them the stereo's.
+    pub column_carry: Option<ColumnCarry>,
 }
 
 impl Default for GdcOptions {
@@ -180,6 +185,7 @@ impl Default for GdcOptions {
             self_calibrate: false,
             sweeps: Some(SweepSettings::default()),
             extrapolation: None,
+            column_carry: Some(ColumnCarry::default()),
         }
     }
 }
@@ -215,6 +221,7 @@ impl GdcOptions {
             // The published code knows one sweep and no elevation bound.
             sweeps: None,
             extrapolation: None,
+            column_carry: None,
             ..Self::default()
         }
     }
@@ -332,6 +339,11 @@ impl GdcOptions {
         if let Some(v) = &self.extrapolation {
             if let Err(e) = v.check() {
                 return bad("extrapolation", e);
+            }
+        }
+        if let Some(v) = &self.column_carry {
+            if let Err(e) = v.check() {
+                return bad("column_carry", e);
             }
         }
         if self.max_iterations == 0 || self.max_iterations > MAX_ITERATIONS {

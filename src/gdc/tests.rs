@@ -509,6 +509,16 @@ fn rejects_bad_options_and_sizes() {
             },
             "gdc.lidar_noise",
         ),
+        (
+            GdcOptions {
+                column_carry: Some(crate::correction::column_carry::ColumnCarry {
+                    rows: 0,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            },
+            "gdc.column_carry",
+        ),
     ] {
         let e = correct(&d, &c, &d, &opts).unwrap_err().to_string();
         assert!(e.contains(field), "{e}");

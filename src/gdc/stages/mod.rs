@@ -185,6 +185,7 @@ pub(super) fn run(
         lidar_outside: selected.lidar_outside,
         sweep_landmarks: 0,
         damped_pixels: 0,
+        carried_pixels: 0,
         components: graphed.components,
         points_without_landmark: graphed.points_without_landmark,
         iterations: solved.iterations,
