@@ -149,6 +149,15 @@ pub(crate) fn carry(
             }
         })
         .collect();
+    // The source rows of each column, top to bottom: sources are sparse
+    // (a few beams' rows), so a pixel looks at these instead of every row
+    // below it.
+    let mut sources: Vec<Vec<usize>> = vec![Vec::new(); w];
+    for (i, d) in delta.iter().enumerate() {
+        if !d.is_nan() {
+            sources[i % w].push(i / w);
+        }
+    }
     let mut carried = 0;
     for v in 0..h {
         for u in 0..w {
@@ -157,18 +166,22 @@ pub(crate) fn carry(
             if !DepthMap::valid(z) || DepthMap::valid(landmarks.data[i]) {
                 continue;
             }
-            let z = f64::from(z);
-            let replaced =
-                reached[i] && replace_from.is_some_and(|e| elevation(calib, w, i, z) > e);
-            if reached[i] && !replaced {
+            if reached[i] && replace_from.is_none() {
                 continue;
             }
-            let below = (1..=c.rows).take_while(|k| v + k < h).find(|k| {
-                let j = i + k * w;
-                !delta[j].is_nan() && (1.0 / f64::from(stereo.data[j]) - 1.0 / z).abs() < tolerance
-            });
-            let Some(k) = below else { continue };
-            let inv = 1.0 / z + c.kept(k) * delta[i + k * w];
+            let z = f64::from(z);
+            let column = &sources[u];
+            let first = column.partition_point(|&r| r <= v);
+            let below = column[first..]
+                .iter()
+                .take_while(|&&r| r <= v + c.rows)
+                .find(|&&r| (1.0 / f64::from(stereo.data[r * w + u]) - 1.0 / z).abs() < tolerance);
+            let Some(&r) = below else { continue };
+            // GDC's own correction stays at or below the replacement angle.
+            if reached[i] && !replace_from.is_some_and(|e| elevation(calib, w, i, z) > e) {
+                continue;
+            }
+            let inv = 1.0 / z + c.kept(r - v) * delta[r * w + u];
             let depth = (1.0 / inv) as f32;
             if inv > 0.0 && DepthMap::valid(depth) {
                 corrected.data[i] = depth;
@@ -281,6 +294,7 @@ mod tests {
         landmarks.data[7 * w + 1] = 25.0;
         let c = ColumnCarry {
             from: CarrySource::Corrected,
+            replace_above: None,
             ..ColumnCarry::default()
         };
         let mut out = corrected.clone();
@@ -386,6 +400,94 @@ mod tests {
         };
         assert_eq!(carry(&stereo, &mut kept, &landmarks, &calib, &none), 0);
         assert_eq!(kept, corrected);
+    }
+
+    /// The definition, pixel by pixel and row by row, in f64: every row
+    /// below within reach is looked at (no per-column lists).
+    fn brute_force(
+        stereo: &DepthMap,
+        corrected: &DepthMap,
+        landmarks: &DepthMap,
+        fb: f64,
+        c: &ColumnCarry,
+    ) -> Vec<f64> {
+        let (w, h) = (stereo.width, stereo.height);
+        let reached = |i: usize| corrected.data[i] != stereo.data[i];
+        (0..w * h)
+            .map(|i| {
+                let (u, v) = (i % w, i / w);
+                let z = f64::from(stereo.data[i]);
+                if landmarks.data[i] > 0.0 || (reached(i) && c.replace_above.is_none()) {
+                    return f64::from(corrected.data[i]);
+                }
+                for k in 1..=c.rows {
+                    if v + k >= h {
+                        break;
+                    }
+                    let j = (v + k) * w + u;
+                    let s = f64::from(stereo.data[j]);
+                    let to = match c.from {
+                        CarrySource::Landmarks if landmarks.data[j] > 0.0 => landmarks.data[j],
+                        CarrySource::Corrected if reached(j) => corrected.data[j],
+                        _ => continue,
+                    };
+                    if (fb / s - fb / z).abs() < c.disparity {
+                        let kept = c
+                            .fade
+                            .map_or(1.0, |f| (1.0 - (k as f64 - 1.0) / f as f64).max(0.0));
+                        return 1.0 / (1.0 / z + kept * (1.0 / f64::from(to) - 1.0 / s));
+                    }
+                }
+                f64::from(corrected.data[i])
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_column_lists_give_the_brute_force_answer() {
+        let calib = object_calib();
+        let (w, h) = (64, 120);
+        // A deterministic scene: depths on a few surfaces (so that
+        // disparities agree often), GDC changes and landmarks scattered.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let mut stereo = DepthMap::zeros(w, h);
+        let mut corrected = DepthMap::zeros(w, h);
+        let mut landmarks = DepthMap::zeros(w, h);
+        for i in 0..w * h {
+            let z = [20.0f32, 20.1, 35.0, 35.4, 50.0][(next() % 5) as usize];
+            stereo.data[i] = z;
+            corrected.data[i] = if next() % 4 == 0 { z * 1.05 } else { z };
+            if next() % 9 == 0 {
+                landmarks.data[i] = z * 1.08;
+                corrected.data[i] = z * 1.08;
+            }
+        }
+        for from in [CarrySource::Landmarks, CarrySource::Corrected] {
+            for (fade, replace_above) in [(None, None), (Some(20), None), (Some(40), Some(-90.0))] {
+                let c = ColumnCarry {
+                    from,
+                    rows: 30,
+                    fade,
+                    disparity: 0.3,
+                    replace_above,
+                };
+                let want = brute_force(&stereo, &corrected, &landmarks, calib.fb(), &c);
+                let mut got = corrected.clone();
+                carry(&stereo, &mut got, &landmarks, &calib, &c);
+                for (i, (g, e)) in got.data.iter().zip(&want).enumerate() {
+                    assert!(
+                        (f64::from(*g) - e).abs() < 1e-4 * e,
+                        "{c:?} pixel {i}: {g} vs {e}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
