@@ -200,9 +200,26 @@ mod tests {
         let d = ran.diagnostics.as_ref().unwrap();
         assert!(d.landmarks_used > 0 && d.converged);
         assert_ne!(ran.best(&stereo), &stereo);
-        // The same as GDC itself gives.
-        let direct = gdc::correct(&stereo, &calib, &sparse, &opts).unwrap();
-        assert_eq!(ran.corrected.as_ref(), Some(&direct.depth));
+        // GDC's own answer, then carried up the columns.
+        let mut direct = gdc::correct(&stereo, &calib, &sparse, &opts).unwrap().depth;
+        let carry = opts.column_carry.unwrap();
+        let carried = column_carry::carry(&stereo, &mut direct, &sparse, &calib, &carry);
+        assert_eq!(ran.diagnostics.as_ref().unwrap().carried_pixels, carried);
+        assert_eq!(ran.corrected.as_ref(), Some(&direct));
+        // Without the carry, exactly GDC's answer.
+        let plain = GdcOptions {
+            column_carry: None,
+            ..opts.clone()
+        };
+        let bare = correct_frame(
+            of(&stereo, &calib, Some(&sparse)),
+            &plain,
+            OnGdcError::Fail,
+            &|| false,
+        )
+        .unwrap();
+        let gdc_only = gdc::correct(&stereo, &calib, &sparse, &plain).unwrap();
+        assert_eq!(bare.corrected.as_ref(), Some(&gdc_only.depth));
     }
 
     #[test]
