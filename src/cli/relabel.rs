@@ -116,6 +116,10 @@ pub(crate) struct Args {
     /// Redo frames whose outputs exist.
     #[arg(long)]
     pub overwrite: bool,
+    /// Leave out the self-check (one more GDC run a frame with landmarks
+    /// held out): `stats/ID.json` and `summary.json` then carry none.
+    #[arg(long)]
+    pub no_self_check: bool,
     /// This job's shard: frame i of the sorted list goes to shard i % count.
     #[arg(long, env = "JOB_COMPLETION_INDEX", requires = "shard_count")]
     pub shard_index: Option<usize>,
@@ -230,6 +234,7 @@ impl Args {
             outputs: OutputSet::new(&self.outputs),
             cloud,
             overwrite: self.overwrite,
+            self_check: !self.no_self_check,
             pipelining: if self.no_pipeline {
                 Pipelining::Sequential
             } else {

@@ -41,10 +41,15 @@ impl CorrectedFrame {
     }
 }
 
-/// Corrects and evaluates one frame, and estimates the correction's error
-/// ([`correction::self_check`]). A GDC error fails the frame: a relabelled
-/// dataset must not mix corrected and uncorrected frames silently.
-pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame, FrameFailure> {
+/// Corrects and evaluates one frame, and with `check` estimates the
+/// correction's error ([`correction::self_check`]). A GDC error fails the
+/// frame: a relabelled dataset must not mix corrected and uncorrected
+/// frames silently.
+pub(crate) fn correct(
+    e: Estimated,
+    opts: &GdcOptions,
+    check: bool,
+) -> Result<CorrectedFrame, FrameFailure> {
     let t0 = Instant::now();
     let size = (e.stereo.width, e.stereo.height);
     let fail = |err| FrameFailure::new(&e.id, Stage::Gdc, err);
@@ -61,9 +66,9 @@ pub(crate) fn correct(e: Estimated, opts: &GdcOptions) -> Result<CorrectedFrame,
     let mut c = correction::correct_frame(maps, opts, OnGdcError::Fail, &|| false).map_err(fail)?;
     // Advisory, as in a service response: a failed self-check leaves the
     // frame's correction standing, with a warning in its statistics.
-    let ran = c.corrected.is_some();
+    let wanted = check && c.corrected.is_some();
     let (self_check, _) =
-        self_check::advisory(maps, opts, ran, &|| false, &mut c.warnings).map_err(fail)?;
+        self_check::advisory(maps, opts, wanted, &|| false, &mut c.warnings).map_err(fail)?;
     let samples = match &e.lidar.full {
         Some(scan) => {
             let full = landmarks::project(scan, &e.calib, size);

@@ -43,6 +43,9 @@ pub struct Settings {
     pub cloud: CloudSettings,
     /// Redo frames that are complete.
     pub overwrite: bool,
+    /// Estimate each frame's correction error without ground truth
+    /// (`correction::self_check`), for `stats/ID.json` and the summary.
+    pub self_check: bool,
     pub pipelining: Pipelining,
     pub progress: ProgressSettings,
 }
@@ -80,6 +83,14 @@ struct Manifest<'a> {
     sequence: Option<String>,
     gdc: &'a GdcOptions,
     cloud: &'a CloudSettings,
+    /// Written only when off, so that the manifests of jobs with the
+    /// self-check (the default) are those of earlier versions.
+    #[serde(skip_serializing_if = "is_true")]
+    self_check: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// The job's frames: the selection, then the shard.
@@ -133,6 +144,7 @@ pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
         sequence: sequence.as_ref().map(SequenceSource::describe),
         gdc: &s.gdc,
         cloud: &s.cloud,
+        self_check: s.self_check,
     };
     manifest::check_or_write(
         &manifest::path(&s.out, &s.shard.suffix()),
@@ -171,6 +183,7 @@ pub fn run(s: &Settings, stage: ModelStage<'_>) -> Result<Report> {
         sequence: sequence.as_ref(),
         lidar: &s.lidar,
         gdc: &s.gdc,
+        self_check: s.self_check,
         write: &write,
     };
     let mut progress = Progress::new(todo.len(), s.progress);

@@ -51,6 +51,8 @@ pub(crate) struct Stages<'a> {
     pub sequence: Option<&'a SequenceSource>,
     pub lidar: &'a LidarSource,
     pub gdc: &'a GdcOptions,
+    /// Whether each frame gets a self-check.
+    pub self_check: bool,
     pub write: &'a WriteSettings,
 }
 
@@ -81,7 +83,7 @@ pub(crate) fn run(
                     ModelStage::Local(model) => estimate(*model, l),
                     ModelStage::Remote(remote) => remote.estimate(l),
                 })
-                .and_then(|e| correct(e, st.gdc))
+                .and_then(|e| correct(e, st.gdc, st.self_check))
                 .and_then(write);
             done(r);
         }
@@ -116,7 +118,7 @@ pub(crate) fn run(
         scope.spawn(move || {
             for item in from_model {
                 if to_writer
-                    .send(item.and_then(|e| correct(e, st.gdc)))
+                    .send(item.and_then(|e| correct(e, st.gdc, st.self_check)))
                     .is_err()
                 {
                     break;

@@ -214,6 +214,42 @@ fn writes_the_tree_and_the_summary_agrees_with_eval_gdc() {
 }
 
 #[test]
+fn the_self_check_can_be_left_out_and_the_manifest_says_so() {
+    if !support::ort("the_self_check_can_be_left_out_and_the_manifest_says_so") {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let kitti = tmp.path().join("kitti");
+    let ids = dataset(&kitti, 2);
+    let (with, without) = (tmp.path().join("with"), tmp.path().join("without"));
+    assert_eq!(
+        code(&run(relabel(&kitti, &with).args(["--outputs", "stats"]))),
+        0
+    );
+    let o = run(relabel(&kitti, &without).args(["--outputs", "stats", "--no-self-check"]));
+    assert_eq!(code(&o), 0);
+    for id in &ids {
+        let a = json(&with.join(format!("stats/{id}.json")));
+        let b = json(&without.join(format!("stats/{id}.json")));
+        assert!(a["self_check"]["bins"].is_array(), "{a}");
+        assert!(b["self_check"].is_null(), "{b}");
+        // The correction is the same either way.
+        assert_eq!(a["after"], b["after"]);
+    }
+    assert!(json(&with.join("summary.json"))["self_check"].is_object());
+    assert!(json(&without.join("summary.json"))
+        .get("self_check")
+        .is_none());
+    // The default job's manifest is an earlier version's; the other one
+    // records the choice, so a rerun with the check is refused there.
+    assert!(json(&with.join("relabel.json")).get("self_check").is_none());
+    assert_eq!(json(&without.join("relabel.json"))["self_check"], false);
+    let o = run(relabel(&kitti, &without).args(["--outputs", "stats"]));
+    assert_eq!(code(&o), 1);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--overwrite"));
+}
+
+#[test]
 fn killed_and_rerun_gives_the_bytes_of_an_uninterrupted_run() {
     if !support::ort("killed_and_rerun_gives_the_bytes_of_an_uninterrupted_run") {
         return;
