@@ -205,32 +205,45 @@ mod tests {
         DepthMap::from_vec(w, h, data.collect()).unwrap()
     }
 
-    /// Brute force in f64, pixel by pixel, from the definition (sources:
-    /// the pixels `corrected` changed).
-    fn expected(
+    /// The definition, pixel by pixel and row by row, in f64: every row
+    /// below within reach is looked at (no per-column lists).
+    fn brute_force(
         stereo: &DepthMap,
         corrected: &DepthMap,
+        landmarks: &DepthMap,
         fb: f64,
         c: &ColumnCarry,
-        u: usize,
-        v: usize,
-    ) -> f64 {
-        let w = stereo.width;
-        let z = f64::from(stereo.data[v * w + u]);
-        for k in 1..=c.rows {
-            if v + k >= stereo.height {
-                break;
-            }
-            let j = (v + k) * w + u;
-            let (s, o) = (f64::from(stereo.data[j]), f64::from(corrected.data[j]));
-            if o != s && (fb / s - fb / z).abs() < c.disparity {
-                let kept = c
-                    .fade
-                    .map_or(1.0, |f| (1.0 - (k as f64 - 1.0) / f as f64).max(0.0));
-                return 1.0 / (1.0 / z + kept * (1.0 / o - 1.0 / s));
-            }
-        }
-        z
+    ) -> Vec<f64> {
+        let (w, h) = (stereo.width, stereo.height);
+        let reached = |i: usize| corrected.data[i] != stereo.data[i];
+        (0..w * h)
+            .map(|i| {
+                let (u, v) = (i % w, i / w);
+                let z = f64::from(stereo.data[i]);
+                if landmarks.data[i] > 0.0 || (reached(i) && c.replace_above.is_none()) {
+                    return f64::from(corrected.data[i]);
+                }
+                for k in 1..=c.rows {
+                    if v + k >= h {
+                        break;
+                    }
+                    let j = (v + k) * w + u;
+                    let s = f64::from(stereo.data[j]);
+                    let to = match c.from {
+                        CarrySource::Landmarks if landmarks.data[j] > 0.0 => landmarks.data[j],
+                        CarrySource::Corrected if reached(j) => corrected.data[j],
+                        _ => continue,
+                    };
+                    if (fb / s - fb / z).abs() < c.disparity {
+                        let kept = c
+                            .fade
+                            .map_or(1.0, |f| (1.0 - (k as f64 - 1.0) / f as f64).max(0.0));
+                        return 1.0 / (1.0 / z + kept * (1.0 / f64::from(to) - 1.0 / s));
+                    }
+                }
+                f64::from(corrected.data[i])
+            })
+            .collect()
     }
 
     #[test]
@@ -266,10 +279,11 @@ mod tests {
         let n = carry(&stereo, &mut out, &landmarks, &object_calib(), &c);
         // The wall's 20 rows above row 30 in 4 columns; no road pixel.
         assert_eq!(n, 4 * 20);
+        let want = brute_force(&stereo, &corrected, &landmarks, object_calib().fb(), &c);
         for v in 0..30 {
             for u in 0..w {
                 let got = f64::from(out.data[v * w + u]);
-                let want = expected(&stereo, &corrected, object_calib().fb(), &c, u, v);
+                let want = want[v * w + u];
                 assert!(
                     (got - want).abs() < 1e-4 * want,
                     "({u},{v}): {got} vs {want}"
@@ -305,12 +319,8 @@ mod tests {
         // Row 2 takes row 3's correction (a reached pixel), never a
         // carried one's.
         assert!((f64::from(out.data[2 * w]) - 21.0).abs() < 1e-4);
-        assert!(
-            (f64::from(out.data[4 * w])
-                - expected(&stereo, &corrected, object_calib().fb(), &c, 0, 4))
-            .abs()
-                < 1e-4
-        );
+        let want = brute_force(&stereo, &corrected, &landmarks, object_calib().fb(), &c);
+        assert!((f64::from(out.data[4 * w]) - want[4 * w]).abs() < 1e-4);
     }
 
     #[test]
@@ -400,47 +410,6 @@ mod tests {
         };
         assert_eq!(carry(&stereo, &mut kept, &landmarks, &calib, &none), 0);
         assert_eq!(kept, corrected);
-    }
-
-    /// The definition, pixel by pixel and row by row, in f64: every row
-    /// below within reach is looked at (no per-column lists).
-    fn brute_force(
-        stereo: &DepthMap,
-        corrected: &DepthMap,
-        landmarks: &DepthMap,
-        fb: f64,
-        c: &ColumnCarry,
-    ) -> Vec<f64> {
-        let (w, h) = (stereo.width, stereo.height);
-        let reached = |i: usize| corrected.data[i] != stereo.data[i];
-        (0..w * h)
-            .map(|i| {
-                let (u, v) = (i % w, i / w);
-                let z = f64::from(stereo.data[i]);
-                if landmarks.data[i] > 0.0 || (reached(i) && c.replace_above.is_none()) {
-                    return f64::from(corrected.data[i]);
-                }
-                for k in 1..=c.rows {
-                    if v + k >= h {
-                        break;
-                    }
-                    let j = (v + k) * w + u;
-                    let s = f64::from(stereo.data[j]);
-                    let to = match c.from {
-                        CarrySource::Landmarks if landmarks.data[j] > 0.0 => landmarks.data[j],
-                        CarrySource::Corrected if reached(j) => corrected.data[j],
-                        _ => continue,
-                    };
-                    if (fb / s - fb / z).abs() < c.disparity {
-                        let kept = c
-                            .fade
-                            .map_or(1.0, |f| (1.0 - (k as f64 - 1.0) / f as f64).max(0.0));
-                        return 1.0 / (1.0 / z + kept * (1.0 / f64::from(to) - 1.0 / s));
-                    }
-                }
-                f64::from(corrected.data[i])
-            })
-            .collect()
     }
 
     #[test]
